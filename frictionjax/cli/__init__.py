@@ -1,0 +1,1 @@
+"""The `frictionjax` command line (the only layer that touches files and plots)."""

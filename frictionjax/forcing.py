@@ -1,0 +1,140 @@
+"""Pedal release profiles `F(t)` for the linkage (chapter figure 26.8).
+
+Each profile says where its kinks in time are (`jump_ts`), so the solver steps
+onto them instead of rejecting steps across them.
+"""
+
+import abc
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float
+
+from .friction._base import check_finite, check_positive, is_concrete
+
+
+class AbstractForcing(eqx.Module):
+    """A pedal force `F(t)` in N, given the force `hold_force` (N) that holds
+    the linkage at its initial displacement."""
+
+    @abc.abstractmethod
+    def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
+        """Pedal force at time `t` (s), N."""
+
+    @abc.abstractmethod
+    def jump_ts(self) -> Float[Array, " kinks"] | None:
+        """Times (s) where `F` or its derivatives jump; `None` if smooth."""
+
+
+class LinearRelease(AbstractForcing):
+    """Linear ramp `F(t) = F0*max(0, 1 - t/release_time)` (the chapter's default).
+
+    Args:
+        release_time: time to release the pedal fully, s.
+        F0: initial force, N; `None` takes the linkage's holding force.
+    """
+
+    release_time: float | Float[Array, ""] = 0.5
+    F0: float | Float[Array, ""] | None = None
+
+    def __check_init__(self):
+        check_positive("release_time", self.release_time)
+        if self.F0 is not None:
+            check_finite("F0", self.F0)
+
+    def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
+        F0 = hold_force if self.F0 is None else self.F0
+        return F0 * jnp.maximum(0.0, 1.0 - t / self.release_time)
+
+    def jump_ts(self) -> Float[Array, " 1"]:
+        return jnp.reshape(jnp.asarray(self.release_time, dtype=float), (1,))
+
+
+class SmoothRelease(AbstractForcing):
+    """Smooth-step release `F0*(1 - 3s^2 + 2s^3)`, `s = min(t/release_time, 1)`.
+
+    Continuous with a continuous rate; its second derivative jumps at 0 and at
+    `release_time`.
+
+    Args:
+        release_time: time to release fully, s.
+        F0: initial force, N; `None` takes the linkage's holding force.
+    """
+
+    release_time: float | Float[Array, ""] = 0.5
+    F0: float | Float[Array, ""] | None = None
+
+    def __check_init__(self):
+        check_positive("release_time", self.release_time)
+        if self.F0 is not None:
+            check_finite("F0", self.F0)
+
+    def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
+        F0 = hold_force if self.F0 is None else self.F0
+        s = jnp.clip(t / self.release_time, 0.0, 1.0)
+        return F0 * (1.0 - s * s * (3.0 - 2.0 * s))
+
+    def jump_ts(self) -> Float[Array, " 1"]:
+        return jnp.reshape(jnp.asarray(self.release_time, dtype=float), (1,))
+
+
+class ExponentialRelease(AbstractForcing):
+    """Exponential release `F0*exp(-t/time_constant)`; smooth for t > 0.
+
+    Args:
+        time_constant: decay time, s.
+        F0: initial force, N; `None` takes the linkage's holding force.
+    """
+
+    time_constant: float | Float[Array, ""] = 0.2
+    F0: float | Float[Array, ""] | None = None
+
+    def __check_init__(self):
+        check_positive("time_constant", self.time_constant)
+        if self.F0 is not None:
+            check_finite("F0", self.F0)
+
+    def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
+        F0 = hold_force if self.F0 is None else self.F0
+        return F0 * jnp.exp(-jnp.maximum(t, 0.0) / self.time_constant)
+
+    def jump_ts(self) -> None:
+        return None
+
+
+class TabulatedForce(AbstractForcing):
+    """A user's force record, linearly interpolated and held past its ends.
+
+    Args:
+        times: sample times, s, strictly increasing.
+        forces: force at each time, N.
+
+    Every interior sample is a kink of the interpolant, so all are `jump_ts`.
+    """
+
+    times: Float[Array, " n"]
+    forces: Float[Array, " n"]
+
+    def __init__(self, times: ArrayLike, forces: ArrayLike):
+        times = jnp.asarray(times, dtype=float)
+        forces = jnp.asarray(forces, dtype=float)
+        if times.ndim != 1 or times.shape != forces.shape or times.size < 2:
+            raise ValueError(
+                "times and forces must be 1-D of the same length >= 2, got "
+                f"{times.shape} and {forces.shape}"
+            )
+        if is_concrete(times):
+            check_finite("times", times)
+            check_finite("forces", forces)
+            if not bool(np.all(np.diff(np.asarray(times)) > 0)):
+                raise ValueError("times must be strictly increasing")
+        self.times = times
+        self.forces = forces
+
+    def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
+        del hold_force
+        return jnp.interp(t, self.times, self.forces)
+
+    def jump_ts(self) -> Float[Array, " n"]:
+        return self.times

@@ -1,0 +1,11 @@
+"""Friction models: one final `eqx.Module` per law."""
+
+from ._base import AbstractFriction as AbstractFriction
+from .coulomb import CoulombSigmoid as CoulombSigmoid
+from .coulomb import CoulombViscous as CoulombViscous
+from .coulomb import coulomb_exact as coulomb_exact
+from .dahl import Dahl as Dahl
+from .lugre import LuGre as LuGre
+from .stribeck import Stribeck as Stribeck
+from .stribeck import stribeck_curve as stribeck_curve
+from .viscous import Viscous as Viscous

@@ -1,0 +1,61 @@
+"""The interface every friction model implements."""
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+
+class AbstractFriction(eqx.Module):
+    """A friction law `Ff(v, z)` with an optional internal state `z`.
+
+    Every float field is a physical parameter, so `eqx.tree_at`, `eqx.partition`
+    and `jax.grad` act on the model directly. `z` always has shape
+    `(state_size,)`; state-free models use `state_size = 0`.
+    """
+
+    state_size: eqx.AbstractClassVar[int]
+
+    @abc.abstractmethod
+    def force(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, ""]:
+        """Friction force in N at relative velocity `v` (m/s) and state `z`."""
+
+    def state_rhs(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, " state"]:
+        """Rate of the internal state `dz/dt` (state units per s)."""
+        del v
+        return jnp.zeros_like(z)
+
+    def initial_state(self) -> Float[Array, " state"]:
+        """The relaxed internal state (all zeros), shape `(state_size,)`."""
+        return jnp.zeros((self.state_size,))
+
+    def state_scale(self) -> Float[Array, " state"]:
+        """Typical magnitude of each internal state, used to scale tolerances."""
+        return jnp.ones((self.state_size,))
+
+
+def is_concrete(value) -> bool:
+    """True where `value` is a Python number or a concrete array (not traced)."""
+    return not isinstance(value, jax.core.Tracer)
+
+
+def check_finite(name: str, value) -> None:
+    """Raise `ValueError` if a concrete `value` is not finite."""
+    if is_concrete(value) and not bool(jnp.all(jnp.isfinite(jnp.asarray(value)))):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+
+
+def check_positive(name: str, value) -> None:
+    """Raise `ValueError` if a concrete `value` is not finite and > 0."""
+    check_finite(name, value)
+    if is_concrete(value) and not bool(jnp.all(jnp.asarray(value) > 0)):
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+def check_positive_or_zero(name: str, value) -> None:
+    """Raise `ValueError` if a concrete `value` is not finite and >= 0."""
+    check_finite(name, value)
+    if is_concrete(value) and not bool(jnp.all(jnp.asarray(value) >= 0)):
+        raise ValueError(f"{name} must be >= 0, got {value!r}")

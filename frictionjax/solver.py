@@ -1,0 +1,58 @@
+"""Solver configuration: which diffrax solver, its tolerances and limits.
+
+Every entry point (simulate, sweep, fit, the command line) takes one
+`SolverConfig`, so the integrator can be swapped or tuned in one place.
+"""
+
+import diffrax
+import equinox as eqx
+
+
+class SolverConfig(eqx.Module):
+    """How to integrate a system.
+
+    Args:
+        solver: a diffrax solver; default `Kvaerno5` (L-stable ESDIRK).
+        rtol: relative tolerance.
+        atol: absolute tolerance on position, m; other states get
+            `atol*state_scale/position_scale` (the bristle state z is about
+            1e-5 m, so its absolute tolerance is scaled down with it).
+        max_steps: the most steps one run may take before it is flagged failed.
+        dt0: first step, s; `None` lets diffrax choose.
+        pcoeff, icoeff, dcoeff: PID step-size controller gains.
+    """
+
+    solver: diffrax.AbstractSolver = diffrax.Kvaerno5()
+    rtol: float = eqx.field(static=True, default=1e-8)
+    atol: float = eqx.field(static=True, default=1e-10)
+    max_steps: int = eqx.field(static=True, default=200_000)
+    dt0: float | None = eqx.field(static=True, default=1e-4)
+    pcoeff: float = eqx.field(static=True, default=0.0)
+    icoeff: float = eqx.field(static=True, default=1.0)
+    dcoeff: float = eqx.field(static=True, default=0.0)
+
+    def __check_init__(self):
+        if not (0 < self.rtol < 1):
+            raise ValueError(f"rtol must be in (0, 1), got {self.rtol}")
+        if not self.atol > 0:
+            raise ValueError(f"atol must be > 0, got {self.atol}")
+        if not self.max_steps >= 1:
+            raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
+
+    def step_size_controller(self, atol_per_state, jump_ts):
+        """The diffrax controller: PID, clipped to the input's kinks."""
+        pid = diffrax.PIDController(
+            rtol=self.rtol,
+            atol=atol_per_state,
+            pcoeff=self.pcoeff,
+            icoeff=self.icoeff,
+            dcoeff=self.dcoeff,
+        )
+        if jump_ts is None:
+            return pid
+        return diffrax.ClipStepSizeController(pid, jump_ts=jump_ts)
+
+
+def default_solver(rtol: float = 1e-8, atol: float | None = None) -> SolverConfig:
+    """The project's default solver at tolerance `rtol` (atol = rtol/100 m)."""
+    return SolverConfig(rtol=rtol, atol=rtol * 1e-2 if atol is None else atol)
