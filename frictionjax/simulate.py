@@ -109,7 +109,7 @@ def _solve(
         steps=jnp.asarray(stats["num_steps"]),
         accepted_steps=jnp.asarray(stats["num_accepted_steps"]),
         rejected_steps=jnp.asarray(stats["num_rejected_steps"]),
-        rhs_evals=jnp.asarray(stats.get("num_rhs_evals", -1)),
+        rhs_evals=jnp.asarray(solver.rhs_evals(stats["num_steps"])),
         result=_result_code(sol.result),
     )
 

@@ -6,6 +6,7 @@ Every entry point (simulate, sweep, fit, the command line) takes one
 
 import diffrax
 import equinox as eqx
+import jax.numpy as jnp
 
 
 class SolverConfig(eqx.Module):
@@ -38,6 +39,12 @@ class SolverConfig(eqx.Module):
             raise ValueError(f"atol must be > 0, got {self.atol}")
         if not self.max_steps >= 1:
             raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
+
+    def rhs_evals(self, num_steps):
+        """Vector-field evaluations for `num_steps` steps, or -1 where the
+        solver's count is not known (diffrax's implicit solvers iterate Newton
+        a variable number of times and do not report it)."""
+        return -1 * jnp.ones_like(num_steps)
 
     def step_size_controller(self, atol_per_state, jump_ts):
         """The diffrax controller: PID, clipped to the input's kinks."""

@@ -1,0 +1,1 @@
+"""Figures (matplotlib). Each function returns a `Figure`; callers save it."""
