@@ -8,12 +8,18 @@ import diffrax
 import equinox as eqx
 import jax.numpy as jnp
 
+from .solvers import AbstractRosenbrock, Rodas5P
+
 
 class SolverConfig(eqx.Module):
     """How to integrate a system.
 
     Args:
-        solver: a diffrax solver; default `Kvaerno5` (L-stable ESDIRK).
+        solver: a diffrax solver; default `Rodas5P` (L-stable Rosenbrock,
+            order 5, exact Jacobian; see `frictionjax.solvers`). On the
+            chapter's linkage it takes about 8 times fewer steps than diffrax's
+            `Kvaerno5` and runs about 10 times faster at equal or better
+            accuracy (`benchmarks/solver_study.py`).
         rtol: relative tolerance.
         atol: absolute tolerance on position, m; other states get
             `atol*state_scale/position_scale` (the bristle state z is about
@@ -23,7 +29,7 @@ class SolverConfig(eqx.Module):
         pcoeff, icoeff, dcoeff: PID step-size controller gains.
     """
 
-    solver: diffrax.AbstractSolver = diffrax.Kvaerno5()
+    solver: diffrax.AbstractSolver = Rodas5P()
     rtol: float = eqx.field(static=True, default=1e-8)
     atol: float = eqx.field(static=True, default=1e-10)
     max_steps: int = eqx.field(static=True, default=200_000)
@@ -43,7 +49,14 @@ class SolverConfig(eqx.Module):
     def rhs_evals(self, num_steps):
         """Vector-field evaluations for `num_steps` steps, or -1 where the
         solver's count is not known (diffrax's implicit solvers iterate Newton
-        a variable number of times and do not report it)."""
+        a variable number of times and do not report it).
+
+        A Rosenbrock solver evaluates the field once per stage in every step,
+        accepted or rejected; its forward-mode Jacobian (n + 1 directional
+        derivatives per step, sharing the first evaluation) is not counted.
+        """
+        if isinstance(self.solver, AbstractRosenbrock):
+            return self.solver.evals_per_step * jnp.asarray(num_steps)
         return -1 * jnp.ones_like(num_steps)
 
     def step_size_controller(self, atol_per_state, jump_ts):
