@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from .friction._base import check_finite, check_positive, is_concrete
+from .friction._base import check_finite, check_positive, is_concrete, parameter
 
 
 class AbstractForcing(eqx.Module):
@@ -35,8 +35,8 @@ class LinearRelease(AbstractForcing):
         F0: initial force, N; `None` takes the linkage's holding force.
     """
 
-    release_time: float | Float[Array, ""] = 0.5
-    F0: float | Float[Array, ""] | None = None
+    release_time: float | Float[Array, ""] = parameter(0.5)
+    F0: float | Float[Array, ""] | None = parameter(None)
 
     def __check_init__(self):
         check_positive("release_time", self.release_time)
@@ -62,8 +62,8 @@ class SmoothRelease(AbstractForcing):
         F0: initial force, N; `None` takes the linkage's holding force.
     """
 
-    release_time: float | Float[Array, ""] = 0.5
-    F0: float | Float[Array, ""] | None = None
+    release_time: float | Float[Array, ""] = parameter(0.5)
+    F0: float | Float[Array, ""] | None = parameter(None)
 
     def __check_init__(self):
         check_positive("release_time", self.release_time)
@@ -87,8 +87,8 @@ class ExponentialRelease(AbstractForcing):
         F0: initial force, N; `None` takes the linkage's holding force.
     """
 
-    time_constant: float | Float[Array, ""] = 0.2
-    F0: float | Float[Array, ""] | None = None
+    time_constant: float | Float[Array, ""] = parameter(0.2)
+    F0: float | Float[Array, ""] | None = parameter(None)
 
     def __check_init__(self):
         check_positive("time_constant", self.time_constant)

@@ -57,7 +57,9 @@ def atomic_path(target: str | os.PathLike):
     a new one.
     """
     target = Path(target)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=target.suffix)
+    fd, tmp = tempfile.mkstemp(
+        dir=target.parent, prefix=f".{target.name}.", suffix=target.suffix
+    )
     os.close(fd)
     try:
         yield Path(tmp)
@@ -97,4 +99,6 @@ def parse_range(text: str, field: str) -> list[float]:
             return [a + (b - a) * i / (n - 1) for i in range(n)]
         return [float(part) for part in text.split(",") if part.strip()]
     except ValueError:
-        raise UserError(f"{field}: expected A:B:N or a comma list of numbers, got {text!r}")
+        raise UserError(
+            f"{field}: expected A:B:N or a comma list of numbers, got {text!r}"
+        )

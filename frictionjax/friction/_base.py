@@ -22,7 +22,9 @@ class AbstractFriction(eqx.Module):
     def force(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, ""]:
         """Friction force in N at relative velocity `v` (m/s) and state `z`."""
 
-    def state_rhs(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, " state"]:
+    def state_rhs(
+        self, v: ArrayLike, z: Float[Array, " state"]
+    ) -> Float[Array, " state"]:
         """Rate of the internal state `dz/dt` (state units per s)."""
         del v
         return jnp.zeros_like(z)
@@ -59,3 +61,18 @@ def check_positive_or_zero(name: str, value) -> None:
     check_finite(name, value)
     if is_concrete(value) and not bool(jnp.all(jnp.asarray(value) >= 0)):
         raise ValueError(f"{name} must be >= 0, got {value!r}")
+
+
+def _to_float_array(value):
+    if value is None or isinstance(value, jax.core.Tracer):
+        return value
+    return jnp.asarray(value, dtype=float)
+
+
+def parameter(default=None):
+    """A physical-parameter field, stored as a float64 array.
+
+    Arrays (not Python floats) make parameters dynamic under `eqx.filter_jit`,
+    so one compiled solve serves every parameter value.
+    """
+    return eqx.field(default=default, converter=_to_float_array)

@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import AbstractFriction, check_positive, check_positive_or_zero
+from ._base import AbstractFriction, check_positive, check_positive_or_zero, parameter
 
 STANDARD_GRAVITY = 9.81  # m/s^2, the value Table 26.1 uses
 
@@ -21,8 +21,8 @@ class CoulombSigmoid(AbstractFriction):
     Reference: Tripathi et al., eq. 26.8-26.9.
     """
 
-    Fc: float | Float[Array, ""] = 0.1 * STANDARD_GRAVITY
-    n: float | Float[Array, ""] = 5000.0
+    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
+    n: float | Float[Array, ""] = parameter(5000.0)
     state_size = 0
 
     def __check_init__(self):
@@ -43,9 +43,9 @@ class CoulombViscous(AbstractFriction):
         n: sigmoid sharpness, s/m.
     """
 
-    Fc: float | Float[Array, ""] = 0.1 * STANDARD_GRAVITY
-    Fv: float | Float[Array, ""] = 0.04
-    n: float | Float[Array, ""] = 5000.0
+    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
+    Fv: float | Float[Array, ""] = parameter(0.04)
+    n: float | Float[Array, ""] = parameter(5000.0)
     state_size = 0
 
     def __check_init__(self):

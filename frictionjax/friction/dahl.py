@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import AbstractFriction, check_positive, check_positive_or_zero
+from ._base import AbstractFriction, check_positive, parameter
 from .coulomb import STANDARD_GRAVITY
 
 
@@ -19,8 +19,8 @@ class Dahl(AbstractFriction):
     Reference: P. R. Dahl, 1968; Tripathi et al., eq. 26.5-26.6.
     """
 
-    sigma0: float | Float[Array, ""] = 1e5
-    Fc: float | Float[Array, ""] = 0.1 * STANDARD_GRAVITY
+    sigma0: float | Float[Array, ""] = parameter(1e5)
+    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
     state_size = 1
 
     def __check_init__(self):

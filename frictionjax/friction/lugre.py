@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import AbstractFriction, check_positive, check_positive_or_zero
+from ._base import AbstractFriction, check_positive, check_positive_or_zero, parameter
 from .coulomb import STANDARD_GRAVITY
 from .stribeck import stribeck_curve
 
@@ -31,12 +31,12 @@ class LuGre(AbstractFriction):
     "A new model for control of systems with friction", IEEE TAC 40(3), 1995.
     """
 
-    sigma0: float | Float[Array, ""] = 1e5
-    sigma1: float | Float[Array, ""] = 2 * 0.5 * (1e5 * 1.0) ** 0.5
-    sigma2: float | Float[Array, ""] = 0.04
-    Fc: float | Float[Array, ""] = 0.1 * STANDARD_GRAVITY
-    Fs: float | Float[Array, ""] = 1.5 * 0.1 * STANDARD_GRAVITY
-    Vs: float | Float[Array, ""] = 0.01
+    sigma0: float | Float[Array, ""] = parameter(1e5)
+    sigma1: float | Float[Array, ""] = parameter(2 * 0.5 * (1e5 * 1.0) ** 0.5)
+    sigma2: float | Float[Array, ""] = parameter(0.04)
+    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
+    Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
+    Vs: float | Float[Array, ""] = parameter(0.01)
     state_size = 1
 
     def __check_init__(self):

@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import AbstractFriction, check_positive, check_positive_or_zero
+from ._base import AbstractFriction, check_positive, check_positive_or_zero, parameter
 from .coulomb import STANDARD_GRAVITY
 
 
@@ -23,10 +23,10 @@ class Stribeck(AbstractFriction):
         sigma2: viscous coefficient, N s/m.
     """
 
-    Fc: float | Float[Array, ""] = 0.1 * STANDARD_GRAVITY
-    Fs: float | Float[Array, ""] = 1.5 * 0.1 * STANDARD_GRAVITY
-    Vs: float | Float[Array, ""] = 0.01
-    sigma2: float | Float[Array, ""] = 0.04
+    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
+    Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
+    Vs: float | Float[Array, ""] = parameter(0.01)
+    sigma2: float | Float[Array, ""] = parameter(0.04)
     state_size = 0
 
     def __check_init__(self):

@@ -2,7 +2,7 @@
 
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import AbstractFriction, check_positive_or_zero
+from ._base import AbstractFriction, check_positive_or_zero, parameter
 
 
 class Viscous(AbstractFriction):
@@ -12,7 +12,7 @@ class Viscous(AbstractFriction):
         sigma2: viscous coefficient, N s/m.
     """
 
-    sigma2: float | Float[Array, ""] = 0.04
+    sigma2: float | Float[Array, ""] = parameter(0.04)
     state_size = 0
 
     def __check_init__(self):

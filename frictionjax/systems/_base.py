@@ -74,6 +74,4 @@ class AbstractSystem(eqx.Module):
     def state_scale(self) -> Float[Array, " state"]:
         """Typical magnitude of each state, for per-state absolute tolerances."""
         scale = jnp.asarray(self.position_scale, dtype=float)
-        return jnp.concatenate(
-            [jnp.stack([scale, scale]), self.friction.state_scale()]
-        )
+        return jnp.concatenate([jnp.stack([scale, scale]), self.friction.state_scale()])

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ..friction import AbstractFriction, CoulombSigmoid
-from ..friction._base import check_finite, check_positive
+from ..friction._base import check_finite, check_positive, parameter
 from ._base import AbstractSystem
 
 
@@ -26,10 +26,10 @@ class DragSystem(AbstractSystem):
     """
 
     friction: AbstractFriction = CoulombSigmoid()
-    mass: float | Float[Array, ""] = 1.0
-    stiffness: float | Float[Array, ""] = 5.0
-    speed: float | Float[Array, ""] = 0.1
-    x0: float | Float[Array, ""] = 0.0
+    mass: float | Float[Array, ""] = parameter(1.0)
+    stiffness: float | Float[Array, ""] = parameter(5.0)
+    speed: float | Float[Array, ""] = parameter(0.1)
+    x0: float | Float[Array, ""] = parameter(0.0)
 
     def __check_init__(self):
         check_positive("mass", self.mass)

@@ -5,7 +5,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ..forcing import AbstractForcing, LinearRelease
 from ..friction import AbstractFriction, LuGre
-from ..friction._base import check_finite, check_positive, is_concrete
+from ..friction._base import check_finite, check_positive, is_concrete, parameter
 from ._base import AbstractSystem
 
 
@@ -37,12 +37,12 @@ class Linkage(AbstractSystem):
 
     friction: AbstractFriction = LuGre()
     forcing: AbstractForcing = LinearRelease()
-    mass: float | Float[Array, ""] = 1.0
-    inertia: float | Float[Array, ""] = 0.01234
-    pedal_arm: float | Float[Array, ""] = 0.25
-    cable_arm: float | Float[Array, ""] = 0.06
-    stiffness: float | Float[Array, ""] = 6600.0
-    x0: float | Float[Array, ""] = -0.04
+    mass: float | Float[Array, ""] = parameter(1.0)
+    inertia: float | Float[Array, ""] = parameter(0.01234)
+    pedal_arm: float | Float[Array, ""] = parameter(0.25)
+    cable_arm: float | Float[Array, ""] = parameter(0.06)
+    stiffness: float | Float[Array, ""] = parameter(6600.0)
+    x0: float | Float[Array, ""] = parameter(-0.04)
 
     def __check_init__(self):
         check_positive("mass", self.mass)
@@ -69,9 +69,7 @@ class Linkage(AbstractSystem):
     @property
     def natural_frequency(self) -> Float[Array, ""]:
         """Small-motion natural frequency `sqrt(k/(m + I/l2^2))`, rad/s."""
-        return jnp.sqrt(
-            self.stiffness / (self.mass + self.inertia / self.cable_arm**2)
-        )
+        return jnp.sqrt(self.stiffness / (self.mass + self.inertia / self.cable_arm**2))
 
     def input_force(self, t: ArrayLike, x=None) -> Float[Array, ""]:
         """Pedal force F(t), N."""
