@@ -1,0 +1,24 @@
+"""identification: fit friction parameters to measured or synthetic records.
+
+Built on `frictionjax`: experiments are read from an `EXPERIMENTS.toml` and its
+CSV records, turned into systems, simulated in batches under `vmap`, and
+fitted by Gauss-Newton / Levenberg-Marquardt with forward-mode Jacobians
+through the diffrax solver (SPEC section 5).
+"""
+
+import frictionjax as _frictionjax  # noqa: F401  (turns on float64)
+
+from .experiments import TABLE_26_2 as TABLE_26_2
+from .experiments import DataError as DataError
+from .experiments import Experiment as Experiment
+from .experiments import ExperimentFile as ExperimentFile
+from .experiments import Record as Record
+from .experiments import check_fit_params as check_fit_params
+from .experiments import load_experiments as load_experiments
+from .experiments import read_record as read_record
+from .experiments import record_csv as record_csv
+from .model import ExperimentBatch as ExperimentBatch
+from .model import build_system as build_system
+from .model import make_batches as make_batches
+from .model import solve_at as solve_at
+from .synth import synthesize as synthesize

@@ -1,0 +1,171 @@
+"""The EMPS record: reading `DATA_EMPS.csv` with validation, and finding it.
+
+The file stays outside the repository. It is looked up from an explicit path,
+then the environment variable `FRICTIONJAX_EMPS_DATA`, then
+`../shared/data/emps/DATA_EMPS.csv` beside the repository.
+"""
+
+import csv
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: Columns the record must have, in any order.
+COLUMNS = ("t", "qm", "qg", "vir")
+
+#: Environment variable naming the data file (or its folder).
+DATA_ENV = "FRICTIONJAX_EMPS_DATA"
+
+#: The data file's name in the benchmark.
+DATA_NAME = "DATA_EMPS.csv"
+
+#: The fewest rows a record may have (the filters need some length).
+MIN_ROWS = 200
+
+#: How far the sample spacing may wander from its median, relative.
+SPACING_TOLERANCE = 1e-3
+
+
+class EMPSDataError(ValueError):
+    """A bad EMPS record; the message names the file, line and column."""
+
+
+@dataclass(frozen=True)
+class EMPSRecord:
+    """One EMPS record sampled at the controller's rate.
+
+    Attributes:
+        t: sample times, s.
+        qm: measured carriage position, m.
+        qg: reference position, m.
+        vir: controller output (motor voltage), V.
+        dt: the sample period, s (the median spacing of `t`).
+        path: the file it was read from.
+    """
+
+    t: np.ndarray
+    qm: np.ndarray
+    qg: np.ndarray
+    vir: np.ndarray
+    dt: float
+    path: Path | None = None
+
+    def __len__(self) -> int:
+        return self.t.size
+
+    def window(self, start: int, stop: int) -> "EMPSRecord":
+        """Rows `start:stop` of the record (times kept, not shifted)."""
+        return EMPSRecord(
+            t=self.t[start:stop],
+            qm=self.qm[start:stop],
+            qg=self.qg[start:stop],
+            vir=self.vir[start:stop],
+            dt=self.dt,
+            path=self.path,
+        )
+
+
+def load_emps(path: str | Path) -> EMPSRecord:
+    """Read an EMPS CSV with header `t,qm,qg,vir` (extra columns ignored).
+
+    Raises:
+        EMPSDataError: missing file or column; a non-numeric or non-finite
+            value; times not strictly increasing or not evenly spaced (to
+            `SPACING_TOLERANCE` of the median spacing); fewer than `MIN_ROWS`
+            rows. The message names the file, line and column.
+    """
+    path = Path(path)
+    try:
+        with open(path, newline="") as handle:
+            rows = list(csv.reader(handle))
+    except FileNotFoundError:
+        raise EMPSDataError(f"data: {path}: file not found")
+    except (OSError, UnicodeDecodeError) as error:
+        raise EMPSDataError(f"data: {path}: cannot read: {error}")
+    if not rows:
+        raise EMPSDataError(f"data: {path}: empty file (expected header t,qm,qg,vir)")
+    header = [name.strip() for name in rows[0]]
+    for column in COLUMNS:
+        if column not in header:
+            raise EMPSDataError(
+                f"data: {path}: line 1: missing column {column!r} (header {header})"
+            )
+    index = [header.index(column) for column in COLUMNS]
+    values = []
+    for line, row in enumerate(rows[1:], start=2):
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        numbers = []
+        for column, i in zip(COLUMNS, index):
+            if i >= len(row):
+                raise EMPSDataError(
+                    f"data: {path}: line {line}: column {column!r} is missing"
+                )
+            cell = row[i].strip()
+            try:
+                number = float(cell)
+            except ValueError:
+                raise EMPSDataError(
+                    f"data: {path}: line {line}: column {column!r} is not a number: "
+                    f"{cell!r}"
+                )
+            if not math.isfinite(number):
+                raise EMPSDataError(
+                    f"data: {path}: line {line}: column {column!r} is {cell}"
+                )
+            numbers.append(number)
+        values.append(numbers)
+    if len(values) < MIN_ROWS:
+        raise EMPSDataError(
+            f"data: {path}: {len(values)} rows; at least {MIN_ROWS} are needed"
+        )
+    table = np.asarray(values)
+    t = table[:, 0]
+    spacing = np.diff(t)
+    bad = np.flatnonzero(spacing <= 0)
+    if bad.size:
+        line = int(bad[0]) + 3
+        raise EMPSDataError(
+            f"data: {path}: line {line}: column 't' must increase, got "
+            f"{t[bad[0] + 1]!r} after {t[bad[0]]!r}"
+        )
+    dt = float(np.median(spacing))
+    uneven = np.flatnonzero(np.abs(spacing - dt) > SPACING_TOLERANCE * dt)
+    if uneven.size:
+        line = int(uneven[0]) + 3
+        raise EMPSDataError(
+            f"data: {path}: line {line}: column 't' is not evenly spaced "
+            f"(step {spacing[uneven[0]]!r} s, median {dt!r} s); the controller "
+            "model needs one sample per period"
+        )
+    return EMPSRecord(
+        t=t, qm=table[:, 1], qg=table[:, 2], vir=table[:, 3], dt=dt, path=path
+    )
+
+
+def _repo_root() -> Path:
+    return Path(__file__).resolve().parents[2]
+
+
+def find_emps_data(path: str | Path | None = None) -> Path | None:
+    """The EMPS data file to use, or `None` if there is none.
+
+    Looks at, in order: `path` (a file, or a folder holding `DATA_EMPS.csv`),
+    the environment variable `FRICTIONJAX_EMPS_DATA` (same), and
+    `../shared/data/emps/DATA_EMPS.csv` relative to the repository root.
+    """
+    candidates = []
+    if path is not None:
+        candidates.append(Path(path))
+    if os.environ.get(DATA_ENV):
+        candidates.append(Path(os.environ[DATA_ENV]))
+    candidates.append(_repo_root().parent / "shared" / "data" / "emps")
+    for candidate in candidates:
+        if candidate.is_dir():
+            candidate = candidate / DATA_NAME
+        if candidate.is_file():
+            return candidate
+    return None

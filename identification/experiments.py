@@ -1,0 +1,424 @@
+"""Experiments: reading `EXPERIMENTS.toml` and its CSV records, with validation.
+
+The file format is SPEC section 8. Every problem with the input is a
+`DataError` (a `ValueError`) whose one-line message names the file, the table
+or row, and the field, so the command line can print it and exit with status 2.
+"""
+
+import csv
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from frictionjax import Dahl, LuGre
+
+#: Friction models that can be identified, by their TOML name.
+FRICTION_MODELS = {"lugre": LuGre, "dahl": Dahl}
+
+#: Friction parameters of each model, in the order they are reported.
+MODEL_PARAMETERS = {
+    "lugre": ("sigma0", "sigma1", "sigma2", "Fc", "Fs", "Vs"),
+    "dahl": ("sigma0", "Fc"),
+}
+
+#: Table 26.2 values (SPEC section 3): the default starting guess.
+TABLE_26_2 = {
+    "sigma0": 1e5,
+    "sigma1": 2 * 0.5 * math.sqrt(1e5 * 1.0),
+    "sigma2": 0.04,
+    "Fc": 0.1 * 9.81,
+    "Fs": 1.5 * 0.1 * 9.81,
+    "Vs": 0.01,
+}
+
+#: Parameters that must be > 0 (fitted in log space); the others are >= 0.
+STRICTLY_POSITIVE = {"sigma0", "Fc", "Fs", "Vs"}
+
+#: `[experiment.known]` keys: short names (SPEC tables) and the field names.
+SYSTEM_FIELDS = {
+    "linkage": {
+        "m": "mass",
+        "I": "inertia",
+        "l1": "pedal_arm",
+        "l2": "cable_arm",
+        "k": "stiffness",
+        "x0": "x0",
+    },
+    "drag": {"m": "mass", "k": "stiffness", "x0": "x0"},
+}
+
+#: Linkage release profiles by TOML name.
+PROFILES = ("linear", "smooth", "exponential")
+
+#: The fewest samples an experiment may have.
+MIN_SAMPLES = 10
+
+
+class DataError(ValueError):
+    """A bad experiment file or record; the message names file, row and field."""
+
+
+@dataclass(frozen=True)
+class Record:
+    """Samples of one experiment: times `t` (s) and positions `x` (m)."""
+
+    t: np.ndarray
+    x: np.ndarray
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment as the TOML describes it.
+
+    Attributes:
+        name: unique label.
+        system: "linkage" or "drag".
+        model: friction model name ("lugre", "dahl").
+        data: path of the CSV record (absolute).
+        release_time: linkage pedal release time, s (linkage only).
+        profile: linkage release profile ("linear", "smooth", "exponential").
+        speed: drag speed u, m/s (drag only).
+        noise_sd: standard deviation of the position noise, m (the weight).
+        known: system field overrides, by field name (e.g. `stiffness`), SI.
+        duration: record length for `synth`, s.
+        sample_interval: sample spacing for `synth`, s.
+        noise_sd_given: whether the TOML gave `noise_sd` (else 1 um assumed
+            and the standard errors are scaled by the residuals).
+    """
+
+    name: str
+    system: str
+    model: str
+    data: Path
+    release_time: float | None
+    profile: str
+    speed: float | None
+    noise_sd: float
+    known: dict = field(default_factory=dict)
+    duration: float | None = None
+    sample_interval: float | None = None
+    noise_sd_given: bool = True
+
+
+@dataclass(frozen=True)
+class ExperimentFile:
+    """The contents of an `EXPERIMENTS.toml`.
+
+    Attributes:
+        path: the TOML file.
+        experiments: the experiments in file order.
+        initial: starting values of every friction parameter (Table 26.2 where
+            the `[initial]` table does not say).
+        truth: the `[truth]` table for `synth` (`None` if absent), completed
+            from `initial`.
+        seed: the `[synth]` seed (0 if absent).
+        fit_params: `[fit] params` (default sigma0, sigma1, Fs, Vs).
+        solver: `[solver]` options (rtol, atol, max_steps) as given.
+    """
+
+    path: Path
+    experiments: list
+    initial: dict
+    truth: dict | None
+    seed: int
+    fit_params: tuple
+    solver: dict
+
+
+def _where(path, table):
+    return f"{path}: {table}"
+
+
+def _number(value, where, name, positive=False, nonnegative=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise DataError(f"{where}: {name} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise DataError(f"{where}: {name} must be finite, got {value!r}")
+    if positive and not value > 0:
+        raise DataError(f"{where}: {name} must be > 0, got {value!r}")
+    if nonnegative and not value >= 0:
+        raise DataError(f"{where}: {name} must be >= 0, got {value!r}")
+    return value
+
+
+def _parameter_table(table, where) -> dict:
+    if not isinstance(table, dict):
+        raise DataError(f"{where} must be a table of parameter values")
+    out = {}
+    for name, value in table.items():
+        if name not in TABLE_26_2:
+            known = ", ".join(TABLE_26_2)
+            raise DataError(f"{where}: unknown parameter {name!r} (known: {known})")
+        out[name] = _number(
+            value,
+            where,
+            name,
+            positive=name in STRICTLY_POSITIVE,
+            nonnegative=True,
+        )
+    return out
+
+
+def _check_keys(table, allowed, where):
+    for key in table:
+        if key not in allowed:
+            raise DataError(
+                f"{where}: unknown key {key!r} (allowed: {', '.join(sorted(allowed))})"
+            )
+
+
+_EXPERIMENT_KEYS = {
+    "name",
+    "system",
+    "model",
+    "data",
+    "release_time",
+    "profile",
+    "u",
+    "noise_sd",
+    "known",
+    "duration",
+    "sample_interval",
+}
+
+
+def _experiment(raw, index, base: Path, path: Path) -> Experiment:
+    where = _where(path, f"experiment {index + 1}")
+    if not isinstance(raw, dict):
+        raise DataError(f"{where} must be a table ([[experiment]])")
+    _check_keys(raw, _EXPERIMENT_KEYS, where)
+    name = raw.get("name", f"experiment{index + 1}")
+    if not isinstance(name, str) or not name:
+        raise DataError(f"{where}: name must be a non-empty string")
+    where = _where(path, f"experiment {name!r}")
+    system = raw.get("system")
+    if system not in SYSTEM_FIELDS:
+        raise DataError(
+            f"{where}: system must be one of {sorted(SYSTEM_FIELDS)}, got {system!r}"
+        )
+    model = raw.get("model", "lugre")
+    if model not in FRICTION_MODELS:
+        raise DataError(
+            f"{where}: model must be one of {sorted(FRICTION_MODELS)}, got {model!r}"
+        )
+    data = raw.get("data")
+    if not isinstance(data, str) or not data:
+        raise DataError(f"{where}: data (the CSV path) is missing")
+    release_time = speed = None
+    profile = raw.get("profile", "linear")
+    if system == "linkage":
+        if "u" in raw:
+            raise DataError(f"{where}: u is for drag experiments, not linkage")
+        if "release_time" not in raw:
+            raise DataError(f"{where}: release_time is missing (linkage)")
+        release_time = _number(raw["release_time"], where, "release_time", positive=True)
+        if profile not in PROFILES:
+            raise DataError(f"{where}: profile must be one of {PROFILES}, got {profile!r}")
+    else:
+        if "release_time" in raw or "profile" in raw:
+            raise DataError(f"{where}: release_time/profile are for linkage, not drag")
+        if "u" not in raw:
+            raise DataError(f"{where}: u (drag speed, m/s) is missing")
+        speed = _number(raw["u"], where, "u")
+    noise_given = "noise_sd" in raw
+    noise_sd = _number(raw.get("noise_sd", 1e-6), where, "noise_sd", positive=True)
+    known_raw = raw.get("known", {})
+    if not isinstance(known_raw, dict):
+        raise DataError(f"{where}: known must be a table ([experiment.known])")
+    aliases = SYSTEM_FIELDS[system]
+    fields = set(aliases.values())
+    known = {}
+    for key, value in known_raw.items():
+        field_name = aliases.get(key, key)
+        if field_name not in fields:
+            allowed = ", ".join(sorted(set(aliases) | fields))
+            raise DataError(
+                f"{where}: known.{key} is not a {system} parameter (allowed: {allowed})"
+            )
+        positive = field_name != "x0"
+        known[field_name] = _number(value, where, f"known.{key}", positive=positive)
+    if system == "linkage":
+        l2 = known.get("cable_arm", 0.06)
+        x0 = known.get("x0", -0.04)
+        if not abs(x0) < l2:
+            raise DataError(f"{where}: known.x0 must satisfy |x0| < l2 = {l2} m, got {x0}")
+    duration = raw.get("duration")
+    if duration is not None:
+        duration = _number(duration, where, "duration", positive=True)
+    sample_interval = raw.get("sample_interval")
+    if sample_interval is not None:
+        sample_interval = _number(sample_interval, where, "sample_interval", positive=True)
+    return Experiment(
+        name=name,
+        system=system,
+        model=model,
+        data=(base / data).resolve(),
+        release_time=release_time,
+        profile=profile,
+        speed=speed,
+        noise_sd=noise_sd,
+        known=known,
+        duration=duration,
+        sample_interval=sample_interval,
+        noise_sd_given=noise_given,
+    )
+
+
+def load_experiments(path: str | Path) -> ExperimentFile:
+    """Read and validate an `EXPERIMENTS.toml` (CSV records are read separately).
+
+    Args:
+        path: the TOML file; `data` paths in it are relative to its folder.
+
+    Raises:
+        DataError: one line naming the file, table and field at fault.
+    """
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise DataError(f"{path}: experiments file not found")
+    except OSError as error:
+        raise DataError(f"{path}: cannot read: {error.strerror}")
+    except tomllib.TOMLDecodeError as error:
+        raise DataError(f"{path}: not valid TOML: {error}")
+    _check_keys(raw, {"initial", "truth", "synth", "fit", "solver", "experiment"}, str(path))
+    initial = dict(TABLE_26_2)
+    initial.update(_parameter_table(raw.get("initial", {}), _where(path, "[initial]")))
+    truth = None
+    if "truth" in raw:
+        truth = dict(initial)
+        truth.update(_parameter_table(raw["truth"], _where(path, "[truth]")))
+    synth = raw.get("synth", {})
+    if not isinstance(synth, dict):
+        raise DataError(f"{path}: [synth] must be a table")
+    _check_keys(synth, {"seed"}, _where(path, "[synth]"))
+    seed = synth.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise DataError(f"{path}: [synth]: seed must be an integer >= 0, got {seed!r}")
+    fit = raw.get("fit", {})
+    if not isinstance(fit, dict):
+        raise DataError(f"{path}: [fit] must be a table")
+    _check_keys(fit, {"params"}, _where(path, "[fit]"))
+    fit_params = fit.get("params", ["sigma0", "sigma1", "Fs", "Vs"])
+    if isinstance(fit_params, str):
+        fit_params = [p.strip() for p in fit_params.split(",") if p.strip()]
+    fit_params = tuple(fit_params)
+    solver = raw.get("solver", {})
+    if not isinstance(solver, dict):
+        raise DataError(f"{path}: [solver] must be a table")
+    _check_keys(solver, {"rtol", "atol", "max_steps"}, _where(path, "[solver]"))
+    for key in ("rtol", "atol"):
+        if key in solver:
+            _number(solver[key], _where(path, "[solver]"), key, positive=True)
+    if "max_steps" in solver and not (
+        isinstance(solver["max_steps"], int) and solver["max_steps"] >= 1
+    ):
+        raise DataError(f"{path}: [solver]: max_steps must be an integer >= 1")
+    raw_experiments = raw.get("experiment")
+    if not isinstance(raw_experiments, list) or not raw_experiments:
+        raise DataError(f"{path}: no [[experiment]] tables")
+    base = path.parent
+    experiments = [_experiment(e, i, base, path) for i, e in enumerate(raw_experiments)]
+    names = [e.name for e in experiments]
+    for name in names:
+        if names.count(name) > 1:
+            raise DataError(f"{path}: experiment name {name!r} is used twice")
+    return ExperimentFile(
+        path=path,
+        experiments=experiments,
+        initial=initial,
+        truth=truth,
+        seed=seed,
+        fit_params=fit_params,
+        solver=dict(solver),
+    )
+
+
+def check_fit_params(names, experiments) -> tuple:
+    """Validate the names of the parameters to fit against every experiment's
+    friction model; returns them as a tuple."""
+    names = tuple(names)
+    if not names:
+        raise DataError("--params: give at least one parameter to fit")
+    for name in names:
+        if names.count(name) > 1:
+            raise DataError(f"--params: {name!r} is listed twice")
+        for experiment in experiments:
+            if name not in MODEL_PARAMETERS[experiment.model]:
+                raise DataError(
+                    f"--params: {name!r} is not a parameter of model "
+                    f"{experiment.model!r} (experiment {experiment.name!r})"
+                )
+    return names
+
+
+def read_record(path: str | Path) -> Record:
+    """Read one CSV record with header `t,x` (extra columns `v`, `F` allowed).
+
+    Raises:
+        DataError: missing file or column, a non-numeric or non-finite value,
+            times not strictly increasing or negative, fewer than
+            `MIN_SAMPLES` rows; the message names the file, line and column.
+    """
+    path = Path(path)
+    try:
+        with open(path, newline="") as handle:
+            rows = list(csv.reader(handle))
+    except FileNotFoundError:
+        raise DataError(f"{path}: data file not found")
+    except (OSError, UnicodeDecodeError) as error:
+        raise DataError(f"{path}: cannot read: {error}")
+    if not rows:
+        raise DataError(f"{path}: empty file (expected a header t,x)")
+    header = [name.strip() for name in rows[0]]
+    for column in ("t", "x"):
+        if column not in header:
+            raise DataError(f"{path}: line 1: missing column {column!r} (header {header})")
+    it, ix = header.index("t"), header.index("x")
+    t, x = [], []
+    for line, row in enumerate(rows[1:], start=2):
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        values = []
+        for column, index in (("t", it), ("x", ix)):
+            if index >= len(row):
+                raise DataError(f"{path}: line {line}: column {column!r} is missing")
+            cell = row[index].strip()
+            try:
+                value = float(cell)
+            except ValueError:
+                raise DataError(
+                    f"{path}: line {line}: column {column!r} is not a number: {cell!r}"
+                )
+            if not math.isfinite(value):
+                raise DataError(f"{path}: line {line}: column {column!r} is {cell}")
+            values.append(value)
+        if t:
+            if values[0] == t[-1]:
+                raise DataError(f"{path}: line {line}: time {values[0]} is repeated")
+            if values[0] < t[-1]:
+                raise DataError(
+                    f"{path}: line {line}: time {values[0]} is before the previous "
+                    f"{t[-1]} (times must increase)"
+                )
+        elif values[0] < 0:
+            raise DataError(f"{path}: line {line}: time must be >= 0, got {values[0]}")
+        t.append(values[0])
+        x.append(values[1])
+    if len(t) < MIN_SAMPLES:
+        raise DataError(
+            f"{path}: {len(t)} samples; at least {MIN_SAMPLES} are needed"
+        )
+    return Record(t=np.asarray(t), x=np.asarray(x))
+
+
+def record_csv(t, x) -> str:
+    """The CSV text of a record `t,x` (full float64 precision)."""
+    lines = ["t,x"]
+    lines += [f"{ti!r},{xi!r}" for ti, xi in zip(map(float, t), map(float, x))]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,370 @@
+"""Weighted least squares by Levenberg-Marquardt through the diffrax solver.
+
+The fitted friction parameters live in log space (`theta = log(p)`), so every
+step is relative and positivity holds. Each iteration takes one forward-mode
+Jacobian of the weighted residuals (`jax.jacfwd` through `diffeqsolve` with
+`diffrax.ForwardMode`), one Levenberg-Marquardt step with Marquardt's diagonal
+scaling, and one loss evaluation per trial step.
+
+Output error on stick-slip records is non-convex in (Fs, Vs): the phase of the
+slip cycles moves with them. The fit therefore runs as a continuation in
+record length (`stages`): it first fits only the first part of every record,
+where the phases have not had time to drift apart, and lengthens the window
+stage by stage, warm-starting each from the last. The window end is a traced
+value, so every stage reuses one compiled residual and Jacobian.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from frictionjax import SolverConfig
+
+from .model import batch_residuals
+
+#: Default continuation: fractions of the longest record fitted at each stage.
+DEFAULT_STAGES = (0.125, 0.25, 0.5, 1.0)
+
+
+class Problem(eqx.Module):
+    """A weighted least-squares problem over batches of experiments.
+
+    Attributes:
+        batches: the `ExperimentBatch`es (systems carry the known values of
+            every parameter not fitted).
+        names: the fitted friction parameters (static).
+        solver: the integrator for every simulation.
+    """
+
+    batches: list
+    names: tuple = eqx.field(static=True)
+    solver: SolverConfig
+
+    def residuals(
+        self, theta: Float[Array, " p"], t_end=None, adjoint=None
+    ) -> tuple[Float[Array, " m"], Array]:
+        """All weighted residuals, flattened, at `theta = log(params)`; and
+        whether every simulation succeeded. Samples after `t_end` (s) are 0."""
+        if adjoint is None:
+            adjoint = diffrax.RecursiveCheckpointAdjoint()
+        values = jnp.exp(theta)
+        parts, oks = [], []
+        for batch in self.batches:
+            r, ok = batch_residuals(
+                batch, self.names, values, self.solver, adjoint, t_end
+            )
+            parts.append(r.reshape(-1))
+            oks.append(jnp.all(ok))
+        return jnp.concatenate(parts), jnp.all(jnp.stack(oks))
+
+    @property
+    def size(self) -> int:
+        """Number of residuals."""
+        return sum(b.size for b in self.batches)
+
+
+def _loss_of(residual):
+    return 0.5 * jnp.sum(jnp.square(residual))
+
+
+@eqx.filter_jit
+def loss(problem: Problem, theta: Float[Array, " p"], t_end=None):
+    """`0.5*sum(r^2)` of the weighted residuals, and the success flag."""
+    r, ok = problem.residuals(theta, t_end)
+    return _loss_of(r), ok
+
+
+@eqx.filter_jit
+def linearize(problem: Problem, theta: Float[Array, " p"], t_end=None):
+    """Residuals, their Jacobian with respect to `theta` (forward mode through
+    the solver) and the success flag."""
+
+    def f(th):
+        r, ok = problem.residuals(th, t_end, diffrax.ForwardMode())
+        return r, (r, ok)
+
+    jacobian, (r, ok) = jax.jacfwd(f, has_aux=True)(theta)
+    return r, jacobian, ok
+
+
+@eqx.filter_jit
+def normal_equations(problem: Problem, theta: Float[Array, " p"], t_end=None):
+    """Loss, gradient `J^T r`, Gauss-Newton matrix `J^T J` (all in `theta`)
+    and the success flag; the Jacobian itself never leaves the device."""
+    r, jacobian, ok = linearize(problem, theta, t_end)
+    return _loss_of(r), jacobian.T @ r, jacobian.T @ jacobian, ok
+
+
+@dataclass
+class StageLog:
+    """What one continuation stage did."""
+
+    t_end: float
+    iterations: int
+    loss: float
+    converged: bool
+    params: dict
+
+
+@dataclass
+class FitResult:
+    """Outcome of `fit`.
+
+    Attributes:
+        names: fitted parameters.
+        theta: final `log(params)`.
+        params: final values, SI.
+        initial: starting values, SI.
+        loss: final `0.5*sum(r^2)` over the full records.
+        iterations: Jacobian evaluations over all stages.
+        loss_evaluations: trial-step simulations over all stages.
+        converged: the last stage met the convergence test.
+        wall_s: time of the iterations, s (compilation excluded).
+        compile_s: time of the first calls (tracing and compilation), s.
+        stages: one `StageLog` per stage.
+        history: loss after every accepted step.
+        message: why the fit stopped.
+    """
+
+    names: tuple
+    theta: np.ndarray
+    params: dict
+    initial: dict
+    loss: float
+    iterations: int
+    loss_evaluations: int
+    converged: bool
+    wall_s: float
+    compile_s: float
+    stages: list = field(default_factory=list)
+    history: list = field(default_factory=list)
+    message: str = ""
+
+
+class FitFailed(RuntimeError):
+    """The fit could not evaluate the model (a failed simulation at the start)."""
+
+
+def _newton_decrement(gradient, hessian) -> float:
+    """`sqrt(g^T H^-1 g)`: the length of the remaining Gauss-Newton step in
+    units of the standard errors (residuals weighted by 1/noise_sd)."""
+    try:
+        return float(np.sqrt(max(gradient @ np.linalg.solve(hessian, gradient), 0.0)))
+    except np.linalg.LinAlgError:
+        return float("inf")
+
+
+def _levenberg_marquardt(
+    problem,
+    theta,
+    t_end,
+    max_iterations,
+    loss_rtol,
+    param_atol,
+    decrement_tol,
+    progress,
+    history,
+    clock,
+):
+    """One stage of Levenberg-Marquardt; returns (theta, loss, iterations,
+    loss evaluations, converged, message)."""
+    t_arg = jnp.asarray(t_end, dtype=float)
+
+    def timed(fn, *args):
+        start = time.perf_counter()
+        out = jax.block_until_ready(fn(problem, *args))
+        clock.record(fn, time.perf_counter() - start)
+        return out
+
+    def linearized(th):
+        value, gradient, hessian, ok = timed(normal_equations, jnp.asarray(th), t_arg)
+        return float(value), np.asarray(gradient), np.asarray(hessian), bool(ok)
+
+    value, gradient, hessian, ok = linearized(theta)
+    if not ok or not np.isfinite(value):
+        raise FitFailed("the simulation failed at the starting parameters")
+    damping = 1e-3
+    evaluations = 0
+    iterations = 1
+    while True:
+        if _newton_decrement(gradient, hessian) < decrement_tol:
+            return (
+                theta,
+                value,
+                iterations,
+                evaluations,
+                True,
+                ("remaining Gauss-Newton step below tolerance"),
+            )
+        if iterations >= max_iterations:
+            return (
+                theta,
+                value,
+                iterations,
+                evaluations,
+                False,
+                ("maximum iterations reached"),
+            )
+        diagonal = np.diag(hessian)
+        scale = np.maximum(diagonal, 1e-12 * max(np.max(diagonal), 1e-300))
+        accepted = False
+        while damping < 1e12:
+            try:
+                step = -np.linalg.solve(hessian + damping * np.diag(scale), gradient)
+            except np.linalg.LinAlgError:
+                damping *= 10.0
+                continue
+            trial_value, trial_ok = timed(loss, jnp.asarray(theta + step), t_arg)
+            evaluations += 1
+            trial_value = float(trial_value)
+            if bool(trial_ok) and np.isfinite(trial_value) and trial_value < value:
+                predicted = -(gradient @ step + 0.5 * step @ hessian @ step)
+                ratio = (value - trial_value) / max(predicted, 1e-300)
+                damping *= max(1.0 / 3.0, 1.0 - (2.0 * ratio - 1.0) ** 3)
+                accepted = True
+                break
+            damping *= 4.0
+        if not accepted:
+            # No decrease at any damping: the loss is flat to solver precision.
+            converged = _newton_decrement(gradient, hessian) < 10 * decrement_tol
+            return (
+                theta,
+                value,
+                iterations,
+                evaluations,
+                converged,
+                ("no further decrease of the loss"),
+            )
+        change = (value - trial_value) / max(value, 1e-300)
+        theta = theta + step
+        value, gradient, hessian, ok = linearized(theta)
+        iterations += 1
+        history.append(value)
+        if progress is not None:
+            progress.update(1)
+            progress.set_postfix(loss=f"{value:.6g}", t_end=f"{t_end:.3g}s")
+        if change < loss_rtol and np.max(np.abs(step)) < param_atol:
+            return (
+                theta,
+                value,
+                iterations,
+                evaluations,
+                True,
+                ("relative change of loss and parameters below tolerance"),
+            )
+
+
+class _Clock:
+    """Separates the first (compiling) call of each function from the rest."""
+
+    def __init__(self):
+        self.seen = set()
+        self.compile_s = 0.0
+        self.run_s = 0.0
+
+    def record(self, fn, seconds):
+        if fn not in self.seen:
+            self.seen.add(fn)
+            self.compile_s += seconds
+        else:
+            self.run_s += seconds
+
+
+def fit(
+    problem: Problem,
+    initial: dict,
+    stages=DEFAULT_STAGES,
+    max_iterations: int = 50,
+    loss_rtol: float = 1e-8,
+    param_atol: float = 1e-6,
+    decrement_tol: float = 1e-2,
+    progress: bool = True,
+) -> FitResult:
+    """Fit `problem.names` by Levenberg-Marquardt with a continuation in
+    record length.
+
+    Args:
+        problem: batches, fitted names, solver.
+        initial: starting value of each fitted parameter, SI (> 0).
+        stages: fractions of the longest record fitted in turn (the last
+            should be 1.0); `(1.0,)` fits the full records at once.
+        max_iterations: the most Jacobians per stage.
+        loss_rtol: converged when an accepted step lowers the loss by less
+            than this fraction...
+        param_atol: ...and changes no `log(param)` by more than this (a
+            relative change of the parameter); or when
+        decrement_tol: the remaining Gauss-Newton step is shorter than this,
+            in standard errors (`sqrt(g^T H^-1 g)`).
+        Intermediate stages use loose tolerances (1e-4, 1e-3, 1 standard
+        error): they only need to bring the next stage near its minimum.
+        progress: show a tqdm progress bar (one tick per iteration).
+
+    Returns:
+        A `FitResult`; `converged` says whether the final stage met the test.
+
+    Raises:
+        FitFailed: the simulation fails at the starting parameters.
+    """
+    from tqdm.auto import tqdm
+
+    names = problem.names
+    theta = np.log(np.asarray([initial[n] for n in names], dtype=float))
+    longest = max(float(np.max(b.ts)) for b in problem.batches)
+    clock = _Clock()
+    history: list = []
+    logs = []
+    total_iterations = total_evaluations = 0
+    bar = tqdm(total=None, desc="fit", unit="it", disable=not progress, leave=False)
+    converged, message = False, ""
+    try:
+        for fraction in stages:
+            last = fraction >= 1.0
+            t_end = longest if last else fraction * longest
+            theta, value, iterations, evaluations, converged, message = (
+                _levenberg_marquardt(
+                    problem,
+                    theta,
+                    t_end,
+                    max_iterations,
+                    loss_rtol if last else 1e-4,
+                    param_atol if last else 1e-3,
+                    decrement_tol if last else 1.0,
+                    bar,
+                    history,
+                    clock,
+                )
+            )
+            total_iterations += iterations
+            total_evaluations += evaluations
+            logs.append(
+                StageLog(
+                    t_end=t_end,
+                    iterations=iterations,
+                    loss=value,
+                    converged=converged,
+                    params=dict(zip(names, np.exp(theta).tolist())),
+                )
+            )
+    finally:
+        bar.close()
+    return FitResult(
+        names=names,
+        theta=theta,
+        params=dict(zip(names, np.exp(theta).tolist())),
+        initial={n: float(initial[n]) for n in names},
+        loss=logs[-1].loss,
+        iterations=total_iterations,
+        loss_evaluations=total_evaluations,
+        converged=converged,
+        wall_s=clock.run_s,
+        compile_s=clock.compile_s,
+        stages=logs,
+        history=history,
+        message=message,
+    )

@@ -1,0 +1,221 @@
+"""From experiments to systems, and the batched weighted residuals.
+
+Each experiment becomes a `frictionjax` system whose every float is a JAX
+array, so one compiled residual function serves every parameter value.
+Experiments of the same shape (system, friction model, release profile, number
+of samples) are stacked into one `ExperimentBatch` and simulated under `vmap`.
+"""
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from frictionjax import (
+    AbstractSystem,
+    DragSystem,
+    ExponentialRelease,
+    LinearRelease,
+    Linkage,
+    SmoothRelease,
+    SolverConfig,
+)
+
+from .experiments import FRICTION_MODELS, MODEL_PARAMETERS, Experiment, Record
+
+_PROFILES = {
+    "linear": LinearRelease,
+    "smooth": SmoothRelease,
+    "exponential": ExponentialRelease,
+}
+
+
+def build_system(experiment: Experiment, friction_values: dict) -> AbstractSystem:
+    """The system of one experiment with the given friction parameters.
+
+    Args:
+        experiment: its system kind, input (release_time + profile, or u) and
+            known overrides.
+        friction_values: every parameter of the experiment's friction model,
+            by name, SI units (N/m, N s/m, N, m/s).
+
+    Returns:
+        A `Linkage` or `DragSystem` with all floats as float64 arrays.
+    """
+    names = MODEL_PARAMETERS[experiment.model]
+    friction = FRICTION_MODELS[experiment.model](
+        **{name: jnp.asarray(friction_values[name], dtype=float) for name in names}
+    )
+    known = {k: jnp.asarray(v, dtype=float) for k, v in experiment.known.items()}
+    if experiment.system == "linkage":
+        release = jnp.asarray(experiment.release_time, dtype=float)
+        if experiment.profile == "exponential":
+            forcing = ExponentialRelease(time_constant=release)
+        else:
+            forcing = _PROFILES[experiment.profile](release_time=release)
+        defaults = {
+            name: jnp.asarray(getattr(Linkage, name), dtype=float)
+            for name in ("mass", "inertia", "pedal_arm", "cable_arm", "stiffness", "x0")
+        }
+        defaults.update(known)
+        return Linkage(friction=friction, forcing=forcing, **defaults)
+    defaults = {
+        name: jnp.asarray(getattr(DragSystem, name), dtype=float)
+        for name in ("mass", "stiffness", "x0")
+    }
+    defaults.update(known)
+    return DragSystem(
+        friction=friction, speed=jnp.asarray(experiment.speed, dtype=float), **defaults
+    )
+
+
+def solve_at(
+    system: AbstractSystem,
+    ts: Float[Array, " n"],
+    solver: SolverConfig,
+    adjoint: diffrax.AbstractAdjoint,
+    t_end: Float[Array, ""] | None = None,
+) -> tuple[Float[Array, " n"], Array]:
+    """Position of `system` at the sample times `ts` (s) from t = 0.
+
+    Args:
+        system: the mechanism.
+        ts: increasing sample times, s (need not be regular).
+        solver: integrator and tolerances (`SolverConfig`).
+        adjoint: how to differentiate (`diffrax.ForwardMode()` for `jacfwd`).
+        t_end: integrate only to this time, s (samples after it repeat the
+            state at `t_end`); a traced value, so a continuation in record
+            length does not recompile. Default: the last sample.
+
+    Returns:
+        `(x, ok)`: positions (m), NaN where the solve failed, and whether it
+        succeeded.
+    """
+    t1 = ts[-1] if t_end is None else jnp.minimum(t_end, ts[-1])
+    save_ts = jnp.minimum(ts, t1)
+    atol = solver.atol * system.state_scale() / system.position_scale
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(system.vector_field),
+        solver.solver,
+        t0=0.0,
+        t1=t1,
+        dt0=solver.dt0,
+        y0=system.initial_state(),
+        saveat=diffrax.SaveAt(ts=save_ts),
+        stepsize_controller=solver.step_size_controller(atol, system.jump_ts()),
+        max_steps=solver.max_steps,
+        adjoint=adjoint,
+        throw=False,
+    )
+    ok = sol.result == diffrax.RESULTS.successful
+    x = jnp.where(ok, sol.ys[:, 0], jnp.nan)
+    return x, ok
+
+
+class ExperimentBatch(eqx.Module):
+    """Experiments of one shape, stacked along a leading axis for `vmap`.
+
+    Attributes:
+        names: experiment names (static).
+        systems: the systems, every array leaf with a leading batch axis.
+        ts: sample times, s, shape (batch, n).
+        x: measured positions, m, shape (batch, n).
+        weight: 1/noise_sd per experiment, 1/m, shape (batch,).
+    """
+
+    names: tuple = eqx.field(static=True)
+    systems: AbstractSystem
+    ts: Float[Array, "batch n"]
+    x: Float[Array, "batch n"]
+    weight: Float[Array, " batch"]
+
+    @property
+    def size(self) -> int:
+        """Number of residuals (samples over all experiments of the batch)."""
+        return int(np.prod(self.x.shape))
+
+
+def group_key(experiment: Experiment, record: Record) -> tuple:
+    """Experiments with the same key can share one vmapped simulation."""
+    return (
+        experiment.system,
+        experiment.model,
+        experiment.profile if experiment.system == "linkage" else None,
+        tuple(sorted(experiment.known)),
+        record.t.size,
+    )
+
+
+def make_batches(experiments, records, friction_values: dict) -> list:
+    """Group experiments of the same shape into `ExperimentBatch`es.
+
+    Args:
+        experiments: `Experiment`s.
+        records: their `Record`s, same order.
+        friction_values: the starting value of every friction parameter.
+
+    Returns:
+        A list of batches, in order of first appearance.
+    """
+    groups: dict = {}
+    for experiment, record in zip(experiments, records):
+        groups.setdefault(group_key(experiment, record), []).append((experiment, record))
+    batches = []
+    for members in groups.values():
+        systems = [build_system(e, friction_values) for e, _ in members]
+        stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), *systems)
+        batches.append(
+            ExperimentBatch(
+                names=tuple(e.name for e, _ in members),
+                systems=stacked,
+                ts=jnp.asarray(np.stack([r.t for _, r in members])),
+                x=jnp.asarray(np.stack([r.x for _, r in members])),
+                weight=jnp.asarray([1.0 / e.noise_sd for e, _ in members]),
+            )
+        )
+    return batches
+
+
+def with_friction(system: AbstractSystem, names: tuple, values) -> AbstractSystem:
+    """`system` with the friction fields `names` replaced by `values`."""
+    return eqx.tree_at(
+        lambda s: tuple(getattr(s.friction, name) for name in names),
+        system,
+        replace=tuple(values[i] for i in range(len(names))),
+    )
+
+
+def batch_positions(
+    batch: ExperimentBatch,
+    names: tuple,
+    values: Float[Array, " p"],
+    solver: SolverConfig,
+    adjoint: diffrax.AbstractAdjoint,
+    t_end=None,
+) -> tuple[Float[Array, "batch n"], Array]:
+    """Simulated positions (m) of every experiment of `batch` at its sample
+    times, with the friction parameters `names` set to `values` (SI)."""
+
+    def one(system, ts):
+        return solve_at(with_friction(system, names, values), ts, solver, adjoint, t_end)
+
+    return jax.vmap(one)(batch.systems, batch.ts)
+
+
+def batch_residuals(
+    batch: ExperimentBatch,
+    names: tuple,
+    values: Float[Array, " p"],
+    solver: SolverConfig,
+    adjoint: diffrax.AbstractAdjoint,
+    t_end=None,
+) -> tuple[Float[Array, "batch n"], Array]:
+    """Weighted residuals `(x_model - x_data)/noise_sd` of `batch`, zero for
+    samples after `t_end`; and the per-experiment success flags."""
+    x, ok = batch_positions(batch, names, values, solver, adjoint, t_end)
+    residual = (x - batch.x) * batch.weight[:, None]
+    if t_end is not None:
+        residual = jnp.where(batch.ts <= t_end, residual, 0.0)
+    return residual, ok
