@@ -1,6 +1,7 @@
 """Friction models: one final `eqx.Module` per law."""
 
 from ._base import AbstractFriction as AbstractFriction
+from .asymmetric import AsymmetricCoulombViscous as AsymmetricCoulombViscous
 from .coulomb import CoulombSigmoid as CoulombSigmoid
 from .coulomb import CoulombViscous as CoulombViscous
 from .coulomb import coulomb_exact as coulomb_exact

@@ -1,5 +1,7 @@
 """Mechanical systems: one final `eqx.Module` per mechanism."""
 
 from ._base import AbstractSystem as AbstractSystem
+from .carriage import Carriage as Carriage
+from .carriage import ZeroOrderHold as ZeroOrderHold
 from .drag import DragSystem as DragSystem
 from .linkage import Linkage as Linkage

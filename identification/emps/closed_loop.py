@@ -208,22 +208,24 @@ def relative_error(measured, simulated) -> float:
     )
 
 
-def simulation_errors(
-    record: EMPSRecord, simulated: SampledRecord, gain: float
-) -> dict:
+def simulation_errors(record: EMPSRecord, position, voltage, gain: float) -> dict:
     """Relative errors (percent) of simulated position, velocity and force.
+
+    Args:
+        record: the measured rows.
+        position: simulated position at the same rows, m.
+        voltage: simulated controller output at the same rows, V.
+        gain: gtau, N/V.
 
     Velocity is the central difference of the sampled position for both the
     measurement and the simulation, so encoder noise enters both alike.
     Force is `gtau*vir` against `gtau*u_sim`.
     """
-    position = np.asarray(simulated.position)
+    position = np.asarray(position)
     return {
         "position": relative_error(record.qm, position),
         "velocity": relative_error(
             np.gradient(record.qm, record.dt), np.gradient(position, record.dt)
         ),
-        "force": relative_error(
-            gain * record.vir, gain * np.asarray(simulated.voltage)
-        ),
+        "force": relative_error(gain * record.vir, gain * np.asarray(voltage)),
     }

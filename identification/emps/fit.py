@@ -141,9 +141,10 @@ def _dvalue_dtheta(kind: str, value: float, dt: float) -> float:
 def initial_guess(record: EMPSRecord, model: str, gain: float) -> dict:
     """A start from the data alone: IDIM-LS, and for LuGre a static map near it.
 
-    LuGre starts with `Fs = Fc`, `sigma2 = Fv`, `Vs = 5 mm/s`, and bristles of
-    `sigma0 = 1e6 N/m` critically damped against the mass (`sigma1 =
-    2*sqrt(sigma0*M)`... scaled down by 10, bristle damping being small).
+    LuGre starts from the symmetric IDIM-LS estimate with `sigma2 = Fv`,
+    `Fs = 1.2*Fc`, `Vs = 10 mm/s` and soft bristles, `sigma0 = 1e5 N/m`
+    (about 0.2 mm of presliding at Fc), damped at 0.1 of critical against
+    the mass (`sigma1 = 0.2*sqrt(sigma0*M)`).
     """
     check_model(model)
     if model == "coulomb_viscous_asymmetric":
@@ -151,15 +152,15 @@ def initial_guess(record: EMPSRecord, model: str, gain: float) -> dict:
     symmetric = idim_ls(record, "coulomb_viscous", gain=gain).params
     if model == "coulomb_viscous":
         return dict(symmetric)
-    sigma0 = 1e6
+    sigma0 = 1e5
     return {
         "M": symmetric["M"],
         "sigma0": sigma0,
         "sigma1": 0.2 * np.sqrt(sigma0 * symmetric["M"]),
         "sigma2": symmetric["Fv"],
         "Fc": symmetric["Fc"],
-        "Fs": 1.05 * symmetric["Fc"],
-        "Vs": 5e-3,
+        "Fs": 1.2 * symmetric["Fc"],
+        "Vs": 1e-2,
         "offset": symmetric["offset"],
     }
 
@@ -224,7 +225,7 @@ def fit_closed_loop(
     delay: int = 1,
     substeps: int | None = None,
     max_iterations: int = 40,
-    tol: float = 1e-9,
+    tol: float = 1e-6,
 ) -> FitResult:
     """Fit the carriage model to a closed-loop record.
 
@@ -301,7 +302,9 @@ def fit_closed_loop(
         iterations=iterations,
         wall_s=time.perf_counter() - started,
         converged=converged,
-        errors=simulation_errors(record, simulated, values["gtau"]),
+        errors=simulation_errors(
+            record, simulated.position, simulated.voltage, values["gtau"]
+        ),
         fitted=names,
         history=history,
     )
