@@ -17,8 +17,17 @@ from .experiments import check_fit_params as check_fit_params
 from .experiments import load_experiments as load_experiments
 from .experiments import read_record as read_record
 from .experiments import record_csv as record_csv
+from .fit import FitFailed as FitFailed
+from .fit import FitResult as FitResult
+from .fit import Problem as Problem
+from .fit import fit as fit
 from .model import ExperimentBatch as ExperimentBatch
 from .model import build_system as build_system
 from .model import make_batches as make_batches
 from .model import solve_at as solve_at
+from .pipeline import FitReport as FitReport
+from .pipeline import fit_experiments as fit_experiments
+from .pipeline import solver_from as solver_from
 from .synth import synthesize as synthesize
+from .uncertainty import Uncertainty as Uncertainty
+from .uncertainty import gauss_newton_uncertainty as gauss_newton_uncertainty

@@ -215,9 +215,13 @@ def _experiment(raw, index, base: Path, path: Path) -> Experiment:
             raise DataError(f"{where}: u is for drag experiments, not linkage")
         if "release_time" not in raw:
             raise DataError(f"{where}: release_time is missing (linkage)")
-        release_time = _number(raw["release_time"], where, "release_time", positive=True)
+        release_time = _number(
+            raw["release_time"], where, "release_time", positive=True
+        )
         if profile not in PROFILES:
-            raise DataError(f"{where}: profile must be one of {PROFILES}, got {profile!r}")
+            raise DataError(
+                f"{where}: profile must be one of {PROFILES}, got {profile!r}"
+            )
     else:
         if "release_time" in raw or "profile" in raw:
             raise DataError(f"{where}: release_time/profile are for linkage, not drag")
@@ -245,13 +249,17 @@ def _experiment(raw, index, base: Path, path: Path) -> Experiment:
         l2 = known.get("cable_arm", 0.06)
         x0 = known.get("x0", -0.04)
         if not abs(x0) < l2:
-            raise DataError(f"{where}: known.x0 must satisfy |x0| < l2 = {l2} m, got {x0}")
+            raise DataError(
+                f"{where}: known.x0 must satisfy |x0| < l2 = {l2} m, got {x0}"
+            )
     duration = raw.get("duration")
     if duration is not None:
         duration = _number(duration, where, "duration", positive=True)
     sample_interval = raw.get("sample_interval")
     if sample_interval is not None:
-        sample_interval = _number(sample_interval, where, "sample_interval", positive=True)
+        sample_interval = _number(
+            sample_interval, where, "sample_interval", positive=True
+        )
     return Experiment(
         name=name,
         system=system,
@@ -286,7 +294,9 @@ def load_experiments(path: str | Path) -> ExperimentFile:
         raise DataError(f"{path}: cannot read: {error.strerror}")
     except tomllib.TOMLDecodeError as error:
         raise DataError(f"{path}: not valid TOML: {error}")
-    _check_keys(raw, {"initial", "truth", "synth", "fit", "solver", "experiment"}, str(path))
+    _check_keys(
+        raw, {"initial", "truth", "synth", "fit", "solver", "experiment"}, str(path)
+    )
     initial = dict(TABLE_26_2)
     initial.update(_parameter_table(raw.get("initial", {}), _where(path, "[initial]")))
     truth = None
@@ -378,7 +388,9 @@ def read_record(path: str | Path) -> Record:
     header = [name.strip() for name in rows[0]]
     for column in ("t", "x"):
         if column not in header:
-            raise DataError(f"{path}: line 1: missing column {column!r} (header {header})")
+            raise DataError(
+                f"{path}: line 1: missing column {column!r} (header {header})"
+            )
     it, ix = header.index("t"), header.index("x")
     t, x = [], []
     for line, row in enumerate(rows[1:], start=2):
@@ -411,9 +423,7 @@ def read_record(path: str | Path) -> Record:
         t.append(values[0])
         x.append(values[1])
     if len(t) < MIN_SAMPLES:
-        raise DataError(
-            f"{path}: {len(t)} samples; at least {MIN_SAMPLES} are needed"
-        )
+        raise DataError(f"{path}: {len(t)} samples; at least {MIN_SAMPLES} are needed")
     return Record(t=np.asarray(t), x=np.asarray(x))
 
 

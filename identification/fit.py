@@ -95,10 +95,10 @@ def linearize(problem: Problem, theta: Float[Array, " p"], t_end=None):
 
 @eqx.filter_jit
 def normal_equations(problem: Problem, theta: Float[Array, " p"], t_end=None):
-    """Loss, gradient `J^T r`, Gauss-Newton matrix `J^T J` (all in `theta`)
-    and the success flag; the Jacobian itself never leaves the device."""
+    """Loss, gradient `J^T r`, Gauss-Newton matrix `J^T J` (all in `theta`),
+    the success flag and the residuals; the Jacobian never leaves the device."""
     r, jacobian, ok = linearize(problem, theta, t_end)
-    return _loss_of(r), jacobian.T @ r, jacobian.T @ jacobian, ok
+    return _loss_of(r), jacobian.T @ r, jacobian.T @ jacobian, ok, r
 
 
 @dataclass
@@ -126,10 +126,13 @@ class FitResult:
         loss_evaluations: trial-step simulations over all stages.
         converged: the last stage met the convergence test.
         wall_s: time of the iterations, s (compilation excluded).
-        compile_s: time of the first calls (tracing and compilation), s.
+        compile_s: tracing and compilation, s: the first call of each jitted
+            function less the time of a second, identical call.
         stages: one `StageLog` per stage.
         history: loss after every accepted step.
         message: why the fit stopped.
+        hessian: `J^T J` in `theta` at the result (full records).
+        residuals: weighted residuals at the result, flattened batch by batch.
     """
 
     names: tuple
@@ -145,6 +148,8 @@ class FitResult:
     stages: list = field(default_factory=list)
     history: list = field(default_factory=list)
     message: str = ""
+    hessian: np.ndarray | None = None
+    residuals: np.ndarray | None = None
 
 
 class FitFailed(RuntimeError):
@@ -173,18 +178,39 @@ def _levenberg_marquardt(
     clock,
 ):
     """One stage of Levenberg-Marquardt; returns (theta, loss, iterations,
-    loss evaluations, converged, message)."""
+    loss evaluations, {"hessian", "residuals"} at theta, converged, message)."""
     t_arg = jnp.asarray(t_end, dtype=float)
+    state = {}
 
     def timed(fn, *args):
         start = time.perf_counter()
         out = jax.block_until_ready(fn(problem, *args))
-        clock.record(fn, time.perf_counter() - start)
+        first = time.perf_counter() - start
+        if fn in clock.seen:
+            clock.run_s += first
+            return out
+        # The first call traces and compiles; time a second, identical call
+        # to split compilation from running.
+        clock.seen.add(fn)
+        start = time.perf_counter()
+        jax.block_until_ready(fn(problem, *args))
+        second = time.perf_counter() - start
+        clock.compile_s += max(first - second, 0.0)
+        clock.run_s += second
         return out
 
     def linearized(th):
-        value, gradient, hessian, ok = timed(normal_equations, jnp.asarray(th), t_arg)
+        value, gradient, hessian, ok, r = timed(
+            normal_equations, jnp.asarray(th), t_arg
+        )
+        state["hessian"], state["residuals"] = np.asarray(hessian), np.asarray(r)
+        if progress is not None:
+            progress.update(1)
+            progress.set_postfix(loss=f"{float(value):.6g}", t_end=f"{t_end:.3g}s")
         return float(value), np.asarray(gradient), np.asarray(hessian), bool(ok)
+
+    def done(converged, message):
+        return theta, value, iterations, evaluations, state, converged, message
 
     value, gradient, hessian, ok = linearized(theta)
     if not ok or not np.isfinite(value):
@@ -194,23 +220,9 @@ def _levenberg_marquardt(
     iterations = 1
     while True:
         if _newton_decrement(gradient, hessian) < decrement_tol:
-            return (
-                theta,
-                value,
-                iterations,
-                evaluations,
-                True,
-                ("remaining Gauss-Newton step below tolerance"),
-            )
+            return done(True, "remaining Gauss-Newton step below tolerance")
         if iterations >= max_iterations:
-            return (
-                theta,
-                value,
-                iterations,
-                evaluations,
-                False,
-                ("maximum iterations reached"),
-            )
+            return done(False, "maximum iterations reached")
         diagonal = np.diag(hessian)
         scale = np.maximum(diagonal, 1e-12 * max(np.max(diagonal), 1e-300))
         accepted = False
@@ -233,47 +245,23 @@ def _levenberg_marquardt(
         if not accepted:
             # No decrease at any damping: the loss is flat to solver precision.
             converged = _newton_decrement(gradient, hessian) < 10 * decrement_tol
-            return (
-                theta,
-                value,
-                iterations,
-                evaluations,
-                converged,
-                ("no further decrease of the loss"),
-            )
+            return done(converged, "no further decrease of the loss")
         change = (value - trial_value) / max(value, 1e-300)
         theta = theta + step
         value, gradient, hessian, ok = linearized(theta)
         iterations += 1
         history.append(value)
-        if progress is not None:
-            progress.update(1)
-            progress.set_postfix(loss=f"{value:.6g}", t_end=f"{t_end:.3g}s")
         if change < loss_rtol and np.max(np.abs(step)) < param_atol:
-            return (
-                theta,
-                value,
-                iterations,
-                evaluations,
-                True,
-                ("relative change of loss and parameters below tolerance"),
-            )
+            return done(True, "relative change of loss and parameters below tolerance")
 
 
 class _Clock:
-    """Separates the first (compiling) call of each function from the rest."""
+    """Compilation and run time of the jitted functions, apart."""
 
     def __init__(self):
         self.seen = set()
         self.compile_s = 0.0
         self.run_s = 0.0
-
-    def record(self, fn, seconds):
-        if fn not in self.seen:
-            self.seen.add(fn)
-            self.compile_s += seconds
-        else:
-            self.run_s += seconds
 
 
 def fit(
@@ -326,7 +314,7 @@ def fit(
         for fraction in stages:
             last = fraction >= 1.0
             t_end = longest if last else fraction * longest
-            theta, value, iterations, evaluations, converged, message = (
+            theta, value, iterations, evaluations, state, converged, message = (
                 _levenberg_marquardt(
                     problem,
                     theta,
@@ -367,4 +355,6 @@ def fit(
         stages=logs,
         history=history,
         message=message,
+        hessian=state["hessian"],
+        residuals=state["residuals"],
     )

@@ -161,7 +161,9 @@ def make_batches(experiments, records, friction_values: dict) -> list:
     """
     groups: dict = {}
     for experiment, record in zip(experiments, records):
-        groups.setdefault(group_key(experiment, record), []).append((experiment, record))
+        groups.setdefault(group_key(experiment, record), []).append(
+            (experiment, record)
+        )
     batches = []
     for members in groups.values():
         systems = [build_system(e, friction_values) for e, _ in members]
@@ -199,7 +201,9 @@ def batch_positions(
     times, with the friction parameters `names` set to `values` (SI)."""
 
     def one(system, ts):
-        return solve_at(with_friction(system, names, values), ts, solver, adjoint, t_end)
+        return solve_at(
+            with_friction(system, names, values), ts, solver, adjoint, t_end
+        )
 
     return jax.vmap(one)(batch.systems, batch.ts)
 

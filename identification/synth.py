@@ -25,7 +25,9 @@ def sample_grid(experiment: Experiment) -> np.ndarray:
 
 @eqx.filter_jit
 def _positions(batch, names, values, solver):
-    return batch_positions(batch, names, values, solver, diffrax.RecursiveCheckpointAdjoint())
+    return batch_positions(
+        batch, names, values, solver, diffrax.RecursiveCheckpointAdjoint()
+    )
 
 
 def synthesize(

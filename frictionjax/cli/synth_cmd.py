@@ -19,7 +19,10 @@ def add_parser(subparsers) -> None:
     )
     parser.add_argument("experiments", type=Path, help="the EXPERIMENTS.toml file")
     parser.add_argument(
-        "--seed", type=int, default=None, help="noise seed (default: [synth] seed, or 0)"
+        "--seed",
+        type=int,
+        default=None,
+        help="noise seed (default: [synth] seed, or 0)",
     )
     parser.add_argument(
         "--rtol",
@@ -46,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
         seed = spec.seed if args.seed is None else args.seed
         if seed < 0:
             raise UserError(f"--seed must be >= 0, got {seed}")
-        solver = SolverConfig(rtol=args.rtol, atol=args.rtol * 1e-2, max_steps=5_000_000)
+        solver = SolverConfig(
+            rtol=args.rtol, atol=args.rtol * 1e-2, max_steps=5_000_000
+        )
         records = synthesize(spec.experiments, spec.truth, seed=seed, solver=solver)
     except DataError as error:
         raise UserError(str(error))

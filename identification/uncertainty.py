@@ -1,0 +1,99 @@
+"""Standard errors and identifiability from the Gauss-Newton Fisher information.
+
+With residuals weighted by 1/noise_sd, `F = J^T J` (J: Jacobian of the
+weighted residuals with respect to `theta = log(params)`) is the Gauss-Newton
+approximation of the Fisher information, and `F^-1` the Cramer-Rao bound of
+the covariance of `theta`. A standard error of `log(p)` is a relative standard
+error of `p`, so `stderr(p) = p*sqrt(F^-1_ii)` to first order.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Uncertainty:
+    """Covariance summary of a fit.
+
+    Attributes:
+        names: fitted parameters.
+        stderr: standard error of each parameter, SI.
+        relative_stderr: stderr / value.
+        correlation: correlation matrix of the estimates (nested dicts).
+        eigenvalues: eigenvalues of the Fisher information in log
+            coordinates, ascending (1/relative variance along each direction).
+        worst_direction: unit eigenvector of the smallest eigenvalue, by name:
+            the combination of relative changes the data determine worst.
+        worst_direction_stderr: relative standard error along it,
+            `1/sqrt(min eigenvalue)`.
+        condition_number: largest / smallest eigenvalue.
+        noise_scale: factor applied to the covariance (1 when every
+            experiment gave noise_sd; else the reduced chi-square).
+    """
+
+    names: tuple
+    stderr: dict
+    relative_stderr: dict
+    correlation: dict
+    eigenvalues: list
+    worst_direction: dict
+    worst_direction_stderr: float
+    condition_number: float
+    noise_scale: float
+
+
+def gauss_newton_uncertainty(
+    names: tuple,
+    params: dict,
+    hessian: np.ndarray,
+    noise_scale: float = 1.0,
+) -> Uncertainty:
+    """Standard errors, correlations and an identifiability summary.
+
+    Args:
+        names: fitted parameter names, the order of `hessian`'s rows.
+        params: fitted values, SI.
+        hessian: `J^T J` in `log(params)` coordinates, shape (p, p).
+        noise_scale: multiply the covariance by this (reduced chi-square
+            when the noise level was not given).
+
+    Returns:
+        An `Uncertainty`. A singular information matrix gives infinite
+        standard errors along its null space, not an error.
+    """
+    hessian = np.asarray(hessian, dtype=float)
+    hessian = 0.5 * (hessian + hessian.T)
+    eigenvalues, eigenvectors = np.linalg.eigh(hessian)
+    floor = max(float(np.max(np.abs(eigenvalues))), 1e-300) * 1e-14
+    inverse = np.where(
+        eigenvalues > floor, 1.0 / np.maximum(eigenvalues, floor), np.inf
+    )
+    covariance = (eigenvectors * inverse) @ eigenvectors.T * noise_scale
+    if np.any(~np.isfinite(inverse)):
+        covariance = np.where(np.isfinite(covariance), covariance, np.inf)
+    variance = np.diag(covariance)
+    relative = np.sqrt(np.maximum(variance, 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        correlation = covariance / np.outer(relative, relative)
+    worst = eigenvectors[:, 0]
+    worst = worst * np.sign(worst[np.argmax(np.abs(worst))])
+    smallest = float(eigenvalues[0])
+    return Uncertainty(
+        names=tuple(names),
+        stderr={n: float(params[n] * relative[i]) for i, n in enumerate(names)},
+        relative_stderr={n: float(relative[i]) for i, n in enumerate(names)},
+        correlation={
+            a: {b: float(correlation[i, j]) for j, b in enumerate(names)}
+            for i, a in enumerate(names)
+        },
+        eigenvalues=[float(e) for e in eigenvalues],
+        worst_direction={n: float(worst[i]) for i, n in enumerate(names)},
+        worst_direction_stderr=float(np.sqrt(noise_scale / smallest))
+        if smallest > floor
+        else float("inf"),
+        condition_number=float(eigenvalues[-1] / smallest)
+        if smallest > floor
+        else float("inf"),
+        noise_scale=float(noise_scale),
+    )
