@@ -57,6 +57,16 @@ DEFAULT_SUBSTEPS = {
 }
 
 
+def _scalar(value):
+    # A JAX scalar keeps parameters out of the static part of jitted
+    # functions (one compile for all values).
+    return jnp.asarray(value, dtype=float)
+
+
+def _optional_scalar(value):
+    return None if value is None else _scalar(value)
+
+
 def check_model(model: str) -> None:
     """Raise `ValueError` naming the field if `model` is not a carriage model."""
     if model not in MODEL_PARAMETERS:
@@ -69,22 +79,24 @@ def build_friction(model: str, values: dict):
     """The friction model of `model` with parameters from `values`."""
     check_model(model)
     if model == "coulomb_viscous":
-        return CoulombViscous(Fc=values["Fc"], Fv=values["Fv"], n=values["n"])
+        return CoulombViscous(
+            Fc=_scalar(values["Fc"]), Fv=_scalar(values["Fv"]), n=_scalar(values["n"])
+        )
     if model == "coulomb_viscous_asymmetric":
         return AsymmetricCoulombViscous(
-            Fc_pos=values["Fc_pos"],
-            Fc_neg=values["Fc_neg"],
-            Fv_pos=values["Fv_pos"],
-            Fv_neg=values["Fv_neg"],
-            n=values["n"],
+            Fc_pos=_scalar(values["Fc_pos"]),
+            Fc_neg=_scalar(values["Fc_neg"]),
+            Fv_pos=_scalar(values["Fv_pos"]),
+            Fv_neg=_scalar(values["Fv_neg"]),
+            n=_scalar(values["n"]),
         )
     return LuGre(
-        sigma0=values["sigma0"],
-        sigma1=values["sigma1"],
-        sigma2=values["sigma2"],
-        Fc=values["Fc"],
-        Fs=values["Fs"],
-        Vs=values["Vs"],
+        sigma0=_scalar(values["sigma0"]),
+        sigma1=_scalar(values["sigma1"]),
+        sigma2=_scalar(values["sigma2"]),
+        Fc=_scalar(values["Fc"]),
+        Fs=_scalar(values["Fs"]),
+        Vs=_scalar(values["Vs"]),
     )
 
 
@@ -92,9 +104,9 @@ def build_carriage(model: str, values: dict, x0=0.0, v0=0.0) -> Carriage:
     """The carriage of `model`: mass `M`, gain `gtau`, `offset` from `values`."""
     return Carriage(
         friction=build_friction(model, values),
-        mass=values["M"],
-        gain=values["gtau"],
-        offset=values["offset"],
+        mass=_scalar(values["M"]),
+        gain=_scalar(values["gtau"]),
+        offset=_scalar(values["offset"]),
         x0=x0,
         v0=v0,
     )
@@ -104,12 +116,12 @@ def build_controller(values: dict, delay: int = 1, dt: float = 1e-3) -> EMPSCont
     """The EMPS position loop with gains `kp`, `kv`, `vmax` from `values`,
     and its `latency` (s) if `values` has one."""
     return EMPSController(
-        kp=values["kp"],
-        kv=values["kv"],
-        vmax=values["vmax"],
+        kp=_scalar(values["kp"]),
+        kv=_scalar(values["kv"]),
+        vmax=_scalar(values["vmax"]),
         dt=dt,
         delay=delay,
-        latency=values.get("latency"),
+        latency=_optional_scalar(values.get("latency")),
     )
 
 

@@ -301,7 +301,7 @@ def fit_closed_loop(
         loss=float(0.5 * residual @ residual),
         iterations=iterations,
         wall_s=time.perf_counter() - started,
-        converged=converged,
+        converged=bool(converged),
         errors=simulation_errors(
             record, simulated.position, simulated.voltage, values["gtau"]
         ),

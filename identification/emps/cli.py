@@ -1,0 +1,85 @@
+"""The command-line run of a carriage experiment (files and figures here only)."""
+
+import json
+
+
+class CarriageFitError(ValueError):
+    """A bad input to a carriage fit; one line naming the field."""
+
+
+def run_fit(args) -> int:
+    """Fit `args.experiments` and write `fit.json` and `fit.png` in `args.out`.
+
+    `args` carries `experiments` (path), `params` (comma list or `None`),
+    `max_iterations` and `out`. Returns the exit status (0, or 1 if the fit
+    did not converge, in which case `fit.unconverged.json` is written).
+    """
+    from frictionjax.cli._common import (
+        UserError,
+        prepare_out_dir,
+        save_figure_atomic,
+        write_text_atomic,
+    )
+
+    from .closed_loop import simulate_record
+    from .data import load_emps
+    from .experiment import load_carriage_experiment, run_carriage_experiment
+    from .plots import closed_loop_figure
+
+    if args.max_iterations < 1:
+        raise CarriageFitError(
+            f"--max-iterations must be >= 1, got {args.max_iterations}"
+        )
+    params = None
+    if args.params is not None:
+        params = tuple(p.strip() for p in args.params.split(",") if p.strip())
+    try:
+        experiment = load_carriage_experiment(args.experiments)
+        out = prepare_out_dir(args.out)
+        if params is not None:
+            from .fit import fittable
+
+            for name in params:
+                if name not in fittable(experiment.model):
+                    raise CarriageFitError(
+                        f"--params: {name!r} cannot be fitted for model "
+                        f"{experiment.model!r}"
+                    )
+        run = run_carriage_experiment(
+            experiment, max_iterations=args.max_iterations, params=params
+        )
+    except UserError as error:
+        raise CarriageFitError(str(error))
+    content = run.to_json()
+    converged = content["converged"]
+    name = "fit.json" if converged else "fit.unconverged.json"
+    record = load_emps(experiment.data)
+    simulated = simulate_record(
+        experiment.model, run.fit.params, record, experiment.delay
+    )
+    figure = closed_loop_figure(
+        record,
+        simulated,
+        run.fit.params["gtau"],
+        title=f"{experiment.name}: {experiment.model}, closed-loop simulation",
+    )
+    save_figure_atomic(figure, out / "fit.png", dpi=110)
+    write_text_atomic(out / name, json.dumps(content, indent=2) + "\n")
+    for param in run.fit.fitted:
+        value, error = run.fit.params[param], run.fit.stderr[param]
+        print(f"{param:>8} = {value:.6g} +- {error:.3g}")
+    errors = run.fit.errors
+    print(
+        f"closed-loop errors: position {errors['position']:.4f} %, velocity "
+        f"{errors['velocity']:.3f} %, force {errors['force']:.2f} %"
+    )
+    if run.holdout_errors is not None:
+        h = run.holdout_errors
+        print(
+            f"hold-out (rows {run.holdout_row}..): position {h['position']:.4f} %, "
+            f"velocity {h['velocity']:.3f} %, force {h['force']:.2f} %"
+        )
+    print(
+        f"{run.fit.iterations} iterations, {run.fit.wall_s:.1f} s; wrote {out / name}"
+    )
+    return 0 if converged else 1
