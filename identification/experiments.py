@@ -349,19 +349,19 @@ def load_experiments(path: str | Path) -> ExperimentFile:
     )
 
 
-def check_fit_params(names, experiments) -> tuple:
+def check_fit_params(names, experiments, source: str = "--params") -> tuple:
     """Validate the names of the parameters to fit against every experiment's
-    friction model; returns them as a tuple."""
+    friction model; returns them as a tuple. `source` starts the message."""
     names = tuple(names)
     if not names:
-        raise DataError("--params: give at least one parameter to fit")
+        raise DataError(f"{source}: give at least one parameter to fit")
     for name in names:
         if names.count(name) > 1:
-            raise DataError(f"--params: {name!r} is listed twice")
+            raise DataError(f"{source}: {name!r} is listed twice")
         for experiment in experiments:
             if name not in MODEL_PARAMETERS[experiment.model]:
                 raise DataError(
-                    f"--params: {name!r} is not a parameter of model "
+                    f"{source}: {name!r} is not a parameter of model "
                     f"{experiment.model!r} (experiment {experiment.name!r})"
                 )
     return names

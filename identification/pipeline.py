@@ -28,7 +28,7 @@ def solver_from(spec: ExperimentFile, rtol: float | None = None) -> SolverConfig
         options.pop("atol", None)
     rtol = float(options.get("rtol", 1e-8))
     if not 0 < rtol < 1:
-        raise DataError(f"rtol must be in (0, 1), got {rtol}")
+        raise DataError(f"{spec.path}: [solver]: rtol must be in (0, 1), got {rtol}")
     atol = float(options.get("atol", rtol * 1e-2))
     return SolverConfig(
         rtol=rtol, atol=atol, max_steps=int(options.get("max_steps", 1_000_000))
@@ -136,7 +136,12 @@ def fit_experiments(
         DataError: a bad record or parameter name.
         FitFailed: the model cannot be simulated at the start.
     """
-    names = check_fit_params(params or spec.fit_params, spec.experiments)
+    if params:
+        names = check_fit_params(params, spec.experiments, "--params")
+    else:
+        names = check_fit_params(
+            spec.fit_params, spec.experiments, f"{spec.path}: [fit] params"
+        )
     solver = solver_from(spec) if solver is None else solver
     records = [read_record(e.data) for e in spec.experiments]
     batches = make_batches(spec.experiments, records, spec.initial)

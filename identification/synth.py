@@ -67,7 +67,8 @@ def synthesize(
         for i, name in enumerate(batch.names):
             if not ok[i]:
                 raise DataError(
-                    f"experiment {name!r}: simulation failed (raise [solver] max_steps?)"
+                    f"experiment {name!r}: simulation failed "
+                    "(raise [solver] max_steps?)"
                 )
             clean[name] = (np.asarray(batch.ts[i]), x[i])
     out = {}

@@ -75,7 +75,7 @@ def _stages(text):
         or stages[-1] != 1.0
     ):
         raise UserError(
-            f"--stages: fractions must increase within (0, 1] and end in 1, got {text!r}"
+            f"--stages: fractions must increase in (0, 1] and end in 1, got {text!r}"
         )
     return stages
 
@@ -87,6 +87,12 @@ def _params(text):
 
 
 def run(args: argparse.Namespace) -> int:
+    from identification.emps import is_carriage_file
+
+    if is_carriage_file(args.experiments):  # system = "carriage": closed-loop fit
+        from identification.emps.cli import run_fit
+
+        return run_fit(args)
     from identification import DataError, load_experiments
     from identification.fit import DEFAULT_STAGES, FitFailed
     from identification.pipeline import fit_experiments, solver_from

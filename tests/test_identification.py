@@ -1,0 +1,286 @@
+"""Identification: recovery from the Table 26.2 start, on data from this
+project's simulator and from an independent SciPy Radau simulation; the loss
+gradient against finite differences; fixed parameters stay fixed; the
+uncertainty summary."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import cached, finite_difference_grad
+from scipy.integrate import solve_ivp
+
+from identification import (
+    TABLE_26_2,
+    gauss_newton_uncertainty,
+    load_experiments,
+    make_batches,
+    read_record,
+    record_csv,
+    synthesize,
+)
+from identification.fit import Problem, fit, loss, normal_equations
+from identification.pipeline import fit_experiments, solver_from
+
+TRUTH = {"sigma0": 1.4e5, "sigma1": 250.0, "Fs": 1.3, "Vs": 0.014}
+FITTED = ("sigma0", "sigma1", "Fs", "Vs")
+RELEASES = (0.1, 0.6)
+SPEEDS = (0.01, 0.1)
+DRAG_STIFFNESS = 50.0
+
+
+def short_example_toml() -> str:
+    """A short joint example: two 1 s linkage releases at 1 kHz (noise 1 um)
+    and two 4 s drags at 200 Hz (noise 10 um), truth not Table 26.2."""
+    text = ["[truth]"] + [f"{k} = {v!r}" for k, v in TRUTH.items()]
+    text += ["[synth]", "seed = 3", "[solver]", "rtol = 1e-8"]
+    for tr in RELEASES:
+        text += [
+            "[[experiment]]",
+            f'name = "release_{tr}"',
+            'system = "linkage"',
+            f'data = "data/release_{tr}.csv"',
+            f"release_time = {tr}",
+            "noise_sd = 1e-6",
+            "duration = 1.0",
+            "sample_interval = 1e-3",
+        ]
+    for u in SPEEDS:
+        text += [
+            "[[experiment]]",
+            f'name = "drag_{u}"',
+            'system = "drag"',
+            f'data = "data/drag_{u}.csv"',
+            f"u = {u}",
+            "noise_sd = 1e-5",
+            "duration = 4.0",
+            "sample_interval = 5e-3",
+            "[experiment.known]",
+            f"k = {DRAG_STIFFNESS}",
+        ]
+    return "\n".join(text) + "\n"
+
+
+def write_records(spec, records):
+    for experiment in spec.experiments:
+        experiment.data.parent.mkdir(parents=True, exist_ok=True)
+        record = records[experiment.name]
+        experiment.data.write_text(record_csv(record.t, record.x))
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("short_example")
+    path = folder / "EXPERIMENTS.toml"
+    path.write_text(short_example_toml())
+    spec = load_experiments(path)
+    write_records(spec, synthesize(spec.experiments, spec.truth, seed=spec.seed))
+    return spec
+
+
+@pytest.fixture(scope="module")
+def synthetic_fit(synthetic):
+    return fit_experiments(synthetic, progress=False)
+
+
+def assert_recovered(report, truth, within=3.0):
+    params, stderr = report.result.params, report.uncertainty.stderr
+    for name in FITTED:
+        off = abs(params[name] - truth[name]) / stderr[name]
+        assert off < within, f"{name}: {params[name]} is {off:.1f} stderr from truth"
+
+
+def test_recovers_truth_from_table_defaults(synthetic_fit):
+    report = synthetic_fit
+    assert report.result.converged, report.result.message
+    assert report.result.initial == {n: TABLE_26_2[n] for n in FITTED}
+    assert_recovered(report, TRUTH)
+    # A fit to the noise level: 0.5*sum(r^2) ~ n/2 with unit-weighted noise.
+    n = report.n_residuals
+    assert abs(2 * report.result.loss / n - 1.0) < 5 * np.sqrt(2.0 / n)
+    content = report.to_json()
+    for key in ("params", "stderr", "initial", "loss", "iterations", "wall_s"):
+        assert key in content
+    assert content["converged"] is True
+    assert set(content["known"]) == {"sigma2", "Fc"}
+
+
+def test_window_end_masks_later_samples(synthetic):
+    # The staged fit's first window is short; check it is a real restriction:
+    # the loss over the first window ignores the later samples.
+    batches = make_batches(
+        synthetic.experiments,
+        [read_record(e.data) for e in synthetic.experiments],
+        synthetic.initial,
+    )
+    problem = Problem(batches, FITTED, solver_from(synthetic))
+    theta = np.log([TABLE_26_2[n] for n in FITTED])
+    short, _ = loss(problem, jnp.asarray(theta), jnp.asarray(0.5, dtype=float))
+    full, _ = loss(problem, jnp.asarray(theta), jnp.asarray(4.0, dtype=float))
+    assert 0 < float(short) < float(full)
+
+
+def test_loss_gradient_matches_central_differences(synthetic):
+    batches = make_batches(
+        synthetic.experiments,
+        [read_record(e.data) for e in synthetic.experiments],
+        synthetic.initial,
+    )
+    problem = Problem(batches, FITTED, solver_from(synthetic))
+    # Away from the minimum, over the first 0.3 s (the window end is traced:
+    # no new compilation).
+    theta = np.log([1.2e5, 280.0, 1.35, 0.012])
+    t_end = jnp.asarray(0.3, dtype=float)
+    _, gradient, _, ok, _ = normal_equations(problem, jnp.asarray(theta), t_end)
+    assert bool(ok)
+
+    def f(th):
+        return float(loss(problem, jnp.asarray(th), t_end)[0])
+
+    reference = finite_difference_grad(f, theta, relative_step=1e-5)
+    # The finite differences move the adaptive step sequence; compare to the
+    # gradient's size.
+    scale = np.linalg.norm(reference)
+    np.testing.assert_allclose(np.asarray(gradient), reference, atol=2e-3 * scale)
+    assert np.linalg.norm(np.asarray(gradient) - reference) < 1e-3 * scale
+
+
+# --- independent reference data: SciPy Radau, written here from SPEC 1-3 -----
+
+
+def _radau(rhs, y0, ts, kinks):
+    edges = [0.0] + [k for k in kinks if 0 < k < ts[-1]] + [float(ts[-1])]
+    ys = np.empty((ts.size, len(y0)))
+    y = np.asarray(y0, dtype=float)
+    for a, b in zip(edges[:-1], edges[1:]):
+        mask = (ts >= a) & (ts <= b)
+        sol = solve_ivp(
+            rhs,
+            (a, b),
+            y,
+            method="Radau",
+            rtol=1e-10,
+            atol=[1e-12, 1e-12, 1e-16],
+            t_eval=ts[mask],
+            dense_output=True,
+        )
+        assert sol.success, sol.message
+        ys[mask] = sol.y.T
+        y = sol.sol(b)
+    return ys
+
+
+def _lugre(v, z, p):
+    Fc, Fs, Vs = 0.1 * 9.81, p["Fs"], p["Vs"]
+    g = Fc + (Fs - Fc) * np.exp(-((v / Vs) ** 2))
+    dz = v - p["sigma0"] * abs(v) * z / g
+    return p["sigma0"] * z + p["sigma1"] * dz + 0.04 * v, dz
+
+
+def radau_linkage(release_time, ts, p):
+    m, inertia, l1, l2, k, x0 = 1.0, 0.01234, 0.25, 0.06, 6600.0, -0.04
+    F0 = k * abs(x0) * l2 / l1
+
+    def rhs(t, y):
+        x, v, z = y
+        Ff, dz = _lugre(v, z, p)
+        c = np.sqrt(l2 * l2 - x * x)
+        F = F0 * max(0.0, 1.0 - t / release_time)
+        dv = (-F * l1 * c / l2 - Ff * c - k * x * c - inertia * x * v * v / c**3) / (
+            inertia / c + m * c
+        )
+        return [v, dv, dz]
+
+    return _radau(rhs, [x0, 0.0, 0.0], ts, [release_time])[:, 0]
+
+
+def radau_drag(speed, ts, p):
+    def rhs(t, y):
+        x, v, z = y
+        Ff, dz = _lugre(v, z, p)
+        return [v, DRAG_STIFFNESS * (speed * t - x) - Ff, dz]
+
+    return _radau(rhs, [0.0, 0.0, 0.0], ts, [])[:, 0]
+
+
+@pytest.fixture(scope="module")
+def radau_data(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("radau_example")
+    path = folder / "EXPERIMENTS.toml"
+    path.write_text(short_example_toml())
+    spec = load_experiments(path)
+    rng = np.random.default_rng(11)
+    for experiment in spec.experiments:
+        ts = np.linspace(
+            0.0,
+            experiment.duration,
+            1 + round(experiment.duration / experiment.sample_interval),
+        )
+        if experiment.system == "linkage":
+            tr = experiment.release_time
+            _, x = cached(
+                f"identification_linkage_{tr}",
+                lambda: (ts, radau_linkage(tr, ts, TRUTH)),
+            )
+        else:
+            u = experiment.speed
+            _, x = cached(
+                f"identification_drag_{u}", lambda: (ts, radau_drag(u, ts, TRUTH))
+            )
+        noisy = x + rng.normal(0.0, experiment.noise_sd, size=x.shape)
+        experiment.data.parent.mkdir(parents=True, exist_ok=True)
+        experiment.data.write_text(record_csv(ts, noisy))
+    return spec
+
+
+def test_recovers_truth_from_independent_radau_data(radau_data, synthetic_fit):
+    # Same shapes as the synthetic fit: the compiled functions are reused.
+    report = fit_experiments(radau_data, progress=False)
+    assert report.result.converged, report.result.message
+    assert_recovered(report, TRUTH)
+    # Standard errors agree with the synthetic fit's (same design, same noise).
+    for name in FITTED:
+        ratio = report.uncertainty.stderr[name] / synthetic_fit.uncertainty.stderr[name]
+        assert 0.8 < ratio < 1.25
+
+
+# --- fixed parameters -------------------------------------------------------
+
+
+def test_fixed_parameter_gets_no_update(synthetic, tmp_path):
+    # One short drag record: a small problem fitting Fs and Vs only.
+    experiment = synthetic.experiments[-1]
+    record = read_record(experiment.data)
+    keep = record.t <= 1.0
+    from identification import Record
+
+    short = Record(t=record.t[keep], x=record.x[keep])
+    start = dict(TABLE_26_2)
+    batches = make_batches([experiment], [short], start)
+    problem = Problem(batches, ("Fs", "Vs"), solver_from(synthetic))
+    result = fit(problem, start, stages=(1.0,), progress=False)
+    assert set(result.params) == {"Fs", "Vs"}
+    assert result.params["Fs"] != start["Fs"]
+    system = problem.batches[0].systems
+    # The held values in the model are exactly the starting ones.
+    assert float(system.friction.sigma0[0]) == start["sigma0"]
+    assert float(system.friction.sigma1[0]) == start["sigma1"]
+    assert result.hessian.shape == (2, 2)
+
+
+def test_uncertainty_of_a_known_information_matrix():
+    # Diagonal information in log coordinates: relative stderr = 1/sqrt(F_ii).
+    information = np.diag([1e4, 1e6])
+    u = gauss_newton_uncertainty(("a", "b"), {"a": 2.0, "b": 5.0}, information)
+    assert u.stderr["a"] == pytest.approx(2.0 * 1e-2)
+    assert u.stderr["b"] == pytest.approx(5.0 * 1e-3)
+    assert u.worst_direction == {"a": 1.0, "b": 0.0}
+    assert u.condition_number == pytest.approx(100.0)
+    assert u.correlation["a"]["b"] == 0.0
+    # A correlated pair: the covariance is the inverse of the information.
+    information = np.array([[2.0, 1.0], [1.0, 2.0]])
+    u = gauss_newton_uncertainty(("a", "b"), {"a": 1.0, "b": 1.0}, information)
+    covariance = np.linalg.inv(information)
+    assert u.stderr["a"] == pytest.approx(np.sqrt(covariance[0, 0]))
+    assert u.correlation["a"]["b"] == pytest.approx(-0.5)
+    worst = np.array([u.worst_direction["a"], u.worst_direction["b"]])
+    np.testing.assert_allclose(np.abs(worst), [2**-0.5, 2**-0.5])
