@@ -1,0 +1,418 @@
+"""Batched parameter sweeps: one compiled `vmap` per chunk, sharded over devices.
+
+A sweep takes one system and a set of points, each assigning values to some of
+its fields (dotted paths such as `"forcing.release_time"` or
+`"friction.sigma1"`). Each point's system is built with `eqx.tree_at`, so the
+swept values are traced arrays and one compilation serves every point. The
+points run in chunks of bounded size; each chunk is one call of a compiled
+function that `vmap`s `simulate` and the section 4 metrics over its runs,
+inside a `shard_map` that splits the chunk over every JAX device (padded to a
+multiple of the device count). Each device loops its own runs to completion:
+a slow run holds up only the runs sharing its device and chunk, so order the
+points so that neighbours cost alike (the chapter sweep puts release time
+outermost).
+
+Several hosts: start every process with `jax.distributed.initialize()` before
+the sweep and give each the same points. `jax.devices()` then lists every
+host's devices, each process builds and runs only the shards on its own
+devices, and the results are gathered to every process
+(`multihost_utils.process_allgather`); write files from process 0 only.
+
+Failed runs (e.g. `max_steps` reached) do not stop the sweep: their `result`
+is nonzero and their metrics are NaN.
+"""
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from .forcing import LinearRelease
+from .friction import CoulombSigmoid, Dahl, LuGre
+from .metrics import METRIC_NAMES, trajectory_metrics
+from .simulate import simulate
+from .solver import SolverConfig
+from .systems import AbstractSystem, Linkage
+
+STAT_NAMES = ("steps", "accepted_steps", "rejected_steps", "rhs_evals", "result")
+
+
+class SweepResult(eqx.Module):
+    """Per-run outputs of a sweep, in the order of its points.
+
+    Attributes:
+        values: the swept values, `{path: array (n,)}`.
+        metrics: `{name: array (n,)}` for each of `METRIC_NAMES` (m or s).
+        stats: `{name: int array (n,)}` for `STAT_NAMES` (solver steps,
+            their split, RHS evaluations or -1, diffrax result code).
+        wall_s: each run's share of its chunk's wall time, by its steps
+            among the runs on its device, s (runs in a vmap are not timed
+            one by one).
+        compile_s: time to compile (or load from the persistent cache), s.
+        run_s: wall time of the compiled chunks alone, s.
+        devices: number of JAX devices the batch was sharded over.
+    """
+
+    values: dict[str, np.ndarray]
+    metrics: dict[str, np.ndarray]
+    stats: dict[str, np.ndarray]
+    wall_s: np.ndarray
+    compile_s: float
+    run_s: float
+    devices: int
+
+    @property
+    def size(self) -> int:
+        """Number of runs."""
+        return int(self.wall_s.shape[0])
+
+    @property
+    def success(self) -> np.ndarray:
+        """True where the run's solver finished (result code 0)."""
+        return self.stats["result"] == 0
+
+
+def grid(**axes: Sequence[float]) -> dict[str, np.ndarray]:
+    """The Cartesian product of `axes` as sweep points, first axis outermost.
+
+    Dotted paths are not valid keywords; pass them as `grid(**{"a.b": [...]})`.
+    """
+    names = list(axes)
+    arrays = [np.asarray(axes[name], dtype=float).ravel() for name in names]
+    mesh = np.meshgrid(*arrays, indexing="ij")
+    return {name: m.ravel() for name, m in zip(names, mesh)}
+
+
+def _resolve(system, path: str):
+    node = system
+    for part in path.split("."):
+        if not part or not hasattr(node, part):
+            raise ValueError(
+                f"sweep field {path!r}: {type(node).__name__} has no field {part!r}"
+            )
+        node = getattr(node, part)
+    return node
+
+
+def _getter(path: str):
+    parts = path.split(".")
+
+    def get(node):
+        for part in parts:
+            node = getattr(node, part)
+        return node
+
+    return get
+
+
+def _check_points(system, points: Mapping[str, object]):
+    if not points:
+        raise ValueError("sweep points: give at least one field to sweep")
+    paths = tuple(points)
+    columns = []
+    for path in paths:
+        leaf = _resolve(system, path)
+        if leaf is None or isinstance(leaf, eqx.Module):
+            raise ValueError(f"sweep field {path!r} is not a numeric parameter")
+        column = np.asarray(points[path], dtype=float).ravel()
+        if not np.all(np.isfinite(column)):
+            raise ValueError(f"sweep field {path!r}: values must be finite")
+        columns.append(column)
+    sizes = {column.size for column in columns}
+    if len(sizes) != 1 or 0 in sizes:
+        raise ValueError(
+            f"sweep points: every field needs the same number (>= 1) of values, "
+            f"got {dict(zip(paths, [c.size for c in columns]))}"
+        )
+    return paths, np.stack(columns, axis=1)
+
+
+def _one_run(system, paths, values, solver, duration, dt):
+    where = tuple(_getter(path) for path in paths)
+    replaced = eqx.tree_at(
+        lambda s: tuple(get(s) for get in where),
+        system,
+        tuple(values[i] for i in range(len(paths))),
+    )
+    trajectory = simulate(replaced, duration=duration, dt=dt, solver=solver)
+    metrics = trajectory_metrics(
+        trajectory.ts, trajectory.x, replaced.initial_position()
+    )
+    return (
+        {name: getattr(metrics, name) for name in METRIC_NAMES},
+        {name: getattr(trajectory, name) for name in STAT_NAMES},
+    )
+
+
+def _batch_function(mesh: Mesh, paths, duration, dt):
+    """The compiled chunk: shard_map over devices of a vmap over runs."""
+
+    @eqx.filter_jit
+    def run_chunk(system, solver, values):
+        dynamic, static = eqx.partition((system, solver), eqx.is_array)
+
+        def local(dynamic, local_values):
+            system, solver = eqx.combine(dynamic, static)
+            return jax.vmap(lambda v: _one_run(system, paths, v, solver, duration, dt))(
+                local_values
+            )
+
+        # check_vma off: each device runs its own while loops and the
+        # replicated parameters are only read.
+        return jax.shard_map(
+            local,
+            mesh=mesh,
+            in_specs=(P(), P("batch")),
+            out_specs=P("batch"),
+            check_vma=False,
+        )(dynamic, values)
+
+    return run_chunk
+
+
+def _to_host(tree):
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        return jax.tree.map(
+            np.asarray, multihost_utils.process_allgather(tree, tiled=True)
+        )
+    return jax.tree.map(np.asarray, tree)
+
+
+def sweep(
+    system: AbstractSystem,
+    points: Mapping[str, Sequence[float]],
+    *,
+    solver: SolverConfig = SolverConfig(),
+    duration: float | None = None,
+    dt: float = 1e-3,
+    chunk_size: int | None = None,
+    devices: Sequence[jax.Device] | None = None,
+    progress: bool = True,
+    description: str = "sweep",
+) -> SweepResult:
+    """Simulate `system` at every point and compute the section 4 metrics.
+
+    Args:
+        system: the base system; fields not swept keep its values.
+        points: `{dotted field path: values}`, all of the same length n (one
+            run per index); see `grid` for a Cartesian product.
+        solver: integrator configuration for every run.
+        duration: horizon, s (default the system's own, 8 s for the linkage).
+        dt: sample spacing of the metrics, s (1 ms in the chapter).
+        chunk_size: runs per compiled call (rounded up to a multiple of the
+            device count); bounds memory. Default: 4 per device.
+        devices: devices to shard over; default every JAX device (all hosts).
+        progress: show a tqdm progress bar (process 0 only).
+        description: progress bar label.
+
+    Returns:
+        A `SweepResult` with one entry per point, in order.
+    """
+    from tqdm.auto import tqdm
+
+    paths, table = _check_points(system, points)
+    if duration is None:
+        duration = system.default_duration
+    duration, dt = float(duration), float(dt)
+    devices = list(jax.devices() if devices is None else devices)
+    count = len(devices)
+    if chunk_size is None:
+        chunk_size = 4 * count
+    if chunk_size < 1:
+        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+    chunk = count * math.ceil(min(chunk_size, len(table)) / count)
+    mesh = Mesh(np.asarray(devices), ("batch",))
+    sharding = NamedSharding(mesh, P("batch", None))
+    n = len(table)
+    chunks = math.ceil(n / chunk)
+    # Padding repeats the first point, so padded runs are valid and cheap to
+    # discard.
+    padded = np.concatenate([table, np.repeat(table[:1], chunks * chunk - n, axis=0)])
+    run_chunk = _batch_function(mesh, paths, duration, dt)
+
+    def device_values(k):
+        block = padded[k * chunk : (k + 1) * chunk]
+        return jax.make_array_from_callback(
+            block.shape, sharding, lambda index: block[index]
+        )
+
+    start = time.perf_counter()
+    compiled = run_chunk.lower(system, solver, device_values(0)).compile()
+    compile_s = time.perf_counter() - start
+
+    outputs = []
+    walls = []
+    start = time.perf_counter()
+    show = progress and jax.process_index() == 0
+    with tqdm(total=n, unit="run", desc=description, disable=not show) as bar:
+        for k in range(chunks):
+            tick = time.perf_counter()
+            out = _to_host(
+                jax.block_until_ready(compiled(system, solver, device_values(k)))
+            )
+            walls.append(time.perf_counter() - tick)
+            outputs.append(out)
+            bar.update(min(chunk, n - k * chunk))
+    run_s = time.perf_counter() - start
+
+    metrics = {
+        name: np.concatenate([o[0][name] for o in outputs])[:n] for name in METRIC_NAMES
+    }
+    stats = {
+        name: np.concatenate([o[1][name] for o in outputs])[:n] for name in STAT_NAMES
+    }
+    steps = np.concatenate([o[1]["steps"] for o in outputs]).astype(float)
+    per_device = chunk // count
+    shares = np.empty_like(steps)
+    for k, wall in enumerate(walls):
+        for d in range(count):
+            sl = slice(k * chunk + d * per_device, k * chunk + (d + 1) * per_device)
+            total = steps[sl].sum()
+            shares[sl] = wall * (steps[sl] / total if total > 0 else 1.0 / per_device)
+    return SweepResult(
+        values={path: table[:, i].copy() for i, path in enumerate(paths)},
+        metrics=metrics,
+        stats=stats,
+        wall_s=shares[:n],
+        compile_s=compile_s,
+        run_s=run_s,
+        devices=count,
+    )
+
+
+# --- The chapter's release-time sweep (SPEC section 4) -----------------------
+
+CHAPTER_RELEASE_TIMES = tuple(float(t) for t in np.linspace(0.1, 2.0, 20))
+"""Release times of figures 26.9-26.14, s."""
+
+CHAPTER_ZETAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+"""LuGre bristle damping ratios of figures 26.9-26.14."""
+
+CHAPTER_MODELS = ("lugre", "coulomb", "dahl")
+"""Friction models `chapter_sweep` knows; `lugre` is swept over zeta too."""
+
+ROW_FIELDS = (
+    ("model", "release_time", "zeta")
+    + METRIC_NAMES
+    + (
+        "steps",
+        "accepted_steps",
+        "rejected_steps",
+        "rhs_evals",
+        "wall_s",
+        "result",
+        "success",
+    )
+)
+"""Columns of a chapter sweep row (and of `sweep.csv`)."""
+
+
+def _chapter_linkage(friction) -> Linkage:
+    # Array leaves everywhere: the swept ones are replaced by tracers anyway,
+    # and array parameters keep one compilation for every base value.
+    friction = jax.tree.map(lambda leaf: jnp.asarray(leaf, dtype=float), friction)
+    return Linkage(
+        friction=friction,
+        forcing=LinearRelease(release_time=jnp.asarray(1.0)),
+        mass=jnp.asarray(1.0),
+        inertia=jnp.asarray(0.01234),
+        pedal_arm=jnp.asarray(0.25),
+        cable_arm=jnp.asarray(0.06),
+        stiffness=jnp.asarray(6600.0),
+        x0=jnp.asarray(-0.04),
+    )
+
+
+def chapter_sweep(
+    release_times: Sequence[float] = CHAPTER_RELEASE_TIMES,
+    zetas: Sequence[float] = CHAPTER_ZETAS,
+    models: Sequence[str] = ("lugre", "coulomb"),
+    *,
+    solver: SolverConfig = SolverConfig(),
+    chunk_size: int | None = None,
+    devices: Sequence[jax.Device] | None = None,
+    progress: bool = True,
+) -> tuple[list[dict], dict[str, SweepResult]]:
+    """The linkage release-time sweep of figures 26.9-26.14 (Table 26.2).
+
+    LuGre runs every `(release_time, zeta)` pair with
+    `sigma1 = 2*zeta*sqrt(sigma0*m)`; Coulomb (sigmoid, n = 5000) and Dahl
+    run every release time (their `zeta` is NaN). Release time is the outer
+    loop, so each chunk holds runs of similar cost.
+
+    Args:
+        release_times: ramp durations `tr`, s.
+        zetas: bristle damping ratios (LuGre only).
+        models: any of `CHAPTER_MODELS`.
+        solver, devices, progress: as for `sweep`.
+        chunk_size: runs per compiled batch; default the number of zetas
+            for LuGre (one release time per batch: runs of similar cost).
+
+    Returns:
+        `(rows, results)`: one dict per run with the keys `ROW_FIELDS`
+        (LuGre first, then the models in the order given) and each model's
+        `SweepResult`.
+    """
+    unknown = [m for m in models if m not in CHAPTER_MODELS]
+    if unknown or not models:
+        raise ValueError(
+            f"models: unknown {', '.join(unknown) or '(none given)'}; "
+            f"choose from {', '.join(CHAPTER_MODELS)}"
+        )
+    release_times = np.asarray(release_times, dtype=float)
+    zetas = np.asarray(zetas, dtype=float)
+    if release_times.size == 0 or not np.all(release_times > 0):
+        raise ValueError("release_times must be > 0 (s), at least one")
+    if "lugre" in models and (zetas.size == 0 or not np.all(zetas >= 0)):
+        raise ValueError("zetas must be >= 0, at least one")
+    rows, results = [], {}
+    for model in models:
+        if model == "lugre":
+            mass = 1.0
+            base = _chapter_linkage(LuGre())
+            points = grid(**{"forcing.release_time": release_times, "zeta": zetas})
+            zeta_column = points.pop("zeta")
+            sigma0 = float(base.friction.sigma0)
+            points["friction.sigma1"] = 2.0 * zeta_column * np.sqrt(sigma0 * mass)
+        else:
+            friction = CoulombSigmoid() if model == "coulomb" else Dahl()
+            base = _chapter_linkage(friction)
+            points = {"forcing.release_time": release_times}
+            zeta_column = np.full(release_times.size, np.nan)
+        result = sweep(
+            base,
+            points,
+            solver=solver,
+            chunk_size=chunk_size or (zetas.size if model == "lugre" else None),
+            devices=devices,
+            progress=progress,
+            description=model,
+        )
+        results[model] = result
+        for i in range(result.size):
+            row = {
+                "model": model,
+                "release_time": float(result.values["forcing.release_time"][i]),
+                "zeta": float(zeta_column[i]),
+            }
+            row.update({name: float(result.metrics[name][i]) for name in METRIC_NAMES})
+            row.update(
+                {
+                    name: int(result.stats[name][i])
+                    for name in STAT_NAMES
+                    if name != "result"
+                }
+            )
+            row["wall_s"] = float(result.wall_s[i])
+            row["result"] = int(result.stats["result"][i])
+            row["success"] = bool(result.stats["result"][i] == 0)
+            rows.append(row)
+    return rows, results
