@@ -82,7 +82,8 @@ def _period_claim(rows):
     longer = diff > 0
     finding = (
         f"LuGre's period is longer in {int(longer.sum())} and shorter in "
-        f"{int((diff < 0).sum())} of {len(pairs)} (tr, zeta) pairs; LuGre minus Coulomb median {_ms(float(np.median(diff)))}, "
+        f"{int((diff < 0).sum())} of {len(pairs)} (tr, zeta) pairs; LuGre minus "
+        f"Coulomb median {_ms(float(np.median(diff)))}, "
         f"range {_ms(float(diff.min()))} to {_ms(float(diff.max()))}"
     )
     return Claim("26.13", statement, finding, _fraction_verdict(float(longer.mean())))
