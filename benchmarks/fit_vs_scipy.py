@@ -107,7 +107,7 @@ def scipy_fit(spec, method, rtol):
     wall = time.perf_counter() - start
     return (
         dict(zip(NAMES, np.exp(sol.x))),
-        0.5 * float(sol.cost * 2),
+        float(sol.cost),
         wall,
         sol,
         calls["n"],
