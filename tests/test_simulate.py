@@ -1,0 +1,226 @@
+"""Both systems against independent SciPy Radau references, physics checks and
+gradients through `simulate` (issue acceptance of the foundation)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import cached, drag_reference, finite_difference_grad, linkage_reference
+
+import frictionjax as fj
+
+
+def _linkage(release_time, model):
+    friction = (
+        fj.LuGre.from_damping_ratio(jnp.asarray(0.5))
+        if model == "lugre"
+        else fj.CoulombSigmoid()
+    )
+    return fj.Linkage(friction=friction, forcing=fj.LinearRelease(release_time))
+
+
+CASES = [(0.1, "lugre"), (1.0, "lugre"), (0.1, "coulomb"), (1.0, "coulomb")]
+
+
+@pytest.fixture(scope="module")
+def linkage_references():
+    return {
+        (tr, model): cached(
+            f"linkage_{model}_{tr}",
+            lambda tr=tr, model=model: linkage_reference(tr, model),
+        )
+        for tr, model in CASES
+    }
+
+
+@pytest.mark.parametrize("rtol, bound", [(1e-8, 1e-6), (1e-6, 2e-5)])
+@pytest.mark.parametrize("release_time, model", CASES)
+def test_linkage_matches_radau(linkage_references, release_time, model, rtol, bound):
+    ts_ref, ys_ref = linkage_references[(release_time, model)]
+    traj = fj.simulate(_linkage(release_time, model), solver=fj.default_solver(rtol))
+    assert int(traj.result) == 0
+    np.testing.assert_allclose(traj.ts, ts_ref, atol=1e-12)
+    error = np.max(np.abs(np.asarray(traj.x) - ys_ref[:, 0]))
+    assert error <= bound, f"max |x - Radau| = {error:.3e} m"
+    # The release must move the mass well beyond the tolerance for this to mean
+    # anything.
+    assert np.ptp(ys_ref[:, 0]) > 0.01
+
+
+@pytest.mark.parametrize("rtol, bound", [(1e-8, 1e-6), (1e-6, 2e-5)])
+def test_drag_dahl_matches_radau(rtol, bound):
+    ts_ref, ys_ref = cached("drag_dahl", lambda: drag_reference("dahl"))
+    system = fj.DragSystem(friction=fj.Dahl())
+    traj = fj.simulate(system, solver=fj.default_solver(rtol))
+    assert int(traj.result) == 0
+    assert traj.ts[-1] == 20.0
+    error = np.max(np.abs(np.asarray(traj.x) - ys_ref[:, 0]))
+    assert error <= bound, f"max |x - Radau| = {error:.3e} m"
+
+
+def test_drag_coulomb_matches_radau():
+    ts_ref, ys_ref = cached("drag_coulomb", lambda: drag_reference("coulomb"))
+    traj = fj.simulate(fj.DragSystem(), solver=fj.default_solver(1e-8))
+    error = np.max(np.abs(np.asarray(traj.x) - ys_ref[:, 0]))
+    assert error <= 1e-6, f"max |x - Radau| = {error:.3e} m"
+
+
+def test_linkage_starts_in_equilibrium():
+    system = fj.Linkage(forcing=fj.LinearRelease(1.0))
+    y0 = system.initial_state()
+    np.testing.assert_allclose(system.vector_field(0.0, y0), 0.0, atol=1e-12)
+    assert float(system.hold_force) == pytest.approx(63.36)
+    assert float(system.natural_frequency) == pytest.approx(38.6, abs=0.05)
+
+
+def test_linkage_restoring_spring_and_natural_frequency():
+    """Corrected sign (SPEC 7.1): a frictionless linkage released instantly
+    oscillates at sqrt(k/(m + I/l2^2)) with small amplitude and bounded energy."""
+    system = fj.Linkage(
+        friction=fj.Viscous(0.0),
+        forcing=fj.LinearRelease(1e-4),
+        x0=-1e-3,
+    )
+    traj = fj.simulate(system, duration=1.0, solver=fj.default_solver(1e-10))
+    x = np.asarray(traj.x)
+    assert np.max(np.abs(x)) <= 1e-3 * 1.01
+    upward = np.where((x[:-1] < 0) & (x[1:] >= 0))[0]
+    period = np.mean(np.diff(upward)) * 1e-3
+    np.testing.assert_allclose(2 * np.pi / period, system.natural_frequency, rtol=5e-3)
+
+
+def test_coulomb_damped_oscillator_loses_4Fc_over_k_per_cycle():
+    """A spring-mass with Coulomb friction (drag system with the wall at rest)
+    loses 4*Fc/k of amplitude per cycle."""
+    Fc, k = 0.981, 5.0
+    system = fj.DragSystem(friction=fj.CoulombSigmoid(Fc=Fc), speed=0.0, x0=3.0)
+    traj = fj.simulate(system, duration=12.0, solver=fj.default_solver(1e-9))
+    x = np.asarray(traj.x)
+    # Successive maxima (every full cycle, period 2*pi/sqrt(k/m)).
+    peaks = [i for i in range(1, len(x) - 1) if x[i] > x[i - 1] and x[i] >= x[i + 1]]
+    peak_values = x[peaks]
+    assert len(peak_values) >= 3
+    np.testing.assert_allclose(-np.diff(peak_values), 4 * Fc / k, rtol=2e-3)
+
+
+def test_energy_does_not_grow_without_forcing():
+    system = fj.Linkage(
+        friction=fj.LuGre.from_damping_ratio(0.5),
+        forcing=fj.LinearRelease(1e-3),
+        x0=-0.02,
+    )
+    traj = fj.simulate(system, duration=2.0, solver=fj.default_solver(1e-8))
+    x, v = np.asarray(traj.x), np.asarray(traj.v)
+    l2, inertia = 0.06, 0.01234
+    c = np.sqrt(l2**2 - x**2)
+    # Pedal angular velocity is v*x/(l2*c)... kinetic energy of the lever: the
+    # lever angle theta = asin(x/l2), so theta' = v/c and T = 1/2*I*(v/c)^2.
+    kinetic = 0.5 * 1.0 * v**2 + 0.5 * inertia * (v / c) ** 2
+    z = np.asarray(traj.z)
+    energy = kinetic + 0.5 * 6600.0 * x**2 + 0.5 * 1e5 * z**2
+    after = traj.ts > 1e-3
+    e = energy[np.asarray(after)]
+    assert np.all(np.diff(e) <= 1e-9 * e[0])
+
+
+def test_bad_inputs_name_the_field():
+    with pytest.raises(ValueError, match="x0"):
+        fj.Linkage(x0=-0.07)
+    with pytest.raises(ValueError, match="cable_arm"):
+        fj.Linkage(cable_arm=-0.06)
+    with pytest.raises(ValueError, match="mass"):
+        fj.DragSystem(mass=0.0)
+    with pytest.raises(ValueError, match="stiffness"):
+        fj.DragSystem(stiffness=float("nan"))
+    with pytest.raises(ValueError, match="release_time"):
+        fj.LinearRelease(-1.0)
+    with pytest.raises(ValueError, match="increasing"):
+        fj.TabulatedForce([0.0, 0.0, 1.0], [1.0, 2.0, 3.0])
+
+
+def test_forcing_profiles_and_kinks():
+    hold = 63.36
+    linear = fj.LinearRelease(0.5)
+    smooth = fj.SmoothRelease(0.5)
+    expo = fj.ExponentialRelease(0.2)
+    table = fj.TabulatedForce([0.0, 0.2, 0.5], [hold, 10.0, 0.0])
+    for profile in (linear, smooth, table):
+        assert float(profile(0.0, hold)) == pytest.approx(hold)
+        assert float(profile(0.6, hold)) == pytest.approx(0.0)
+    assert float(linear(0.25, hold)) == pytest.approx(hold / 2)
+    assert float(smooth(0.25, hold)) == pytest.approx(hold / 2)
+    assert float(expo(0.2, hold)) == pytest.approx(hold / np.e)
+    assert float(table(0.1, hold)) == pytest.approx((hold + 10.0) / 2)
+    np.testing.assert_allclose(linear.jump_ts(), [0.5])
+    np.testing.assert_allclose(table.jump_ts(), [0.0, 0.2, 0.5])
+    assert expo.jump_ts() is None
+    slope = jax.grad(lambda t: smooth(t, hold))
+    assert abs(float(slope(0.5 - 1e-9))) < 1e-5
+
+
+@pytest.mark.parametrize("profile", ["smooth", "tabulated"])
+def test_other_profiles_release_the_linkage(profile):
+    forcing = (
+        fj.SmoothRelease(0.3)
+        if profile == "smooth"
+        else fj.TabulatedForce([0.0, 0.1, 0.3], [63.36, 30.0, 0.0])
+    )
+    traj = fj.simulate(
+        fj.Linkage(forcing=forcing), duration=1.0, solver=fj.default_solver(1e-6)
+    )
+    assert int(traj.result) == 0
+    assert float(jnp.max(traj.x)) > 0.002
+
+
+def test_failed_run_is_flagged_not_raised():
+    solver = fj.SolverConfig(rtol=1e-8, atol=1e-10, max_steps=50)
+    traj = fj.simulate(_linkage(0.1, "lugre"), solver=solver)
+    assert int(traj.result) != 0
+    assert not bool(traj.success)
+    assert bool(jnp.all(jnp.isnan(traj.x)))
+
+
+def test_trajectory_columns():
+    traj = fj.simulate(
+        _linkage(0.5, "lugre"), duration=1.0, solver=fj.default_solver(1e-6)
+    )
+    assert traj.ts.shape == (1001,) and traj.ys.shape == (1001, 3)
+    assert float(traj.input_force[0]) == pytest.approx(63.36)
+    assert float(traj.input_force[-1]) == 0.0
+    friction = fj.LuGre.from_damping_ratio(0.5)
+    expected = jax.vmap(friction.force)(traj.v, traj.ys[:, 2:])
+    np.testing.assert_allclose(traj.friction_force, expected, rtol=1e-12)
+    assert int(traj.steps) == int(traj.accepted_steps) + int(traj.rejected_steps)
+
+
+PARAMS = ["sigma0", "sigma1", "Fs", "Vs"]
+
+
+def _loss_of(log_params, data_x, release_time):
+    values = jnp.exp(log_params)
+    friction = fj.LuGre(sigma0=values[0], sigma1=values[1], Fs=values[2], Vs=values[3])
+    system = fj.Linkage(friction=friction, forcing=fj.LinearRelease(release_time))
+    traj = fj.simulate(system, duration=1.0, solver=fj.default_solver(1e-10))
+    return jnp.sum((traj.x - data_x) ** 2) / 1e-12
+
+
+def test_gradient_matches_finite_differences():
+    truth = fj.LuGre.from_damping_ratio(0.5)
+    release_time = jnp.asarray(0.3)
+    base = np.log([float(getattr(truth, p)) for p in PARAMS])
+    data = fj.simulate(
+        fj.Linkage(friction=truth, forcing=fj.LinearRelease(release_time)),
+        duration=1.0,
+        solver=fj.default_solver(1e-10),
+    ).x
+    # Evaluate away from the optimum, where the gradient is not zero.
+    start = base + np.array([0.2, -0.3, 0.1, 0.2])
+    loss = jax.jit(_loss_of)
+    grad = np.asarray(
+        jax.jit(jax.grad(_loss_of))(jnp.asarray(start), data, release_time)
+    )
+    fd = finite_difference_grad(
+        lambda p: loss(jnp.asarray(p), data, release_time), start, relative_step=None
+    )
+    np.testing.assert_allclose(grad, fd, rtol=1e-4)
+    assert np.all(np.abs(grad) > 0)
