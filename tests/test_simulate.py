@@ -1,11 +1,12 @@
 """Both systems against independent SciPy Radau references, physics checks and
 gradients through `simulate` (issue acceptance of the foundation)."""
 
+import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import cached, drag_reference, finite_difference_grad, linkage_reference
+from helpers import cached, drag_reference, linkage_reference
 
 import frictionjax as fj
 
@@ -194,33 +195,60 @@ def test_trajectory_columns():
 
 
 PARAMS = ["sigma0", "sigma1", "Fs", "Vs"]
+GRADIENT_RELEASE_TIME = 0.3
 
 
-def _loss_of(log_params, data_x, release_time):
+def _positions(log_params, adjoint=diffrax.RecursiveCheckpointAdjoint()):
     values = jnp.exp(log_params)
     friction = fj.LuGre(sigma0=values[0], sigma1=values[1], Fs=values[2], Vs=values[3])
-    system = fj.Linkage(friction=friction, forcing=fj.LinearRelease(release_time))
-    traj = fj.simulate(system, duration=1.0, solver=fj.default_solver(1e-10))
-    return jnp.sum((traj.x - data_x) ** 2) / 1e-12
+    forcing = fj.LinearRelease(jnp.asarray(GRADIENT_RELEASE_TIME))
+    system = fj.Linkage(friction=friction, forcing=forcing)
+    traj = fj.simulate(
+        system, duration=1.0, solver=fj.default_solver(1e-10), adjoint=adjoint
+    )
+    return traj.x
 
 
-def test_gradient_matches_finite_differences():
+@pytest.fixture(scope="module")
+def gradient_problem():
+    """Data from the Table 26.2 LuGre; the loss evaluated away from it."""
     truth = fj.LuGre.from_damping_ratio(0.5)
-    release_time = jnp.asarray(0.3)
     base = np.log([float(getattr(truth, p)) for p in PARAMS])
-    data = fj.simulate(
-        fj.Linkage(friction=truth, forcing=fj.LinearRelease(release_time)),
-        duration=1.0,
-        solver=fj.default_solver(1e-10),
-    ).x
-    # Evaluate away from the optimum, where the gradient is not zero.
+    data = _positions(jnp.asarray(base))
     start = base + np.array([0.2, -0.3, 0.1, 0.2])
-    loss = jax.jit(_loss_of)
-    grad = np.asarray(
-        jax.jit(jax.grad(_loss_of))(jnp.asarray(start), data, release_time)
+    positions = jax.jit(_positions)
+    # Central differences of every sample, step 1e-3 in log space (the solution
+    # is smooth in the parameters at this scale; checked against 1e-4 and 1e-2).
+    h = 1e-3
+    sensitivities = []
+    for i in range(len(PARAMS)):
+        step = np.zeros(len(PARAMS))
+        step[i] = h
+        up = positions(jnp.asarray(start + step))
+        down = positions(jnp.asarray(start - step))
+        sensitivities.append((np.asarray(up) - np.asarray(down)) / (2 * h))
+    return start, data, np.stack(sensitivities, axis=1)
+
+
+def _loss(log_params, data, adjoint=diffrax.RecursiveCheckpointAdjoint()):
+    return jnp.sum((_positions(log_params, adjoint) - data) ** 2) / 1e-12
+
+
+def test_forward_mode_sensitivities_match_finite_differences(gradient_problem):
+    start, _, fd = gradient_problem
+    jac = jax.jit(jax.jacfwd(lambda p: _positions(p, diffrax.ForwardMode())))(
+        jnp.asarray(start)
     )
-    fd = finite_difference_grad(
-        lambda p: loss(jnp.asarray(p), data, release_time), start, relative_step=None
+    scale = np.max(np.abs(fd), axis=0)
+    np.testing.assert_array_less(
+        np.max(np.abs(np.asarray(jac) - fd), axis=0), 1e-4 * scale
     )
-    np.testing.assert_allclose(grad, fd, rtol=1e-4)
-    assert np.all(np.abs(grad) > 0)
+
+
+def test_reverse_mode_gradient_matches_finite_differences(gradient_problem):
+    start, data, fd = gradient_problem
+    residual = np.asarray(_positions(jnp.asarray(start))) - np.asarray(data)
+    fd_grad = 2 * residual @ fd / 1e-12
+    grad = jax.jit(jax.grad(_loss))(jnp.asarray(start), data)
+    np.testing.assert_allclose(np.asarray(grad), fd_grad, rtol=1e-4)
+    assert np.all(np.abs(fd_grad) > 0)

@@ -5,6 +5,7 @@ import abc
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 
@@ -45,21 +46,21 @@ def is_concrete(value) -> bool:
 
 def check_finite(name: str, value) -> None:
     """Raise `ValueError` if a concrete `value` is not finite."""
-    if is_concrete(value) and not bool(jnp.all(jnp.isfinite(jnp.asarray(value)))):
+    if is_concrete(value) and not np.all(np.isfinite(np.asarray(value))):
         raise ValueError(f"{name} must be finite, got {value!r}")
 
 
 def check_positive(name: str, value) -> None:
     """Raise `ValueError` if a concrete `value` is not finite and > 0."""
     check_finite(name, value)
-    if is_concrete(value) and not bool(jnp.all(jnp.asarray(value) > 0)):
+    if is_concrete(value) and not np.all(np.asarray(value) > 0):
         raise ValueError(f"{name} must be > 0, got {value!r}")
 
 
 def check_positive_or_zero(name: str, value) -> None:
     """Raise `ValueError` if a concrete `value` is not finite and >= 0."""
     check_finite(name, value)
-    if is_concrete(value) and not bool(jnp.all(jnp.asarray(value) >= 0)):
+    if is_concrete(value) and not np.all(np.asarray(value) >= 0):
         raise ValueError(f"{name} must be >= 0, got {value!r}")
 
 
