@@ -69,6 +69,14 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
         RosenbrockInterpolation
     )
     tableau: eqx.AbstractClassVar[RosenbrockTableau]
+    linear_solver: str = eqx.field(static=True, default="inverse")
+
+    def __check_init__(self):
+        if self.linear_solver not in ("inverse", "lu"):
+            raise ValueError(
+                "linear_solver must be 'inverse' (unrolled Gauss-Jordan, for "
+                f"small states) or 'lu' (LAPACK), got {self.linear_solver!r}"
+            )
 
     @property
     def evals_per_step(self) -> int:
@@ -112,7 +120,16 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
         )
         dfdt, jac = jac_aug[:, 0], jac_aug[:, 1:]
         w = jnp.eye(n, dtype=dtype) / (h * tab.gamma) - jac
-        lu_and_piv = jsl.lu_factor(w)
+        if self.linear_solver == "lu":
+            lu_and_piv = jsl.lu_factor(w)
+
+            def solve(b):
+                return jsl.lu_solve(lu_and_piv, b)
+        else:
+            w_inv = small_inverse(w)
+
+            def solve(b):
+                return w_inv @ b
 
         stages = []
         for i in range(tab.num_stages):
@@ -126,13 +143,35 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
                 rhs = rhs + _combine(tab.c[i, :i], stages) / h
             if tab.d[i] != 0:
                 rhs = rhs + (h * tab.d[i]) * dfdt
-            stages.append(jsl.lu_solve(lu_and_piv, rhs))
+            stages.append(solve(rhs))
 
         y1 = y0 + _combine(tab.m, stages)
         y_error = _combine(tab.e, stages)
         k = jnp.stack([_combine(row, stages) for row in tab.dense])
         dense_info = dict(y0=y0, y1=y1, k=k)
         return y1, y_error, dense_info, None, diffrax.RESULTS.successful
+
+
+def small_inverse(w: Float[Array, "n n"]) -> Float[Array, "n n"]:
+    """Inverse of a small matrix by Gauss-Jordan with partial pivoting, unrolled.
+
+    For the 2-4 states here, a handful of fused elementwise operations beat a
+    LAPACK call inside the solver's loop. Row pivoting keeps it stable for the
+    badly scaled `I/(h gamma) - J` of a stiff bristle state.
+    """
+    n = w.shape[0]
+    aug = jnp.concatenate([w, jnp.eye(n, dtype=w.dtype)], axis=1)
+    rows = jnp.arange(n)
+    for col in range(n):
+        # pivot: the largest entry of this column among the rows not yet used
+        candidates = jnp.where(rows >= col, jnp.abs(aug[:, col]), -1.0)
+        pivot = jnp.argmax(candidates)
+        swap = jnp.where(rows == col, pivot, jnp.where(rows == pivot, col, rows))
+        aug = aug[swap]
+        pivot_row = aug[col] / aug[col, col]
+        aug = aug - aug[:, col : col + 1] * pivot_row[None, :]
+        aug = aug.at[col].set(pivot_row)
+    return aug[:, n:]
 
 
 def _combine(coeffs: np.ndarray, vectors: list) -> Array:
