@@ -22,6 +22,7 @@ Failed runs (e.g. `max_steps` reached) do not stop the sweep: their `result`
 is nonzero and their metrics are NaN.
 """
 
+import functools
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -150,8 +151,12 @@ def _one_run(system, paths, values, solver, duration, dt):
     )
 
 
+@functools.lru_cache(maxsize=32)
 def _batch_function(mesh: Mesh, paths, duration, dt):
-    """The compiled chunk: shard_map over devices of a vmap over runs."""
+    """The compiled chunk: shard_map over devices of a vmap over runs.
+
+    Cached, so sweeps of the same fields, horizon and devices share one
+    jitted function and JAX's in-memory compilation cache."""
 
     @eqx.filter_jit
     def run_chunk(system, solver, values):
@@ -174,6 +179,35 @@ def _batch_function(mesh: Mesh, paths, duration, dt):
         )(dynamic, values)
 
     return run_chunk
+
+
+_COMPILED: dict = {}
+
+
+def _compiled(run_chunk, system, solver, values):
+    """Ahead-of-time compile the chunk function (timed apart from running),
+    reusing the executable for the same function, shapes and static fields."""
+    dynamic, static = eqx.partition((system, solver), eqx.is_array)
+    leaves, treedef = jax.tree.flatten(dynamic)
+    static_leaves, static_def = jax.tree.flatten(static)
+    key = (
+        run_chunk,
+        values.shape,
+        values.sharding,
+        treedef,
+        tuple((leaf.shape, leaf.dtype) for leaf in leaves),
+        static_def,
+        tuple(static_leaves),
+    )
+    try:
+        hash(key)
+    except TypeError:
+        return run_chunk.lower(system, solver, values).compile()
+    if key not in _COMPILED:
+        if len(_COMPILED) >= 16:
+            _COMPILED.pop(next(iter(_COMPILED)))
+        _COMPILED[key] = run_chunk.lower(system, solver, values).compile()
+    return _COMPILED[key]
 
 
 def _to_host(tree):
@@ -245,7 +279,7 @@ def sweep(
         )
 
     start = time.perf_counter()
-    compiled = run_chunk.lower(system, solver, device_values(0)).compile()
+    compiled = _compiled(run_chunk, system, solver, device_values(0))
     compile_s = time.perf_counter() - start
 
     outputs = []
