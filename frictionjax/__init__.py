@@ -41,3 +41,9 @@ from .systems import Linkage as Linkage  # noqa: E402
 from .systems import ZeroOrderHold as ZeroOrderHold  # noqa: E402
 
 __version__ = "0.1.0"
+from .metrics import Metrics as Metrics  # noqa: E402
+from .metrics import trajectory_metrics as trajectory_metrics  # noqa: E402
+from .sweep import SweepResult as SweepResult  # noqa: E402
+from .sweep import chapter_sweep as chapter_sweep  # noqa: E402
+from .sweep import grid as grid  # noqa: E402
+from .sweep import sweep as sweep  # noqa: E402
