@@ -52,10 +52,21 @@ def chapter_cases() -> list[Case]:
 def linkage_params(case: Case) -> dict:
     k, x0, l1, l2 = 6600.0, -0.04, 0.25, 0.06
     return dict(
-        m=1.0, inertia=0.01234, l1=l1, l2=l2, k=k, x0=x0,
-        F0=k * abs(x0) * l2 / l1, tr=case.release_time,
-        sigma0=1e5, sigma1=2.0 * case.zeta * math.sqrt(1e5 * 1.0), sigma2=0.04,
-        Fc=FC, Fs=1.5 * FC, Vs=0.01, n=5000.0,
+        m=1.0,
+        inertia=0.01234,
+        l1=l1,
+        l2=l2,
+        k=k,
+        x0=x0,
+        F0=k * abs(x0) * l2 / l1,
+        tr=case.release_time,
+        sigma0=1e5,
+        sigma1=2.0 * case.zeta * math.sqrt(1e5 * 1.0),
+        sigma2=0.04,
+        Fc=FC,
+        Fs=1.5 * FC,
+        Vs=0.01,
+        n=5000.0,
     )
 
 

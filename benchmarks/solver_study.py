@@ -79,17 +79,22 @@ def main() -> int:
     ap.add_argument("--json", default=None, help="write the rows here")
     args = ap.parse_args()
     rows = []
-    print(f"{'solver':12s} {'rtol':>6s} {'case':24s} {'steps':>7s} {'rej':>6s} "
-          f"{'run s':>8s} {'max|dx| m':>10s}")
+    print(
+        f"{'solver':12s} {'rtol':>6s} {'case':24s} {'steps':>7s} {'rej':>6s} "
+        f"{'run s':>8s} {'max|dx| m':>10s}"
+    )
     for name in args.solvers.split(","):
         for rtol in (float(r) for r in args.rtols.split(",")):
             config = make_config(name, rtol)
             for case in STUDY_CASES:
                 row = dict(solver=name, rtol=rtol) | run_one(case, config)
                 rows.append(row)
-                print(f"{name:12s} {rtol:6.0e} {row['case']:24s} {row['steps']:7d} "
-                      f"{row['rejected']:6d} {row['run_s']:8.3f} "
-                      f"{row['max_x_error']:10.2e}", flush=True)
+                print(
+                    f"{name:12s} {rtol:6.0e} {row['case']:24s} {row['steps']:7d} "
+                    f"{row['rejected']:6d} {row['run_s']:8.3f} "
+                    f"{row['max_x_error']:10.2e}",
+                    flush=True,
+                )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0
