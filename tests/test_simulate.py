@@ -196,6 +196,10 @@ def test_trajectory_columns():
 
 PARAMS = ["sigma0", "sigma1", "Fs", "Vs"]
 GRADIENT_RELEASE_TIME = 0.3
+# The run takes about 5,000 steps. A modest max_steps keeps diffrax's
+# checkpointed reverse pass from recomputing steps, which with 200,000 was
+# measured to bias the reverse-mode gradient by a few percent (README).
+GRADIENT_SOLVER = fj.SolverConfig(rtol=1e-10, atol=1e-12, max_steps=20_000)
 
 
 def _positions(log_params, adjoint=diffrax.RecursiveCheckpointAdjoint()):
@@ -203,9 +207,7 @@ def _positions(log_params, adjoint=diffrax.RecursiveCheckpointAdjoint()):
     friction = fj.LuGre(sigma0=values[0], sigma1=values[1], Fs=values[2], Vs=values[3])
     forcing = fj.LinearRelease(jnp.asarray(GRADIENT_RELEASE_TIME))
     system = fj.Linkage(friction=friction, forcing=forcing)
-    traj = fj.simulate(
-        system, duration=1.0, solver=fj.default_solver(1e-10), adjoint=adjoint
-    )
+    traj = fj.simulate(system, duration=1.0, solver=GRADIENT_SOLVER, adjoint=adjoint)
     return traj.x
 
 

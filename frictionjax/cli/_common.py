@@ -34,6 +34,28 @@ def enable_compilation_cache() -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    if "EQX_ON_ERROR" not in os.environ:
+        # equinox's runtime checks compile to host callbacks by default, and
+        # JAX never stores a program with host callbacks in its persistent
+        # cache. As NaN instead, a check that fires makes that run fail (a
+        # nonzero result or NaN values), which is how every command reports
+        # solver failures anyway. Set EQX_ON_ERROR to choose.
+        try:
+            from equinox import _errors
+        except ImportError:
+            _errors = None
+        if _errors is not None and hasattr(_errors, "EQX_ON_ERROR"):
+            _errors.EQX_ON_ERROR = "nan"
+    # Importing the package already compiles small conversions, and JAX decides
+    # at its first compilation whether a cache is in use; reset that decision
+    # (a JAX-internal call, skipped if missing) so later programs are stored.
+    try:
+        from jax._src import compilation_cache
+    except ImportError:
+        return path
+    reset = getattr(compilation_cache, "reset_cache", None)
+    if reset is not None:
+        reset()
     return path
 
 

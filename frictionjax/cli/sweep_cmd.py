@@ -115,37 +115,10 @@ def add_parser(subparsers) -> None:
 
 
 def enable_cache() -> None:
-    """Turn on the persistent compilation cache for this process.
-
-    Importing frictionjax already compiles small conversions, and JAX decides
-    whether a cache is in use at its first compilation; so after pointing it
-    at the folder, reset that decision (a JAX-internal call, skipped if it
-    is missing) so the sweep's compilations are stored and reused. Runtime
-    checks are switched to NaN (below) so the sweep programs can be stored.
-    """
+    """Turn on the persistent compilation cache (see `_common`)."""
     from ._common import enable_compilation_cache
 
-    if enable_compilation_cache() is None:
-        return
-    if "EQX_ON_ERROR" not in os.environ:
-        # equinox's runtime checks compile to host callbacks by default, and
-        # JAX never stores a program with host callbacks in its persistent
-        # cache. As NaN instead, a check that fires inside a run makes that
-        # run fail (a row with a nonzero result or NaN metrics), which is how
-        # a sweep reports failures anyway. Set EQX_ON_ERROR to choose.
-        try:
-            from equinox import _errors
-        except ImportError:
-            _errors = None
-        if _errors is not None and hasattr(_errors, "EQX_ON_ERROR"):
-            _errors.EQX_ON_ERROR = "nan"
-    try:
-        from jax._src import compilation_cache
-    except ImportError:
-        return
-    reset = getattr(compilation_cache, "reset_cache", None)
-    if reset is not None:
-        reset()
+    enable_compilation_cache()
 
 
 def _option_argv(args) -> list[str]:
