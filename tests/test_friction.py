@@ -136,10 +136,10 @@ def test_sigmoid_matches_logistic_form_and_is_stable():
 def test_stribeck_map_limits():
     model = fj.Stribeck()
     assert float(model.force(jnp.asarray(1e-9), jnp.zeros(0))) == pytest.approx(
-        model.Fs, rel=1e-9
+        float(model.Fs), rel=1e-9
     )
     assert float(model.force(jnp.asarray(1.0), jnp.zeros(0))) == pytest.approx(
-        model.Fc + model.sigma2, rel=1e-9
+        float(model.Fc + model.sigma2), rel=1e-9
     )
     assert float(fj.Viscous(0.5).force(jnp.asarray(2.0), jnp.zeros(0))) == 1.0
 
