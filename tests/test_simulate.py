@@ -196,10 +196,11 @@ def test_trajectory_columns():
 
 PARAMS = ["sigma0", "sigma1", "Fs", "Vs"]
 GRADIENT_RELEASE_TIME = 0.3
-# The run takes about 5,000 steps. A modest max_steps keeps diffrax's
-# checkpointed reverse pass from recomputing steps, which with 200,000 was
-# measured to bias the reverse-mode gradient by a few percent (README).
 GRADIENT_SOLVER = fj.SolverConfig(rtol=1e-10, atol=1e-12, max_steps=20_000)
+# One checkpoint per step, so diffrax's reverse pass never recomputes steps:
+# with recomputation the reverse-mode gradient through Rodas5P was measured
+# 0.7-7 % off finite differences (README, known limitation).
+REVERSE_ADJOINT = diffrax.RecursiveCheckpointAdjoint(checkpoints=20_000)
 
 
 def _positions(log_params, adjoint=diffrax.RecursiveCheckpointAdjoint()):
@@ -251,6 +252,8 @@ def test_reverse_mode_gradient_matches_finite_differences(gradient_problem):
     start, data, fd = gradient_problem
     residual = np.asarray(_positions(jnp.asarray(start))) - np.asarray(data)
     fd_grad = 2 * residual @ fd / 1e-12
-    grad = jax.jit(jax.grad(_loss))(jnp.asarray(start), data)
+    grad = jax.jit(jax.grad(lambda p: _loss(p, data, REVERSE_ADJOINT)))(
+        jnp.asarray(start)
+    )
     np.testing.assert_allclose(np.asarray(grad), fd_grad, rtol=1e-4)
     assert np.all(np.abs(fd_grad) > 0)
