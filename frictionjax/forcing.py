@@ -14,6 +14,24 @@ from jaxtyping import Array, ArrayLike, Float
 from .friction._base import check_finite, check_positive, is_concrete, parameter
 
 
+def validated_table(times: ArrayLike, values: ArrayLike, name: str, min_size: int):
+    """`(times, values)` as float arrays, checked: 1-D, same length >= `min_size`,
+    finite, times strictly increasing (raises `ValueError` naming the field)."""
+    times = jnp.asarray(times, dtype=float)
+    values = jnp.asarray(values, dtype=float)
+    if times.ndim != 1 or times.shape != values.shape or times.size < min_size:
+        raise ValueError(
+            f"times and {name} must be 1-D of the same length >= {min_size}, got "
+            f"{times.shape} and {values.shape}"
+        )
+    if is_concrete(times):
+        check_finite("times", times)
+        check_finite(name, values)
+        if not bool(np.all(np.diff(np.asarray(times)) > 0)):
+            raise ValueError("times must be strictly increasing")
+    return times, values
+
+
 class AbstractForcing(eqx.Module):
     """A pedal force `F(t)` in N, given the force `hold_force` (N) that holds
     the linkage at its initial displacement."""
@@ -117,20 +135,7 @@ class TabulatedForce(AbstractForcing):
     forces: Float[Array, " n"]
 
     def __init__(self, times: ArrayLike, forces: ArrayLike):
-        times = jnp.asarray(times, dtype=float)
-        forces = jnp.asarray(forces, dtype=float)
-        if times.ndim != 1 or times.shape != forces.shape or times.size < 2:
-            raise ValueError(
-                "times and forces must be 1-D of the same length >= 2, got "
-                f"{times.shape} and {forces.shape}"
-            )
-        if is_concrete(times):
-            check_finite("times", times)
-            check_finite("forces", forces)
-            if not bool(np.all(np.diff(np.asarray(times)) > 0)):
-                raise ValueError("times must be strictly increasing")
-        self.times = times
-        self.forces = forces
+        self.times, self.forces = validated_table(times, forces, "forces", 2)
 
     def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
         del hold_force

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from ..forcing import AbstractForcing
+from ..forcing import AbstractForcing, validated_table
 from ..friction import AbstractFriction, CoulombViscous
 from ..friction._base import check_finite, check_positive, is_concrete, parameter
 from ._base import AbstractSystem
@@ -32,20 +32,7 @@ class ZeroOrderHold(AbstractForcing):
     values: Float[Array, " n"]
 
     def __init__(self, times: ArrayLike, values: ArrayLike):
-        times = jnp.asarray(times, dtype=float)
-        values = jnp.asarray(values, dtype=float)
-        if times.ndim != 1 or times.shape != values.shape or times.size < 1:
-            raise ValueError(
-                "times and values must be 1-D of the same length >= 1, got "
-                f"{times.shape} and {values.shape}"
-            )
-        if is_concrete(times):
-            check_finite("times", times)
-            check_finite("values", values)
-            if not bool(np.all(np.diff(np.asarray(times)) > 0)):
-                raise ValueError("times must be strictly increasing")
-        self.times = times
-        self.values = values
+        self.times, self.values = validated_table(times, values, "values", 1)
 
     def __call__(self, t: ArrayLike, hold_force: ArrayLike = 0.0) -> Float[Array, ""]:
         del hold_force
