@@ -18,7 +18,12 @@ RTOL, ATOL = 1e-6, 1e-9
 
 
 # ------------------------------------------------------------------ frictionjax
-def project_runner(group_by_cost: bool = True, group_size: int = 6, devices: int = 1):
+def project_runner(
+    group_by_cost: bool = True,
+    group_size: int = 24,
+    devices: int = 1,
+    rtol: float = RTOL,
+):
     """Build the frictionjax sweep: vmapped `simulate` over `eqx.tree_at` batches.
 
     LuGre runs are one pytree structure, Coulomb runs another, so each is its
@@ -26,7 +31,9 @@ def project_runner(group_by_cost: bool = True, group_size: int = 6, devices: int
     release time (the stiff short releases cost about three times more steps)
     and solved in groups of `group_size` of equal shape, so a cheap run does
     not wait for the dearest one of the whole sweep. With `devices > 1` each
-    group is sharded over that many devices along the batch axis.
+    group is sharded over that many devices along the batch axis. An `rtol`
+    other than 1e-6 (atol = rtol/1000 m) compares at matched error instead of
+    matched tolerance.
     """
     import equinox as eqx
     import jax
@@ -34,7 +41,7 @@ def project_runner(group_by_cost: bool = True, group_size: int = 6, devices: int
 
     import frictionjax as fj
 
-    config = fj.SolverConfig(rtol=RTOL, atol=ATOL)
+    config = fj.SolverConfig(rtol=rtol, atol=rtol * 1e-3)
     templates = {
         "lugre": C.build_system(C.Case("linkage", "lugre", 0.5, 0.5)),
         "coulomb": C.build_system(C.Case("linkage", "coulomb", 0.5, 0.0)),

@@ -62,7 +62,7 @@ def device_check(n_devices: int, quick: bool) -> dict:
         env.get("XLA_FLAGS", "")
         + f" --xla_force_host_platform_device_count={n_devices}"
     ).strip()
-    group_size = 12 if n_devices > 1 else 6
+    group_size = 24
     code = "\n".join(
         [
             f"import sys, json; sys.path.insert(0, {str(HERE)!r})",
@@ -80,6 +80,40 @@ def device_check(n_devices: int, quick: bool) -> dict:
         check=True,
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def start_times(quick: bool) -> dict:
+    """Wall time of `chapter_sweep()` in a fresh process, import and compile
+    included: once with an empty persistent compilation cache, once warm."""
+    import tempfile
+
+    code = "\n".join(
+        [
+            "import time; t = time.perf_counter()",
+            "from frictionjax.cli._common import enable_compilation_cache",
+            "enable_compilation_cache()",
+            "from frictionjax.sweep import chapter_sweep",
+            f"kw = dict(release_times=[0.1, 1.0], zetas=[0.5]) if {quick!r} else {{}}",
+            "rows, res = chapter_sweep(progress=False, **kw)",
+            "import json",
+            "print(json.dumps(dict(total_s=time.perf_counter() - t,",
+            "    compile_s=sum(r.compile_s for r in res.values()),",
+            "    run_s=sum(r.run_s for r in res.values()))))",
+        ]
+    )
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, FRICTIONJAX_CACHE_DIR=cache)
+        for label in ("cold", "warm"):
+            proc = subprocess.run(
+                [sys.executable, "-c", code],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            out[label] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return out
 
 
 def main() -> int:
@@ -102,6 +136,12 @@ def main() -> int:
         "frictionjax Rodas5P (vmap, one batch)": (
             True,
             lambda cs: time_project(cs, group_by_cost=False),
+        ),
+        # Rodas5P at rtol 1e-6 is 40-100x more accurate than LSODA or CVODES at
+        # the same rtol; this row loosens it while staying more accurate.
+        "frictionjax Rodas5P rtol 1e-5 (grouped)": (
+            True,
+            lambda cs: time_project(cs, rtol=1e-5),
         ),
     }
     tools.update(peers())
@@ -139,6 +179,9 @@ def main() -> int:
         rows.append(row)
         print(f"{name}: {r['run_s']:.3f} s, max|dx| {err:.2e} m", flush=True)
 
+    starts = start_times(args.quick)
+    print(f"chapter_sweep() in a fresh process: {starts}", flush=True)
+
     devices = None
     if not args.no_devices:
         one = device_check(1, args.quick)
@@ -154,6 +197,7 @@ def main() -> int:
         atol=1e-9,
         rows=rows,
         devices=devices,
+        start_times=starts,
         cpu_count=os.cpu_count(),
     )
     tmp = OUT.with_suffix(".tmp")
@@ -186,6 +230,15 @@ def print_table(payload):
             f"{fmt(r['rejected_mean'], '6.0f')} {r['max_x_error_m']:10.2e} "
             f"{me['t_settle']:9.4f} {me['t_zc']:7.4f} {me['period']:8.4f} "
             f"{100 * me['max_amplitude_rel']:7.3f}"
+        )
+    st = payload.get("start_times")
+    if st:
+        print(
+            "\nchapter_sweep() in a fresh process (import + compile + run): "
+            f"cold cache {st['cold']['total_s']:.1f} s "
+            f"(compile {st['cold']['compile_s']:.1f} s), "
+            f"warm cache {st['warm']['total_s']:.1f} s "
+            f"(compile {st['warm']['compile_s']:.1f} s)"
         )
     d = payload.get("devices")
     if d:

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from .solver import SolverConfig
+from .solvers.resumable import recorded_proposal
 from .systems import AbstractSystem
 
 
@@ -70,6 +71,18 @@ def _result_code(result) -> Int[Array, ""]:
     return jnp.asarray(result._value, dtype=jnp.int32)
 
 
+def _blocks(ts: Float[Array, " n"], per_block: int):
+    """Split the grid into `(starts, ends, block_ts)` of `per_block` samples
+    each (the first sample, t = 0, is the initial state and belongs to none);
+    the last block is padded by repeating the final time."""
+    n = ts.shape[0]
+    k = max(1, min(per_block, n - 1))
+    n_blocks = -(-(n - 1) // k)
+    padded = jnp.concatenate([ts, jnp.full(n_blocks * k + 1 - n, ts[-1])])
+    block_ts = padded[1:].reshape(n_blocks, k)
+    return padded[:-1:k], block_ts[:, -1], block_ts
+
+
 def _solve(
     system: AbstractSystem,
     duration: float,
@@ -80,37 +93,83 @@ def _solve(
     ts = sample_times(duration, dt)
     y0 = system.initial_state()
     atol = solver.atol * system.state_scale() / system.position_scale
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(system.vector_field),
-        solver.solver,
-        t0=0.0,
-        t1=duration,
-        dt0=solver.dt0,
-        y0=y0,
-        saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=solver.step_size_controller(atol, system.jump_ts()),
-        max_steps=solver.max_steps,
-        adjoint=adjoint,
-        throw=False,
+    controller = solver.step_size_controller(atol, system.jump_ts())
+    term = diffrax.ODETerm(system.vector_field)
+    if solver.dt0 is None:
+        tnext, _ = controller.init(
+            term,
+            0.0,
+            duration,
+            y0,
+            None,
+            None,
+            solver.solver.func,
+            solver.solver.error_order(term),
+        )
+        first_dt = jnp.asarray(tnext, dtype=float)
+    else:
+        first_dt = jnp.asarray(solver.dt0, dtype=float)
+    max_steps_code = _result_code(diffrax.RESULTS.max_steps_reached)
+    zero = jnp.asarray(0, dtype=jnp.int32)
+
+    def block(carry, inputs):
+        y, dt_next, steps, accepted, rejected, result = carry
+        t0, t1, save_ts = inputs
+        # A run that has failed stops: an empty interval takes no steps.
+        alive = result == 0
+        t1 = jnp.where(alive, t1, t0)
+        save_ts = jnp.where(alive, save_ts, t0)
+        sol = diffrax.diffeqsolve(
+            term,
+            solver.solver,
+            t0=t0,
+            t1=t1,
+            dt0=dt_next,
+            y0=y,
+            saveat=diffrax.SaveAt(ts=save_ts, controller_state=True),
+            stepsize_controller=controller,
+            max_steps=solver.max_steps,
+            adjoint=adjoint,
+            throw=False,
+        )
+        stats = sol.stats
+        steps = steps + stats["num_steps"]
+        code = _result_code(sol.result)
+        # The step budget is for the whole run, not for each block.
+        code = jnp.where((code == 0) & (steps > solver.max_steps), max_steps_code, code)
+        result = jnp.where(result == 0, code, result)
+        dt_next = jnp.where(alive, recorded_proposal(sol.controller_state), dt_next)
+        carry = (
+            sol.ys[-1],
+            dt_next,
+            steps,
+            accepted + stats["num_accepted_steps"],
+            rejected + stats["num_rejected_steps"],
+            result,
+        )
+        return carry, sol.ys
+
+    starts, ends, block_ts = _blocks(ts, solver.samples_per_chunk)
+    init = (y0, first_dt, zero, zero, zero, zero)
+    (_, _, steps, accepted, rejected, result), block_ys = jax.lax.scan(
+        block, init, (starts, ends, block_ts)
     )
-    ys = sol.ys
-    failed = sol.result != diffrax.RESULTS.successful
-    # A failed run's unreached samples are inf in diffrax; make them NaN so no
-    # metric can mistake them for numbers.
-    ys = jnp.where(failed, jnp.nan, ys)
+    ys = jnp.concatenate([y0[None], block_ys.reshape(-1, y0.shape[0])])[: ts.shape[0]]
+    # A failed run's samples (inf where diffrax did not reach them) become NaN
+    # everywhere, so no metric can mistake them for numbers.
+    ys = jnp.where(result != 0, jnp.nan, ys)
     input_force = jax.vmap(system.input_force)(ts, ys[:, 0])
     friction_force = jax.vmap(system.friction_force)(ts, ys)
-    stats = sol.stats
     return Trajectory(
         ts=ts,
         ys=ys,
         input_force=input_force,
         friction_force=friction_force,
-        steps=jnp.asarray(stats["num_steps"]),
-        accepted_steps=jnp.asarray(stats["num_accepted_steps"]),
-        rejected_steps=jnp.asarray(stats["num_rejected_steps"]),
-        rhs_evals=jnp.asarray(solver.rhs_evals(stats["num_steps"])),
-        result=_result_code(sol.result),
+        steps=steps,
+        accepted_steps=accepted,
+        rejected_steps=rejected,
+        rhs_evals=jnp.asarray(solver.rhs_evals(steps)),
+        result=result,
     )
 
 

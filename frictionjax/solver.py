@@ -9,6 +9,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from .solvers import AbstractRosenbrock, Rodas5P
+from .solvers.resumable import ProposalRecorder
 
 
 class SolverConfig(eqx.Module):
@@ -27,6 +28,14 @@ class SolverConfig(eqx.Module):
         max_steps: the most steps one run may take before it is flagged failed.
         dt0: first step, s; `None` lets diffrax choose.
         pcoeff, icoeff, dcoeff: PID step-size controller gains.
+        samples_per_chunk: output samples per solve. A run is integrated as
+            a scan over blocks of this many samples, each block one diffrax
+            solve that starts at the step size the last one reached. Under
+            `vmap` a solve rewrites its whole output buffer at every step, so
+            short blocks keep that cost small; each block costs one step cut
+            to its end, and every run of a batch waits for the slowest run
+            within each block. The PID history (used only when `pcoeff` or
+            `dcoeff` is nonzero) restarts at each block.
     """
 
     solver: diffrax.AbstractSolver = Rodas5P()
@@ -37,6 +46,7 @@ class SolverConfig(eqx.Module):
     pcoeff: float = eqx.field(static=True, default=0.0)
     icoeff: float = eqx.field(static=True, default=1.0)
     dcoeff: float = eqx.field(static=True, default=0.0)
+    samples_per_chunk: int = eqx.field(static=True, default=250)
 
     def __check_init__(self):
         if not (0 < self.rtol < 1):
@@ -45,6 +55,10 @@ class SolverConfig(eqx.Module):
             raise ValueError(f"atol must be > 0, got {self.atol}")
         if not self.max_steps >= 1:
             raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
+        if not self.samples_per_chunk >= 1:
+            raise ValueError(
+                f"samples_per_chunk must be >= 1, got {self.samples_per_chunk}"
+            )
 
     def rhs_evals(self, num_steps):
         """Vector-field evaluations for `num_steps` steps, or -1 where the
@@ -60,7 +74,8 @@ class SolverConfig(eqx.Module):
         return -1 * jnp.ones_like(num_steps)
 
     def step_size_controller(self, atol_per_state, jump_ts):
-        """The diffrax controller: PID, clipped to the input's kinks."""
+        """The diffrax controller: PID that records its step proposal
+        (`ProposalRecorder`), clipped to the input's kinks."""
         pid = diffrax.PIDController(
             rtol=self.rtol,
             atol=atol_per_state,
@@ -68,6 +83,7 @@ class SolverConfig(eqx.Module):
             icoeff=self.icoeff,
             dcoeff=self.dcoeff,
         )
+        pid = ProposalRecorder(pid)
         if jump_ts is None:
             return pid
         return diffrax.ClipStepSizeController(pid, jump_ts=jump_ts)

@@ -25,7 +25,7 @@ is nonzero and their metrics are NaN.
 import functools
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 
 import equinox as eqx
 import jax
@@ -231,6 +231,7 @@ def sweep(
     devices: Sequence[jax.Device] | None = None,
     progress: bool = True,
     description: str = "sweep",
+    on_chunk: Callable[[np.ndarray, "SweepResult"], None] | None = None,
 ) -> SweepResult:
     """Simulate `system` at every point and compute the section 4 metrics.
 
@@ -242,10 +243,13 @@ def sweep(
         duration: horizon, s (default the system's own, 8 s for the linkage).
         dt: sample spacing of the metrics, s (1 ms in the chapter).
         chunk_size: runs per compiled call (rounded up to a multiple of the
-            device count); bounds memory. Default: 4 per device.
+            device count); bounds memory. Default: 16 per device.
         devices: devices to shard over; default every JAX device (all hosts).
         progress: show a tqdm progress bar (process 0 only).
         description: progress bar label.
+        on_chunk: called after each chunk with the indices of its points and
+            a `SweepResult` of those runs alone, so a caller can save finished
+            runs before the sweep ends (an interrupted sweep keeps them).
 
     Returns:
         A `SweepResult` with one entry per point, in order.
@@ -259,7 +263,7 @@ def sweep(
     devices = list(jax.devices() if devices is None else devices)
     count = len(devices)
     if chunk_size is None:
-        chunk_size = 4 * count
+        chunk_size = 16 * count
     if chunk_size < 1:
         raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
     chunk = count * math.ceil(min(chunk_size, len(table)) / count)
@@ -282,44 +286,60 @@ def sweep(
     compiled = _compiled(run_chunk, system, solver, device_values(0))
     compile_s = time.perf_counter() - start
 
-    outputs = []
-    walls = []
+    values = {path: table[:, i].copy() for i, path in enumerate(paths)}
+    parts = []
     start = time.perf_counter()
     show = progress and jax.process_index() == 0
     with tqdm(total=n, unit="run", desc=description, disable=not show) as bar:
         for k in range(chunks):
             tick = time.perf_counter()
-            out = _to_host(
+            metrics, stats = _to_host(
                 jax.block_until_ready(compiled(system, solver, device_values(k)))
             )
-            walls.append(time.perf_counter() - tick)
-            outputs.append(out)
-            bar.update(min(chunk, n - k * chunk))
+            wall = time.perf_counter() - tick
+            keep = slice(0, min(chunk, n - k * chunk))
+            part = SweepResult(
+                values={p: v[k * chunk : (k + 1) * chunk] for p, v in values.items()},
+                metrics={name: metrics[name][keep] for name in METRIC_NAMES},
+                stats={name: stats[name][keep] for name in STAT_NAMES},
+                wall_s=_wall_shares(stats["steps"], wall, count)[keep],
+                compile_s=compile_s if k == 0 else 0.0,
+                run_s=wall,
+                devices=count,
+            )
+            parts.append(part)
+            if on_chunk is not None:
+                on_chunk(np.arange(k * chunk, k * chunk + part.size), part)
+            bar.update(part.size)
     run_s = time.perf_counter() - start
 
-    metrics = {
-        name: np.concatenate([o[0][name] for o in outputs])[:n] for name in METRIC_NAMES
-    }
-    stats = {
-        name: np.concatenate([o[1][name] for o in outputs])[:n] for name in STAT_NAMES
-    }
-    steps = np.concatenate([o[1]["steps"] for o in outputs]).astype(float)
-    per_device = chunk // count
-    shares = np.empty_like(steps)
-    for k, wall in enumerate(walls):
-        for d in range(count):
-            sl = slice(k * chunk + d * per_device, k * chunk + (d + 1) * per_device)
-            total = steps[sl].sum()
-            shares[sl] = wall * (steps[sl] / total if total > 0 else 1.0 / per_device)
     return SweepResult(
-        values={path: table[:, i].copy() for i, path in enumerate(paths)},
-        metrics=metrics,
-        stats=stats,
-        wall_s=shares[:n],
+        values=values,
+        metrics={
+            m: np.concatenate([p.metrics[m] for p in parts]) for m in METRIC_NAMES
+        },
+        stats={m: np.concatenate([p.stats[m] for p in parts]) for m in STAT_NAMES},
+        wall_s=np.concatenate([p.wall_s for p in parts]),
         compile_s=compile_s,
         run_s=run_s,
         devices=count,
     )
+
+
+def _wall_shares(steps: np.ndarray, wall: float, count: int) -> np.ndarray:
+    """Split one chunk's wall time (s) among its runs, by their steps among
+    the runs on the same device (a device's runs share its time)."""
+    steps = np.asarray(steps, dtype=float)
+    shares = np.empty_like(steps)
+    for device_steps, device_shares in zip(
+        np.split(steps, count), np.split(shares, count), strict=True
+    ):
+        total = device_steps.sum()
+        if total > 0:
+            device_shares[:] = wall * device_steps / total
+        else:
+            device_shares[:] = wall / device_steps.size
+    return shares
 
 
 # --- The chapter's release-time sweep (SPEC section 4) -----------------------
@@ -365,6 +385,33 @@ def _chapter_linkage(friction) -> Linkage:
     )
 
 
+def row_key(model: str, release_time: float, zeta: float) -> tuple[str, str, str]:
+    """The identity of a chapter-sweep run as text: `(model, tr, zeta)` with
+    10 significant digits (as `sweep.csv` writes them), zeta empty for the
+    models that do not use it. Used to skip runs already done."""
+    zeta_text = f"{zeta:.10g}" if model == "lugre" else ""
+    return (model, f"{release_time:.10g}", zeta_text)
+
+
+def _rows(model: str, part: SweepResult, zeta_column: np.ndarray) -> list[dict]:
+    rows = []
+    for i in range(part.size):
+        row = {
+            "model": model,
+            "release_time": float(part.values["forcing.release_time"][i]),
+            "zeta": float(zeta_column[i]),
+        }
+        row.update({name: float(part.metrics[name][i]) for name in METRIC_NAMES})
+        row.update(
+            {name: int(part.stats[name][i]) for name in STAT_NAMES if name != "result"}
+        )
+        row["wall_s"] = float(part.wall_s[i])
+        row["result"] = int(part.stats["result"][i])
+        row["success"] = bool(part.stats["result"][i] == 0)
+        rows.append(row)
+    return rows
+
+
 def chapter_sweep(
     release_times: Sequence[float] = CHAPTER_RELEASE_TIMES,
     zetas: Sequence[float] = CHAPTER_ZETAS,
@@ -374,6 +421,8 @@ def chapter_sweep(
     chunk_size: int | None = None,
     devices: Sequence[jax.Device] | None = None,
     progress: bool = True,
+    skip: Collection[tuple[str, str, str]] = (),
+    on_rows: Callable[[list[dict]], None] | None = None,
 ) -> tuple[list[dict], dict[str, SweepResult]]:
     """The linkage release-time sweep of figures 26.9-26.14 (Table 26.2).
 
@@ -387,13 +436,17 @@ def chapter_sweep(
         zetas: bristle damping ratios (LuGre only).
         models: any of `CHAPTER_MODELS`.
         solver, devices, progress: as for `sweep`.
-        chunk_size: runs per compiled batch; default the number of zetas
-            for LuGre (one release time per batch: runs of similar cost).
+        chunk_size: runs per compiled batch; default four release times'
+            worth of zetas for LuGre (neighbouring release times cost alike,
+            and a wider batch amortises the per-step loop overhead).
+        skip: `row_key`s of runs not to simulate (done earlier); a model
+            whose runs are all skipped is not compiled.
+        on_rows: called with the rows of each chunk as it finishes.
 
     Returns:
-        `(rows, results)`: one dict per run with the keys `ROW_FIELDS`
-        (LuGre first, then the models in the order given) and each model's
-        `SweepResult`.
+        `(rows, results)`: one dict per run simulated with the keys
+        `ROW_FIELDS` (LuGre first, then the models in the order given) and
+        each simulated model's `SweepResult`.
     """
     unknown = [m for m in models if m not in CHAPTER_MODELS]
     if unknown or not models:
@@ -407,6 +460,7 @@ def chapter_sweep(
         raise ValueError("release_times must be > 0 (s), at least one")
     if "lugre" in models and (zetas.size == 0 or not np.all(zetas >= 0)):
         raise ValueError("zetas must be >= 0, at least one")
+    skip = set(skip)
     rows, results = [], {}
     for model in models:
         if model == "lugre":
@@ -421,32 +475,31 @@ def chapter_sweep(
             base = _chapter_linkage(friction)
             points = {"forcing.release_time": release_times}
             zeta_column = np.full(release_times.size, np.nan)
+        todo = np.array(
+            [
+                row_key(model, tr, z) not in skip
+                for tr, z in zip(points["forcing.release_time"], zeta_column)
+            ]
+        )
+        if not todo.any():
+            continue
+        points = {path: values[todo] for path, values in points.items()}
+        zeta_column = zeta_column[todo]
+
+        def report(indices, part, model=model, zeta_column=zeta_column):
+            if on_rows is not None:
+                on_rows(_rows(model, part, zeta_column[indices]))
+
         result = sweep(
             base,
             points,
             solver=solver,
-            chunk_size=chunk_size or (zetas.size if model == "lugre" else None),
+            chunk_size=chunk_size or (4 * zetas.size if model == "lugre" else None),
             devices=devices,
             progress=progress,
             description=model,
+            on_chunk=report,
         )
         results[model] = result
-        for i in range(result.size):
-            row = {
-                "model": model,
-                "release_time": float(result.values["forcing.release_time"][i]),
-                "zeta": float(zeta_column[i]),
-            }
-            row.update({name: float(result.metrics[name][i]) for name in METRIC_NAMES})
-            row.update(
-                {
-                    name: int(result.stats[name][i])
-                    for name in STAT_NAMES
-                    if name != "result"
-                }
-            )
-            row["wall_s"] = float(result.wall_s[i])
-            row["result"] = int(result.stats["result"][i])
-            row["success"] = bool(result.stats["result"][i] == 0)
-            rows.append(row)
+        rows.extend(_rows(model, result, zeta_column))
     return rows, results

@@ -127,11 +127,12 @@ def test_drag_dahl_accuracy_against_radau():
 
 # --- gradients against central finite differences ----------------------------
 
-# max_steps sets diffrax's checkpoint schedule for reverse mode. With the
-# default 200_000 the recomputed forward pass at rtol 1e-10 can take different
-# accept/reject decisions than the original one, and the reverse-mode gradient
-# of this stiff problem was seen 5e-4 off; forward mode was not affected.
+# Reverse mode through Rodas5P is exact only when diffrax's checkpointed
+# reverse pass recomputes no step (one checkpoint per step); with recomputation
+# it was seen 1e-4 to 1e-2 off here, while Kvaerno5 agreed to 1e-14 with any
+# number of checkpoints (README, known limitation). Forward mode is exact.
 GRAD_CONFIG = fj.SolverConfig(rtol=1e-10, atol=1e-12, max_steps=20_000)
+NO_RECOMPUTATION = diffrax.RecursiveCheckpointAdjoint(checkpoints=GRAD_CONFIG.max_steps)
 GRAD_HORIZON = 0.4
 
 
@@ -155,9 +156,7 @@ def fd_grad():
 
 def test_reverse_mode_gradient_matches_finite_differences(fd_grad):
     params, expected = fd_grad
-    grad = jax.grad(lambda p: _loss(p, diffrax.RecursiveCheckpointAdjoint()))(
-        jnp.asarray(params)
-    )
+    grad = jax.grad(lambda p: _loss(p, NO_RECOMPUTATION))(jnp.asarray(params))
     np.testing.assert_allclose(np.asarray(grad), expected, rtol=1e-4)
 
 
