@@ -185,7 +185,10 @@ def time_numbalsoda(cases):
         out = np.empty((ts.size, y.size))
         for lo, hi in C.segments(case):
             mask = (ts >= lo) & (ts <= hi)
-            grid = np.concatenate([[lo], ts[mask]]) if ts[mask][0] > lo else ts[mask]
+            # LSODA needs its first output time to be the start itself; a grid
+            # time within 1e-9 s of it (0.7 vs 0.7000000000000001) is the start
+            first = 0 if ts[mask][0] - lo > 1e-9 else 1
+            grid = np.concatenate([[lo], ts[mask][first:]])
             usol, ok = lsoda(ptrs[case.model], y, grid, data=data, rtol=RTOL, atol=ATOL)
             if not ok:
                 raise RuntimeError(f"numbalsoda failed on {case.label}")
@@ -209,7 +212,7 @@ def time_numbalsoda(cases):
 
 
 # ------------------------------------------------------------------ CasADi
-def time_casadi(cases):
+def time_casadi(cases, rtol: float = RTOL):
     import casadi as ca
 
     t0 = time.perf_counter()
@@ -243,7 +246,7 @@ def time_casadi(cases):
         "lugre": {"x": xl, "p": prm, "t": t, "ode": ode_l},
         "coulomb": {"x": xc, "p": prm, "t": t, "ode": ode_c},
     }
-    opts = {"abstol": ATOL, "reltol": RTOL, "max_num_steps": 200000}
+    opts = {"abstol": rtol * 1e-3, "reltol": rtol, "max_num_steps": 200000}
     # one integrator per model and piece, on a normalised grid: setup cost
     plans = []
     for case in cases:
@@ -308,8 +311,8 @@ def accuracy(cases, xs, refs):
             worst[name] = max(
                 worst[name], abs(va - vb) if np.isfinite(va - vb) else np.inf
             )
-        rel = abs(float(a.max_amplitude) - float(b.max_amplitude)) / abs(
-            float(b.max_amplitude)
-        )
+        # max(x) can be near 0 m (the pedal barely crosses), so its error is
+        # taken relative to the initial displacement |x0| = 0.04 m
+        rel = abs(float(a.max_amplitude) - float(b.max_amplitude)) / 0.04
         worst["max_amplitude_rel"] = max(worst["max_amplitude_rel"], rel)
     return err, worst

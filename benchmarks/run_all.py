@@ -51,25 +51,34 @@ def peers():
         "scipy LSODA": (have("scipy"), lambda cs: time_scipy(cs, "LSODA")),
         "numbalsoda LSODA": (have("numbalsoda"), time_numbalsoda),
         "CasADi CVODES": (have("casadi"), time_casadi),
+        # at rtol 1e-6 CVODES misses the 2 ms settling-time accuracy
+        "CasADi CVODES rtol 1e-8": (
+            have("casadi"),
+            lambda cs: time_casadi(cs, rtol=1e-8),
+        ),
     }
     return out
 
 
 def device_check(n_devices: int, quick: bool) -> dict:
-    """Time the project's sweep in a fresh process with `n_devices` CPU devices."""
-    env = dict(os.environ)
+    """Time `frictionjax.sweep.chapter_sweep` (the library's shard_map path)
+    in a fresh process with `n_devices` forced CPU devices; the run time of
+    the second of two identical sweeps (the first compiles)."""
+    env = dict(os.environ, FRICTIONJAX_CACHE_DIR="off")
     env["XLA_FLAGS"] = (
         env.get("XLA_FLAGS", "")
         + f" --xla_force_host_platform_device_count={n_devices}"
     ).strip()
-    group_size = 24
     code = "\n".join(
         [
-            f"import sys, json; sys.path.insert(0, {str(HERE)!r})",
-            "import run_all as R, chapter_sweep as S, cases as C",
-            f"cs = R.quick_cases() if {quick!r} else C.chapter_cases()",
-            f"r = S.time_project(cs, devices={n_devices}, group_size={group_size})",
-            "print(json.dumps({'run_s': r['run_s'], 'setup_s': r['setup_s']}))",
+            "import json, frictionjax as fj",
+            "from frictionjax.sweep import chapter_sweep",
+            f"kw = dict(release_times=[0.1, 1.0], zetas=[0.5]) if {quick!r} else {{}}",
+            "solver = fj.SolverConfig(rtol=1e-6, atol=1e-9)",
+            "chapter_sweep(solver=solver, progress=False, **kw)",
+            "rows, res = chapter_sweep(solver=solver, progress=False, **kw)",
+            "print(json.dumps(dict(run_s=sum(r.run_s for r in res.values()),",
+            "    devices=[r.devices for r in res.values()][0])))",
         ]
     )
     out = subprocess.run(
@@ -211,7 +220,7 @@ def print_table(payload):
     head = (
         f"{'tool':40s} {'run s':>8s} {'setup s':>8s} {'runs/s':>8s} "
         f"{'steps':>7s} {'rej':>6s} {'max|dx| m':>10s} {'dt_settle':>9s} "
-        f"{'dt_zc':>7s} {'dperiod':>8s} {'dAmax%':>7s}"
+        f"{'dt_zc':>7s} {'dperiod':>8s} {'dAmax%x0':>8s}"
     )
     print(f"\nchapter sweep: {payload['cases']} runs, rtol 1e-6, atol 1e-9 m")
     print(head)
@@ -229,7 +238,7 @@ def print_table(payload):
             f"{r['runs_per_s']:8.1f} {fmt(r['steps_mean'], '7.0f')} "
             f"{fmt(r['rejected_mean'], '6.0f')} {r['max_x_error_m']:10.2e} "
             f"{me['t_settle']:9.4f} {me['t_zc']:7.4f} {me['period']:8.4f} "
-            f"{100 * me['max_amplitude_rel']:7.3f}"
+            f"{100 * me['max_amplitude_rel']:8.4f}"
         )
     st = payload.get("start_times")
     if st:
@@ -243,7 +252,7 @@ def print_table(payload):
     d = payload.get("devices")
     if d:
         print(
-            f"\n2 forced host devices vs 1 (project sweep): "
+            f"\n2 forced host devices vs 1 (chapter_sweep, run after compile): "
             f"{d['one_device']['run_s']:.3f} s -> {d['two_devices']['run_s']:.3f} s, "
             f"speed ratio {d['speedup']:.2f}"
         )

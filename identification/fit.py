@@ -200,21 +200,28 @@ def _levenberg_marquardt(
         return out
 
     def linearized(th):
+        """Loss, gradient, Gauss-Newton matrix and residuals at `th`; `ok` is
+        False if the simulation failed or any of them is not finite."""
         value, gradient, hessian, ok, r = timed(
             normal_equations, jnp.asarray(th), t_arg
         )
-        state["hessian"], state["residuals"] = np.asarray(hessian), np.asarray(r)
+        value = float(value)
+        gradient, hessian = np.asarray(gradient), np.asarray(hessian)
+        ok = bool(ok) and all(
+            np.all(np.isfinite(a)) for a in (value, gradient, hessian)
+        )
         if progress is not None:
             progress.update(1)
-            progress.set_postfix(loss=f"{float(value):.6g}", t_end=f"{t_end:.3g}s")
-        return float(value), np.asarray(gradient), np.asarray(hessian), bool(ok)
+            progress.set_postfix(loss=f"{value:.6g}", t_end=f"{t_end:.3g}s")
+        return value, gradient, hessian, ok, np.asarray(r)
 
     def done(converged, message):
         return theta, value, iterations, evaluations, state, converged, message
 
-    value, gradient, hessian, ok = linearized(theta)
-    if not ok or not np.isfinite(value):
+    value, gradient, hessian, ok, r = linearized(theta)
+    if not ok:
         raise FitFailed("the simulation failed at the starting parameters")
+    state["hessian"], state["residuals"] = hessian, r
     damping = 1e-3
     evaluations = 0
     iterations = 1
@@ -232,15 +239,23 @@ def _levenberg_marquardt(
             except np.linalg.LinAlgError:
                 damping *= 10.0
                 continue
+            if not np.all(np.isfinite(step)):
+                damping *= 10.0
+                continue
             trial_value, trial_ok = timed(loss, jnp.asarray(theta + step), t_arg)
             evaluations += 1
             trial_value = float(trial_value)
             if bool(trial_ok) and np.isfinite(trial_value) and trial_value < value:
-                predicted = -(gradient @ step + 0.5 * step @ hessian @ step)
-                ratio = (value - trial_value) / max(predicted, 1e-300)
-                damping *= max(1.0 / 3.0, 1.0 - (2.0 * ratio - 1.0) ** 3)
-                accepted = True
-                break
+                # The loss went down; the step stands only if the Jacobian
+                # there is finite too (a failed or overflowing sensitivity
+                # solve rejects the step like a failed simulation does).
+                trial = linearized(theta + step)
+                if trial[3]:
+                    predicted = -(gradient @ step + 0.5 * step @ hessian @ step)
+                    ratio = (value - trial_value) / max(predicted, 1e-300)
+                    damping *= max(1.0 / 3.0, 1.0 - (2.0 * ratio - 1.0) ** 3)
+                    accepted = True
+                    break
             damping *= 4.0
         if not accepted:
             # No decrease at any damping: the loss is flat to solver precision.
@@ -248,7 +263,8 @@ def _levenberg_marquardt(
             return done(converged, "no further decrease of the loss")
         change = (value - trial_value) / max(value, 1e-300)
         theta = theta + step
-        value, gradient, hessian, ok = linearized(theta)
+        value, gradient, hessian, _, r = trial
+        state["hessian"], state["residuals"] = hessian, r
         iterations += 1
         history.append(value)
         if change < loss_rtol and np.max(np.abs(step)) < param_atol:

@@ -80,3 +80,64 @@ def test_reproduce_help_lists_its_outputs(capsys):
         main(["reproduce", "--help"])
     assert exit_info.value.code == 0
     assert "report.md" in capsys.readouterr().out
+
+
+def test_interrupted_sweep_keeps_finished_runs_and_resumes(
+    tmp_path, capsys, monkeypatch
+):
+    from frictionjax.cli import sweep_cmd
+
+    monkeypatch.setenv("FRICTIONJAX_CACHE_DIR", "off")
+    argv = [
+        "sweep",
+        "--release-times",
+        "0.1,1.0,2.0",
+        "--zetas",
+        "0.5",
+        "--models",
+        "lugre,coulomb",
+        "--chunk-size",
+        "1",
+        "--rtol",
+        "1e-5",
+        "--no-progress",
+    ]
+    whole = tmp_path / "whole"
+    assert main([*argv, "--out", str(whole)]) == 0
+
+    # Ctrl-C after the second chunk has been saved
+    out = tmp_path / "interrupted"
+    real_flush = sweep_cmd._flush_partial
+    saved = []
+
+    def flush_then_interrupt(out_dir, rows):
+        real_flush(out_dir, rows)
+        saved.append(len(rows))
+        if len(saved) == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_cmd, "_flush_partial", flush_then_interrupt)
+    capsys.readouterr()
+    assert main([*argv, "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "2 of 6 runs saved" in err and "--resume" in err
+    assert not (out / "sweep.csv").exists()
+    assert len(sweep_cmd.read_sweep_csv(out / "sweep.partial.csv")) == 2
+    monkeypatch.setattr(sweep_cmd, "_flush_partial", real_flush)
+
+    # other options cannot resume it
+    assert main([*argv[:-3], "--rtol", "1e-6", "--out", str(out), "--resume"]) == 2
+    assert "--resume" in capsys.readouterr().err
+
+    assert main([*argv, "--out", str(out), "--resume"]) == 0
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["runs"] == 4 and timing["resumed_runs"] == 2
+    assert not (out / "sweep.partial.csv").exists()
+    expected = sweep_cmd.read_sweep_csv(whole / "sweep.csv")
+    resumed = sweep_cmd.read_sweep_csv(out / "sweep.csv")
+    assert [(r["model"], r["release_time"]) for r in resumed] == [
+        (r["model"], r["release_time"]) for r in expected
+    ]
+    for got, want in zip(resumed, expected):
+        for name in ("x_final", "t_settle", "period", "max_amplitude", "steps"):
+            assert got[name] == pytest.approx(want[name], rel=1e-9, nan_ok=True)

@@ -284,3 +284,44 @@ def test_uncertainty_of_a_known_information_matrix():
     assert u.correlation["a"]["b"] == pytest.approx(-0.5)
     worst = np.array([u.worst_direction["a"], u.worst_direction["b"]])
     np.testing.assert_allclose(np.abs(worst), [2**-0.5, 2**-0.5])
+
+
+def test_trial_step_with_non_finite_jacobian_is_rejected(synthetic, monkeypatch):
+    """A step whose loss is lower but whose sensitivities are not finite is
+    rejected like a failed simulation; the fit goes on to the same minimum."""
+    import importlib
+
+    from identification import Record
+
+    # `identification.fit` the attribute is the function; this is the module
+    fit_module = importlib.import_module("identification.fit")
+
+    experiment = synthetic.experiments[-1]
+    record = read_record(experiment.data)
+    keep = record.t <= 1.0
+    short = Record(t=record.t[keep], x=record.x[keep])
+    start = dict(TABLE_26_2)
+    problem = Problem(
+        make_batches([experiment], [short], start), ("Fs", "Vs"), solver_from(synthetic)
+    )
+    clean = fit(problem, start, stages=(1.0,), progress=False)
+
+    real = fit_module.normal_equations
+    seen = []
+
+    def poisoned(problem, theta, t_end=None):
+        value, gradient, hessian, ok, r = real(problem, theta, t_end)
+        key = tuple(np.round(np.asarray(theta), 12))
+        if key not in seen:
+            seen.append(key)
+        if seen.index(key) == 1:  # the first trial point the fit linearizes
+            hessian = hessian * jnp.nan
+        return value, gradient, hessian, ok, r
+
+    monkeypatch.setattr(fit_module, "normal_equations", poisoned)
+    result = fit(problem, start, stages=(1.0,), progress=False)
+    assert len(seen) >= 3, "the poisoned point was not left"
+    assert np.all(np.isfinite(result.hessian))
+    assert result.loss <= clean.loss * (1 + 1e-6)
+    for name in ("Fs", "Vs"):
+        assert result.params[name] == pytest.approx(clean.params[name], rel=1e-3)

@@ -38,6 +38,8 @@ DEFAULT_RELEASE_TIMES = "0.1:2.0:20"
 DEFAULT_ZETAS = "0.2:0.7:6"
 DEFAULT_RTOL = 1e-6
 _CHILD_FLAG = "FRICTIONJAX_DEVICES_CHILD"
+PARTIAL_CSV = "sweep.partial.csv"
+PARTIAL_JSON = "sweep.partial.json"
 
 
 def add_sweep_options(parser: argparse.ArgumentParser) -> None:
@@ -103,6 +105,12 @@ def add_parser(subparsers) -> None:
         help=f"LuGre damping ratios, A:B:N or a comma list (default {DEFAULT_ZETAS})",
     )
     parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="finish an interrupted sweep: keep the runs saved in "
+        f"OUT/{PARTIAL_CSV} (written as chunks finish) and run only the rest",
+    )
+    parser.add_argument(
         "--models",
         default="lugre,coulomb",
         help="comma list of lugre, coulomb, dahl (default lugre,coulomb)",
@@ -136,7 +144,7 @@ def _option_argv(args) -> list[str]:
         value = getattr(args, flag, None)
         if value is not None:
             argv += ["--" + flag.replace("_", "-"), str(value)]
-    for flag in ("distributed", "no_progress"):
+    for flag in ("distributed", "no_progress", "resume"):
         if getattr(args, flag, False):
             argv.append("--" + flag.replace("_", "-"))
     return argv
@@ -198,8 +206,12 @@ def selected_devices(args):
 
 
 def solver_from(args):
-    """The `SolverConfig` of `--rtol` and `--max-steps` (default integrator)."""
+    """The `SolverConfig` of `--rtol` and `--max-steps` (default integrator);
+    checks `--chunk-size` too, so every option is checked before any output."""
     from frictionjax import SolverConfig
+
+    if args.chunk_size is not None and args.chunk_size < 1:
+        raise UserError(f"--chunk-size must be >= 1, got {args.chunk_size}")
 
     if not (math.isfinite(args.rtol) and 0 < args.rtol < 1):
         raise UserError(f"--rtol must be in (0, 1), got {args.rtol}")
@@ -265,14 +277,15 @@ def sweep_csv(rows: list[dict]) -> str:
     return buffer.getvalue()
 
 
-def run_chapter_sweep(args, release_times, zetas, models, solver):
-    """Run the sweep; returns (rows, timing dict)."""
+def run_chapter_sweep(
+    args, release_times, zetas, models, solver, skip=(), on_rows=None
+):
+    """Run the sweep (leaving out the `row_key`s in `skip`, reporting each
+    finished chunk's rows to `on_rows`); returns (rows, timing dict)."""
     from frictionjax.sweep import chapter_sweep
 
     devices = selected_devices(args)
     chunk_size = args.chunk_size
-    if chunk_size is not None and chunk_size < 1:
-        raise UserError(f"--chunk-size must be >= 1, got {chunk_size}")
     rows, results = chapter_sweep(
         release_times,
         zetas,
@@ -281,6 +294,8 @@ def run_chapter_sweep(args, release_times, zetas, models, solver):
         chunk_size=chunk_size,
         devices=devices,
         progress=not args.no_progress,
+        skip=skip,
+        on_rows=on_rows,
     )
     timing = {
         "compile_s": round(sum(r.compile_s for r in results.values()), 3),
@@ -323,24 +338,149 @@ def is_writer() -> bool:
     return jax.process_index() == 0
 
 
+def read_sweep_csv(path: Path) -> list[dict]:
+    """Rows of a `sweep.csv` written by `sweep_csv`, with their types."""
+    from frictionjax.sweep import ROW_FIELDS
+
+    with open(path, newline="") as handle:
+        reader = csv.DictReader(handle)
+        if tuple(reader.fieldnames or ()) != ROW_FIELDS:
+            raise UserError(f"{path}: not a sweep.csv of this version (header)")
+        rows = []
+        for line, cells in enumerate(reader, start=2):
+            try:
+                row = {}
+                for name in ROW_FIELDS:
+                    text = cells[name]
+                    if name == "model":
+                        row[name] = text
+                    elif name == "success":
+                        row[name] = text == "true"
+                    elif name in (
+                        "steps",
+                        "accepted_steps",
+                        "rejected_steps",
+                        "rhs_evals",
+                        "result",
+                    ):
+                        row[name] = int(text)
+                    else:
+                        row[name] = float(text) if text else math.nan
+            except (TypeError, ValueError) as error:
+                raise UserError(f"{path}, line {line}: {error}") from None
+            rows.append(row)
+    return rows
+
+
+def canonical_order(release_times, zetas, models) -> dict[tuple, int]:
+    """`row_key -> position` of every run, in the order a whole sweep writes."""
+    from frictionjax.sweep import row_key
+
+    keys = []
+    for model in models:
+        if model == "lugre":
+            keys += [row_key(model, t, z) for t in release_times for z in zetas]
+        else:
+            keys += [row_key(model, t, math.nan) for t in release_times]
+    return {key: i for i, key in enumerate(keys)}
+
+
+def _partial_settings(release_times, zetas, models, solver) -> dict:
+    return {
+        "release_times": [f"{t:.10g}" for t in release_times],
+        "zetas": [f"{z:.10g}" for z in zetas],
+        "models": list(models),
+        "solver": describe_solver(solver),
+    }
+
+
+def load_partial(out: Path, settings: dict, order: dict) -> list[dict]:
+    """The runs an interrupted sweep saved in `out`, checked against this
+    sweep's options; [] if there are none."""
+    from frictionjax.sweep import row_key
+
+    csv_path, json_path = out / PARTIAL_CSV, out / PARTIAL_JSON
+    if not csv_path.exists() or not json_path.exists():
+        return []
+    try:
+        saved = json.loads(json_path.read_text())
+    except (OSError, ValueError) as error:
+        raise UserError(f"--resume: cannot read {json_path}: {error}") from None
+    if saved != settings:
+        differ = sorted(k for k in settings if saved.get(k) != settings.get(k))
+        raise UserError(
+            f"--resume: {csv_path} was started with other options "
+            f"({', '.join(differ) or 'format'} differ); rerun with the same "
+            "options, or without --resume to start again"
+        )
+    rows = read_sweep_csv(csv_path)
+    return [
+        r for r in rows if row_key(r["model"], r["release_time"], r["zeta"]) in order
+    ]
+
+
+def _flush_partial(out: Path, rows: list[dict]) -> None:
+    """Save the finished runs (atomically) so an interrupted sweep keeps them."""
+    write_text_atomic(out / PARTIAL_CSV, sweep_csv(rows))
+
+
 def run(args: argparse.Namespace) -> int:
+    from frictionjax.sweep import row_key
+
     os.environ.setdefault("MPLBACKEND", "Agg")
     enable_cache()
     release_times, zetas = parse_grid(args)
     models = parse_models(args.models)
     solver = solver_from(args)
     out = prepare_out_dir(args.out)
+    order = canonical_order(release_times, zetas, models)
+    settings = _partial_settings(release_times, zetas, models, solver)
+    done = load_partial(out, settings, order) if args.resume else []
     status = ensure_devices(args)
     if status is not None:
         return status
-    rows, timing = run_chapter_sweep(args, release_times, zetas, models, solver)
-    if not is_writer():
+    writer = is_writer()
+    if writer:
+        if not done:
+            # a fresh start must not inherit another sweep's saved runs
+            (out / PARTIAL_CSV).unlink(missing_ok=True)
+        write_text_atomic(out / PARTIAL_JSON, json.dumps(settings, indent=2) + "\n")
+    if done:
+        print(f"resuming: {len(done)} of {len(order)} runs kept from {PARTIAL_CSV}")
+    kept = list(done)
+
+    def save(rows):
+        kept.extend(rows)
+        if writer:
+            _flush_partial(out, kept)
+
+    skip = {row_key(r["model"], r["release_time"], r["zeta"]) for r in done}
+    try:
+        _, timing = run_chapter_sweep(
+            args, release_times, zetas, models, solver, skip=skip, on_rows=save
+        )
+    except KeyboardInterrupt:
+        print(
+            f"frictionjax sweep: interrupted; {len(kept)} of {len(order)} runs "
+            f"saved in {out / PARTIAL_CSV}; rerun with --resume to finish",
+            file=sys.stderr,
+        )
+        return 130
+    if not writer:
         return 0
+    rows = sorted(
+        kept, key=lambda r: order[row_key(r["model"], r["release_time"], r["zeta"])]
+    )
+    timing["resumed_runs"] = len(done)
+    timing["failed"] = sum(not r["success"] for r in rows)
     write_sweep_outputs(out, rows, timing)
+    for name in (PARTIAL_CSV, PARTIAL_JSON):
+        (out / name).unlink(missing_ok=True)
     failed = timing["failed"]
     print(
-        f"{timing['runs']} runs ({failed} failed) on {timing['devices']} device(s): "
-        f"compile {timing['compile_s']:.1f} s, run {timing['run_s']:.1f} s"
+        f"{len(rows)} runs ({failed} failed; {timing['runs']} run now) on "
+        f"{timing['devices']} device(s): compile {timing['compile_s']:.1f} s, "
+        f"run {timing['run_s']:.1f} s"
     )
     print(f"outputs in {out.resolve()}: sweep.csv, timing.json, figures 26.9-26.14")
     return 0
