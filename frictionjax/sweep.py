@@ -34,6 +34,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from ._exported import compile_flat
 from .forcing import LinearRelease
 from .friction import CoulombSigmoid, Dahl, LuGre
 from .metrics import METRIC_NAMES, trajectory_metrics
@@ -178,15 +179,19 @@ def _batch_function(mesh: Mesh, paths, duration, dt):
             check_vma=False,
         )(dynamic, values)
 
+    devices = [f"{d.platform}:{d.id}" for d in mesh.devices.flat]
+    _BATCH_KEYS[run_chunk] = repr((devices, mesh.axis_names, paths, duration, dt))
     return run_chunk
 
 
+_BATCH_KEYS: dict = {}
 _COMPILED: dict = {}
 
 
 def _compiled(run_chunk, system, solver, values):
     """Ahead-of-time compile the chunk function (timed apart from running),
-    reusing the executable for the same function, shapes and static fields."""
+    reusing the executable for the same function, shapes and static fields;
+    the traced program is kept on disk for later processes (`_exported`)."""
     dynamic, static = eqx.partition((system, solver), eqx.is_array)
     leaves, treedef = jax.tree.flatten(dynamic)
     static_leaves, static_def = jax.tree.flatten(static)
@@ -206,7 +211,26 @@ def _compiled(run_chunk, system, solver, values):
     if key not in _COMPILED:
         if len(_COMPILED) >= 16:
             _COMPILED.pop(next(iter(_COMPILED)))
-        _COMPILED[key] = run_chunk.lower(system, solver, values).compile()
+
+        def flat(values, *leaves):
+            system, solver = eqx.combine(jax.tree.unflatten(treedef, leaves), static)
+            return run_chunk(system, solver, values)
+
+        program = compile_flat(
+            "sweep_chunk",
+            flat,
+            [values, *leaves],
+            key="\n".join(
+                [_BATCH_KEYS[run_chunk], repr(treedef), repr(static_def)]
+                + [repr(leaf) for leaf in static_leaves]
+            ),
+        )
+
+        def call(system, solver, values, program=program):
+            arrays = jax.tree.leaves(eqx.filter((system, solver), eqx.is_array))
+            return program(values, *arrays)
+
+        _COMPILED[key] = call
     return _COMPILED[key]
 
 

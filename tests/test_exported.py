@@ -1,0 +1,52 @@
+"""Stored traced programs (`frictionjax._exported`): written where the
+persistent cache is on, loaded instead of tracing, and ignored when damaged."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from frictionjax import _exported
+
+
+@pytest.fixture
+def cache_dir(tmp_path):
+    before = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", str(tmp_path))
+    yield tmp_path
+    jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_program_is_stored_then_loaded_instead_of_traced(cache_dir):
+    x = jnp.linspace(0.0, 1.0, 5)
+    first = _exported.compile_flat("t", lambda a: jnp.sin(a) * 2.0, [x], key="k")
+    files = list((cache_dir / "frictionjax-exported").glob("t-*.jaxexport"))
+    assert len(files) == 1
+    # Same name, key and shapes: the stored program runs, not this function.
+    second = _exported.compile_flat("t", lambda a: a * 0.0, [x], key="k")
+    np.testing.assert_array_equal(np.asarray(second(x)), np.asarray(first(x)))
+    # Another key is another program.
+    third = _exported.compile_flat("t", lambda a: a * 0.0, [x], key="other")
+    np.testing.assert_array_equal(np.asarray(third(x)), np.zeros(5))
+
+
+def test_damaged_artifact_is_ignored_and_replaced(cache_dir):
+    x = jnp.arange(3.0)
+    _exported.compile_flat("d", lambda a: a + 1.0, [x], key="k")
+    (path,) = (cache_dir / "frictionjax-exported").glob("d-*.jaxexport")
+    path.write_bytes(b"not a program")
+    again = _exported.compile_flat("d", lambda a: a + 1.0, [x], key="k")
+    np.testing.assert_array_equal(np.asarray(again(x)), np.asarray(x) + 1.0)
+    assert path.read_bytes() != b"not a program"
+
+
+def test_without_the_persistent_cache_nothing_is_written(tmp_path):
+    before = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", None)
+    try:
+        x = jnp.ones(2)
+        out = _exported.compile_flat("n", lambda a: 3.0 * a, [x], key="k")(x)
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+    np.testing.assert_array_equal(np.asarray(out), [3.0, 3.0])
+    assert not (tmp_path / "frictionjax-exported").exists()
