@@ -246,17 +246,22 @@ def test_recovers_truth_from_independent_radau_data(radau_data, synthetic_fit):
 # --- fixed parameters -------------------------------------------------------
 
 
-def test_fixed_parameter_gets_no_update(synthetic, tmp_path):
-    # One short drag record: a small problem fitting Fs and Vs only.
-    experiment = synthetic.experiments[-1]
-    record = read_record(experiment.data)
-    keep = record.t <= 1.0
+def short_drag_problem(spec):
+    """One 1 s drag record of `spec`: a small problem fitting Fs and Vs only;
+    returns (problem, start)."""
     from identification import Record
 
+    experiment = spec.experiments[-1]
+    record = read_record(experiment.data)
+    keep = record.t <= 1.0
     short = Record(t=record.t[keep], x=record.x[keep])
     start = dict(TABLE_26_2)
     batches = make_batches([experiment], [short], start)
-    problem = Problem(batches, ("Fs", "Vs"), solver_from(synthetic))
+    return Problem(batches, ("Fs", "Vs"), solver_from(spec)), start
+
+
+def test_fixed_parameter_gets_no_update(synthetic, tmp_path):
+    problem, start = short_drag_problem(synthetic)
     result = fit(problem, start, stages=(1.0,), progress=False)
     assert set(result.params) == {"Fs", "Vs"}
     assert result.params["Fs"] != start["Fs"]
@@ -291,19 +296,9 @@ def test_trial_step_with_non_finite_jacobian_is_rejected(synthetic, monkeypatch)
     rejected like a failed simulation; the fit goes on to the same minimum."""
     import importlib
 
-    from identification import Record
-
     # `identification.fit` the attribute is the function; this is the module
     fit_module = importlib.import_module("identification.fit")
-
-    experiment = synthetic.experiments[-1]
-    record = read_record(experiment.data)
-    keep = record.t <= 1.0
-    short = Record(t=record.t[keep], x=record.x[keep])
-    start = dict(TABLE_26_2)
-    problem = Problem(
-        make_batches([experiment], [short], start), ("Fs", "Vs"), solver_from(synthetic)
-    )
+    problem, start = short_drag_problem(synthetic)
     clean = fit(problem, start, stages=(1.0,), progress=False)
 
     real = fit_module.normal_equations
