@@ -70,6 +70,55 @@ def linkage_params(case: Case) -> dict:
     )
 
 
+def lugre_force(v, z, p):
+    """LuGre friction force (N) and dz/dt (m/s) with parameters `p`
+    (sigma0, sigma1, sigma2, Fc, Fs, Vs)."""
+    g = p["Fc"] + (p["Fs"] - p["Fc"]) * math.exp(-((v / p["Vs"]) ** 2))
+    dz = v - p["sigma0"] * abs(v) * z / g
+    return p["sigma0"] * z + p["sigma1"] * dz + p["sigma2"] * v, dz
+
+
+def linkage_rhs(p: dict, model: str):
+    """`f(t, y) -> list` of the linkage (SPEC section 3, corrected signs) with
+    parameters `p` (the keys of `linkage_params`); `model` 'lugre' (y = x, v,
+    z) or 'coulomb' (sigmoid, y = x, v)."""
+    m, inertia, l1, l2, k = p["m"], p["inertia"], p["l1"], p["l2"], p["k"]
+    F0, tr = p["F0"], p["tr"]
+
+    def accel(t, x, v, ff):
+        c = math.sqrt(l2 * l2 - x * x)
+        force = F0 * max(0.0, 1.0 - t / tr)
+        rhs = -force * l1 * c / l2 - ff * c - k * x * c - inertia * x * v * v / c**3
+        return rhs / (inertia / c + m * c)
+
+    if model == "lugre":
+
+        def lugre(t, y):
+            x, v, z = y
+            ff, dz = lugre_force(v, z, p)
+            return [v, accel(t, x, v, ff), dz]
+
+        return lugre
+
+    def coulomb(t, y):
+        x, v = y
+        return [v, accel(t, x, v, p["Fc"] * math.tanh(0.5 * p["n"] * v))]
+
+    return coulomb
+
+
+def drag_lugre_rhs(p: dict):
+    """`f(t, y) -> list` of the drag system (SPEC section 2) with LuGre
+    friction; `p` has m, k, u and the LuGre parameters."""
+
+    def rhs(t, y):
+        x, v, z = y
+        ff, dz = lugre_force(v, z, p)
+        return [v, (p["k"] * (p["u"] * t - x) - ff) / p["m"], dz]
+
+    return rhs
+
+
 def python_rhs(case: Case):
     """`f(t, y) -> list` for the case, plain floats (for SciPy loops)."""
     if case.system == "drag":
@@ -81,34 +130,7 @@ def python_rhs(case: Case):
             return [v, (k * (u * t - x) - sigma0 * z) / m, dz]
 
         return drag_dahl
-    p = linkage_params(case)
-    m, inertia, l1, l2, k = p["m"], p["inertia"], p["l1"], p["l2"], p["k"]
-    F0, tr = p["F0"], p["tr"]
-    s0, s1, s2 = p["sigma0"], p["sigma1"], p["sigma2"]
-    fc, fs, vs, n = p["Fc"], p["Fs"], p["Vs"], p["n"]
-
-    def accel(t, x, v, ff):
-        c = math.sqrt(l2 * l2 - x * x)
-        force = F0 * max(0.0, 1.0 - t / tr)
-        rhs = -force * l1 * c / l2 - ff * c - k * x * c - inertia * x * v * v / c**3
-        return rhs / (inertia / c + m * c)
-
-    if case.model == "lugre":
-
-        def lugre(t, y):
-            x, v, z = y
-            g = fc + (fs - fc) * math.exp(-((v / vs) ** 2))
-            dz = v - s0 * abs(v) * z / g
-            ff = s0 * z + s1 * dz + s2 * v
-            return [v, accel(t, x, v, ff), dz]
-
-        return lugre
-
-    def coulomb(t, y):
-        x, v = y
-        return [v, accel(t, x, v, fc * math.tanh(0.5 * n * v))]
-
-    return coulomb
+    return linkage_rhs(linkage_params(case), case.model)
 
 
 def initial_state(case: Case) -> list[float]:

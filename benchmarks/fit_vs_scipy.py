@@ -13,6 +13,7 @@ from the same start (Table 26.2), at the same rtol.
 
 import argparse
 import dataclasses
+import sys
 import time
 from pathlib import Path
 
@@ -23,45 +24,39 @@ from scipy.optimize import least_squares
 from identification import TABLE_26_2, load_experiments, read_record
 from identification.pipeline import fit_experiments, solver_from
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import cases as C  # noqa: E402
+
 EXAMPLE = Path(__file__).resolve().parent.parent / "identification/examples"
 NAMES = ("sigma0", "sigma1", "Fs", "Vs")
-
-
-def _lugre(v, z, p):
-    g = p["Fc"] + (p["Fs"] - p["Fc"]) * np.exp(-((v / p["Vs"]) ** 2))
-    dz = v - p["sigma0"] * abs(v) * z / g
-    return p["sigma0"] * z + p["sigma1"] * dz + p["sigma2"] * v, dz
 
 
 def simulate_np(experiment, ts, p, method, rtol):
     """Position at `ts` of one experiment (SPEC sections 2-3) by solve_ivp."""
     known = experiment.known
     if experiment.system == "linkage":
-        m, inertia = known.get("mass", 1.0), known.get("inertia", 0.01234)
-        l1, l2 = known.get("pedal_arm", 0.25), known.get("cable_arm", 0.06)
-        k, x0 = known.get("stiffness", 6600.0), known.get("x0", -0.04)
-        tr, F0 = experiment.release_time, k * abs(x0) * l2 / l1
-
-        def rhs(t, y):
-            x, v, z = y
-            Ff, dz = _lugre(v, z, p)
-            c = np.sqrt(l2 * l2 - x * x)
-            F = F0 * max(0.0, 1.0 - t / tr)
-            a = (-F * l1 * c / l2 - Ff * c - k * x * c - inertia * x * v * v / c**3) / (
-                inertia / c + m * c
-            )
-            return [v, a, dz]
-
-        y0, kinks, scale = [x0, 0.0, 0.0], [tr], 0.04
+        q = dict(
+            p,
+            m=known.get("mass", 1.0),
+            inertia=known.get("inertia", 0.01234),
+            l1=known.get("pedal_arm", 0.25),
+            l2=known.get("cable_arm", 0.06),
+            k=known.get("stiffness", 6600.0),
+            tr=experiment.release_time,
+        )
+        x0 = known.get("x0", -0.04)
+        q["F0"] = q["k"] * abs(x0) * q["l2"] / q["l1"]
+        rhs = C.linkage_rhs(q, "lugre")
+        y0, kinks, scale = [x0, 0.0, 0.0], [q["tr"]], 0.04
     else:
-        m, k = known.get("mass", 1.0), known.get("stiffness", 5.0)
-        u = experiment.speed
-
-        def rhs(t, y):
-            x, v, z = y
-            Ff, dz = _lugre(v, z, p)
-            return [v, (k * (u * t - x) - Ff) / m, dz]
-
+        q = dict(
+            p,
+            m=known.get("mass", 1.0),
+            k=known.get("stiffness", 5.0),
+            u=experiment.speed,
+        )
+        rhs = C.drag_lugre_rhs(q)
         y0, kinks, scale = [known.get("x0", 0.0), 0.0, 0.0], [], 0.1
     atol = rtol * 1e-2 * np.array([1.0, 1.0, p["Fs"] / p["sigma0"] / scale])
     edges = [0.0] + [t for t in kinks if 0 < t < ts[-1]] + [float(ts[-1])]

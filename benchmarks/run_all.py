@@ -60,6 +60,31 @@ def peers():
     return out
 
 
+def _chapter_sweep_child(env: dict, quick: bool, lines: list[str]) -> dict:
+    """Run `lines` in a fresh Python process with `env`, after a prelude that
+    starts the clock `t`, turns on the persistent cache where `env` names one,
+    and defines `chapter_sweep`, the grid `kw` (the chapter's, or 2 runs with
+    `quick`) and `solver` (rtol 1e-6); `lines` print one JSON object last,
+    which is returned."""
+    prelude = [
+        "import json, time; t = time.perf_counter()",
+        "from frictionjax.cli._common import enable_compilation_cache",
+        "enable_compilation_cache()",
+        "import frictionjax as fj",
+        "from frictionjax.sweep import chapter_sweep",
+        f"kw = dict(release_times=[0.1, 1.0], zetas=[0.5]) if {quick!r} else {{}}",
+        "solver = fj.SolverConfig(rtol=1e-6, atol=1e-9)",
+    ]
+    proc = subprocess.run(
+        [sys.executable, "-c", "\n".join(prelude + lines)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 def device_check(n_devices: int, quick: bool) -> dict:
     """Time `frictionjax.sweep.chapter_sweep` (the library's shard_map path)
     in a fresh process with `n_devices` forced CPU devices; the run time of
@@ -69,26 +94,13 @@ def device_check(n_devices: int, quick: bool) -> dict:
         env.get("XLA_FLAGS", "")
         + f" --xla_force_host_platform_device_count={n_devices}"
     ).strip()
-    code = "\n".join(
-        [
-            "import json, frictionjax as fj",
-            "from frictionjax.sweep import chapter_sweep",
-            f"kw = dict(release_times=[0.1, 1.0], zetas=[0.5]) if {quick!r} else {{}}",
-            "solver = fj.SolverConfig(rtol=1e-6, atol=1e-9)",
-            "chapter_sweep(solver=solver, progress=False, **kw)",
-            "rows, res = chapter_sweep(solver=solver, progress=False, **kw)",
-            "print(json.dumps(dict(run_s=sum(r.run_s for r in res.values()),",
-            "    devices=[r.devices for r in res.values()][0])))",
-        ]
-    )
-    out = subprocess.run(
-        [sys.executable, "-c", code],
-        env=env,
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    lines = [
+        "chapter_sweep(solver=solver, progress=False, **kw)",
+        "rows, res = chapter_sweep(solver=solver, progress=False, **kw)",
+        "print(json.dumps(dict(run_s=sum(r.run_s for r in res.values()),",
+        "    devices=[r.devices for r in res.values()][0])))",
+    ]
+    return _chapter_sweep_child(env, quick, lines)
 
 
 def start_times(quick: bool) -> dict:
@@ -96,35 +108,17 @@ def start_times(quick: bool) -> dict:
     included: once with an empty persistent compilation cache, once warm."""
     import tempfile
 
-    code = "\n".join(
-        [
-            "import time; t = time.perf_counter()",
-            "from frictionjax.cli._common import enable_compilation_cache",
-            "enable_compilation_cache()",
-            "from frictionjax.sweep import chapter_sweep",
-            f"kw = dict(release_times=[0.1, 1.0], zetas=[0.5]) if {quick!r} else {{}}",
-            "import frictionjax as fj",
-            "solver = fj.SolverConfig(rtol=1e-6, atol=1e-9)",
-            "rows, res = chapter_sweep(solver=solver, progress=False, **kw)",
-            "import json",
-            "print(json.dumps(dict(total_s=time.perf_counter() - t,",
-            "    compile_s=sum(r.compile_s for r in res.values()),",
-            "    run_s=sum(r.run_s for r in res.values()))))",
-        ]
-    )
-    out = {}
+    lines = [
+        "rows, res = chapter_sweep(solver=solver, progress=False, **kw)",
+        "print(json.dumps(dict(total_s=time.perf_counter() - t,",
+        "    compile_s=sum(r.compile_s for r in res.values()),",
+        "    run_s=sum(r.run_s for r in res.values()))))",
+    ]
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, FRICTIONJAX_CACHE_DIR=cache)
-        for label in ("cold", "warm"):
-            proc = subprocess.run(
-                [sys.executable, "-c", code],
-                env=env,
-                capture_output=True,
-                text=True,
-                check=True,
-            )
-            out[label] = json.loads(proc.stdout.strip().splitlines()[-1])
-    return out
+        return {
+            label: _chapter_sweep_child(env, quick, lines) for label in ("cold", "warm")
+        }
 
 
 def main() -> int:

@@ -7,7 +7,6 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from .solver import SolverConfig
-from .solvers.resumable import recorded_proposal
 from .systems import AbstractSystem
 
 
@@ -72,15 +71,16 @@ def _result_code(result) -> Int[Array, ""]:
 
 
 def _blocks(ts: Float[Array, " n"], per_block: int):
-    """Split the grid into `(starts, ends, block_ts)` of `per_block` samples
-    each (the first sample, t = 0, is the initial state and belongs to none);
-    the last block is padded by repeating the final time."""
+    """Split the grid into `(starts, block_ts)`: each block's start time and
+    its `per_block` sample times, the last of which is its end (the first
+    sample, t = 0, is the initial state and belongs to none); the last block
+    is padded by repeating the final time."""
     n = ts.shape[0]
     k = max(1, min(per_block, n - 1))
     n_blocks = -(-(n - 1) // k)
     padded = jnp.concatenate([ts, jnp.full(n_blocks * k + 1 - n, ts[-1])])
     block_ts = padded[1:].reshape(n_blocks, k)
-    return padded[:-1:k], block_ts[:, -1], block_ts
+    return padded[:-1:k], block_ts
 
 
 def _solve(
@@ -114,7 +114,8 @@ def _solve(
 
     def block(carry, inputs):
         y, dt_next, steps, accepted, rejected, result = carry
-        t0, t1, save_ts = inputs
+        t0, save_ts = inputs
+        t1 = save_ts[-1]
         # A run that has failed stops: an empty interval takes no steps.
         alive = result == 0
         t1 = jnp.where(alive, t1, t0)
@@ -138,7 +139,7 @@ def _solve(
         # The step budget is for the whole run, not for each block.
         code = jnp.where((code == 0) & (steps > solver.max_steps), max_steps_code, code)
         result = jnp.where(result == 0, code, result)
-        dt_next = jnp.where(alive, recorded_proposal(sol.controller_state), dt_next)
+        dt_next = jnp.where(alive, solver.proposed_step(sol.controller_state), dt_next)
         carry = (
             sol.ys[-1],
             dt_next,
@@ -149,10 +150,10 @@ def _solve(
         )
         return carry, sol.ys
 
-    starts, ends, block_ts = _blocks(ts, solver.samples_per_chunk)
+    starts, block_ts = _blocks(ts, solver.samples_per_chunk)
     init = (y0, first_dt, zero, zero, zero, zero)
     (_, _, steps, accepted, rejected, result), block_ys = jax.lax.scan(
-        block, init, (starts, ends, block_ts)
+        block, init, (starts, block_ts)
     )
     ys = jnp.concatenate([y0[None], block_ys.reshape(-1, y0.shape[0])])[: ts.shape[0]]
     # A failed run's samples (inf where diffrax did not reach them) become NaN

@@ -7,6 +7,7 @@ Every entry point (simulate, sweep, fit, the command line) takes one
 import diffrax
 import equinox as eqx
 import jax.numpy as jnp
+from jaxtyping import Array, Float
 
 from .solvers import AbstractRosenbrock, Rodas5P
 from .solvers.resumable import ProposalRecorder
@@ -87,6 +88,13 @@ class SolverConfig(eqx.Module):
         if jump_ts is None:
             return pid
         return diffrax.ClipStepSizeController(pid, jump_ts=jump_ts)
+
+    def proposed_step(self, controller_state) -> Float[Array, ""]:
+        """The step (s) the controller of `step_size_controller` asked for
+        last, from its final state (`SaveAt(controller_state=True)`)."""
+        if isinstance(controller_state, tuple):  # the bare ProposalRecorder
+            return controller_state[1]
+        return controller_state.inner_state[1]
 
 
 def default_solver(rtol: float = 1e-8, atol: float | None = None) -> SolverConfig:

@@ -417,6 +417,20 @@ def row_key(model: str, release_time: float, zeta: float) -> tuple[str, str, str
     return (model, f"{release_time:.10g}", zeta_text)
 
 
+def chapter_row_keys(
+    release_times: Sequence[float], zetas: Sequence[float], models: Sequence[str]
+) -> list[tuple[str, str, str]]:
+    """The `row_key` of every run of a `chapter_sweep`, in the order of its rows
+    (per model; LuGre release time outer, zeta inner)."""
+    keys = []
+    for model in models:
+        if model == "lugre":
+            keys += [row_key(model, t, z) for t in release_times for z in zetas]
+        else:
+            keys += [row_key(model, t, math.nan) for t in release_times]
+    return keys
+
+
 def _rows(model: str, part: SweepResult, zeta_column: np.ndarray) -> list[dict]:
     rows = []
     for i in range(part.size):

@@ -69,14 +69,16 @@ def linkage_reference(
     Fs_ratio=1.5,
     Vs=0.01,
     sigma1=None,
+    Fs=None,
 ):
     """Radau solution of the linkage (SPEC section 3, corrected signs) on a grid.
 
-    Returns (ts, ys) with ys of shape (len(ts), 3) as [x, v, z] (z = 0 for
-    Coulomb).
+    `Fs` (N) overrides `Fs_ratio*Fc`. Returns (ts, ys) with ys of shape
+    (len(ts), 3) as [x, v, z] (z = 0 for Coulomb).
     """
     Fc = mu * m * G
-    Fs = Fs_ratio * Fc
+    if Fs is None:
+        Fs = Fs_ratio * Fc
     if sigma1 is None:
         sigma1 = 2 * zeta * np.sqrt(sigma0 * m)
     F0 = k * abs(x0) * l2 / l1
@@ -112,15 +114,28 @@ def drag_reference(
     sigma0=1e5,
     mu=0.1,
     n=5000.0,
+    sigma1=None,
+    sigma2=0.04,
+    Fs=None,
+    Vs=0.01,
 ):
-    """Radau solution of the drag system (SPEC section 2) on a grid."""
+    """Radau solution of the drag system (SPEC section 2) on a grid; `model`
+    'dahl', 'coulomb' (sigmoid) or 'lugre' (sigma1 default
+    `sqrt(sigma0*m)`, i.e. zeta 0.5; Fs default 1.5 Fc)."""
     Fc = mu * m * G
+    if sigma1 is None:
+        sigma1 = np.sqrt(sigma0 * m)
+    if Fs is None:
+        Fs = 1.5 * Fc
 
     def rhs(t, y):
         x, v, z = y
         if model == "dahl":
             dz = v - abs(v) * sigma0 * z / Fc
             Ff = sigma0 * z
+        elif model == "lugre":
+            dz = lugre_rhs_np(v, z, sigma0, Fc, Fs, Vs)
+            Ff = sigma0 * z + sigma1 * dz + sigma2 * v
         else:
             dz = 0.0
             Ff = Fc * np.tanh(0.5 * n * v)

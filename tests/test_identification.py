@@ -6,8 +6,7 @@ uncertainty summary."""
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import cached, finite_difference_grad
-from scipy.integrate import solve_ivp
+from helpers import cached, drag_reference, finite_difference_grad, linkage_reference
 
 from identification import (
     TABLE_26_2,
@@ -104,15 +103,17 @@ def test_recovers_truth_from_table_defaults(synthetic_fit):
     assert set(content["known"]) == {"sigma2", "Fc"}
 
 
+def full_problem(spec) -> Problem:
+    """Every experiment of `spec` with its whole record, fitting `FITTED`."""
+    records = [read_record(e.data) for e in spec.experiments]
+    batches = make_batches(spec.experiments, records, spec.initial)
+    return Problem(batches, FITTED, solver_from(spec))
+
+
 def test_window_end_masks_later_samples(synthetic):
     # The staged fit's first window is short; check it is a real restriction:
     # the loss over the first window ignores the later samples.
-    batches = make_batches(
-        synthetic.experiments,
-        [read_record(e.data) for e in synthetic.experiments],
-        synthetic.initial,
-    )
-    problem = Problem(batches, FITTED, solver_from(synthetic))
+    problem = full_problem(synthetic)
     theta = np.log([TABLE_26_2[n] for n in FITTED])
     short, _ = loss(problem, jnp.asarray(theta), jnp.asarray(0.5, dtype=float))
     full, _ = loss(problem, jnp.asarray(theta), jnp.asarray(4.0, dtype=float))
@@ -120,12 +121,7 @@ def test_window_end_masks_later_samples(synthetic):
 
 
 def test_loss_gradient_matches_central_differences(synthetic):
-    batches = make_batches(
-        synthetic.experiments,
-        [read_record(e.data) for e in synthetic.experiments],
-        synthetic.initial,
-    )
-    problem = Problem(batches, FITTED, solver_from(synthetic))
+    problem = full_problem(synthetic)
     # Away from the minimum, over the first 0.3 s (the window end is traced:
     # no new compilation).
     theta = np.log([1.2e5, 280.0, 1.35, 0.012])
@@ -144,62 +140,38 @@ def test_loss_gradient_matches_central_differences(synthetic):
     assert np.linalg.norm(np.asarray(gradient) - reference) < 1e-3 * scale
 
 
-# --- independent reference data: SciPy Radau, written here from SPEC 1-3 -----
-
-
-def _radau(rhs, y0, ts, kinks):
-    edges = [0.0] + [k for k in kinks if 0 < k < ts[-1]] + [float(ts[-1])]
-    ys = np.empty((ts.size, len(y0)))
-    y = np.asarray(y0, dtype=float)
-    for a, b in zip(edges[:-1], edges[1:]):
-        mask = (ts >= a) & (ts <= b)
-        sol = solve_ivp(
-            rhs,
-            (a, b),
-            y,
-            method="Radau",
-            rtol=1e-10,
-            atol=[1e-12, 1e-12, 1e-16],
-            t_eval=ts[mask],
-            dense_output=True,
-        )
-        assert sol.success, sol.message
-        ys[mask] = sol.y.T
-        y = sol.sol(b)
-    return ys
-
-
-def _lugre(v, z, p):
-    Fc, Fs, Vs = 0.1 * 9.81, p["Fs"], p["Vs"]
-    g = Fc + (Fs - Fc) * np.exp(-((v / Vs) ** 2))
-    dz = v - p["sigma0"] * abs(v) * z / g
-    return p["sigma0"] * z + p["sigma1"] * dz + 0.04 * v, dz
+# --- independent reference data: SciPy Radau (tests/helpers.py, SPEC 1-3) ----
 
 
 def radau_linkage(release_time, ts, p):
-    m, inertia, l1, l2, k, x0 = 1.0, 0.01234, 0.25, 0.06, 6600.0, -0.04
-    F0 = k * abs(x0) * l2 / l1
-
-    def rhs(t, y):
-        x, v, z = y
-        Ff, dz = _lugre(v, z, p)
-        c = np.sqrt(l2 * l2 - x * x)
-        F = F0 * max(0.0, 1.0 - t / release_time)
-        dv = (-F * l1 * c / l2 - Ff * c - k * x * c - inertia * x * v * v / c**3) / (
-            inertia / c + m * c
-        )
-        return [v, dv, dz]
-
-    return _radau(rhs, [x0, 0.0, 0.0], ts, [release_time])[:, 0]
+    dt = float(ts[1] - ts[0])
+    _, ys = linkage_reference(
+        release_time,
+        "lugre",
+        duration=float(ts[-1]),
+        dt=dt,
+        sigma0=p["sigma0"],
+        sigma1=p["sigma1"],
+        Fs=p["Fs"],
+        Vs=p["Vs"],
+    )
+    return ys[:, 0]
 
 
 def radau_drag(speed, ts, p):
-    def rhs(t, y):
-        x, v, z = y
-        Ff, dz = _lugre(v, z, p)
-        return [v, DRAG_STIFFNESS * (speed * t - x) - Ff, dz]
-
-    return _radau(rhs, [0.0, 0.0, 0.0], ts, [])[:, 0]
+    dt = float(ts[1] - ts[0])
+    _, ys = drag_reference(
+        "lugre",
+        duration=float(ts[-1]),
+        dt=dt,
+        k=DRAG_STIFFNESS,
+        u=speed,
+        sigma0=p["sigma0"],
+        sigma1=p["sigma1"],
+        Fs=p["Fs"],
+        Vs=p["Vs"],
+    )
+    return ys[:, 0]
 
 
 @pytest.fixture(scope="module")

@@ -254,13 +254,15 @@ def parse_grid(args):
     return release_times, zetas
 
 
-def sweep_csv(rows: list[dict]) -> str:
-    """`sweep.csv` text: one row per run, columns `ROW_FIELDS`."""
+def sweep_csv(rows: list[dict], header: bool = True) -> str:
+    """`sweep.csv` text: one row per run, columns `ROW_FIELDS` (and their
+    names first, unless `header` is False)."""
     from frictionjax.sweep import ROW_FIELDS
 
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(ROW_FIELDS)
+    if header:
+        writer.writerow(ROW_FIELDS)
     for row in rows:
         cells = []
         for name in ROW_FIELDS:
@@ -339,50 +341,38 @@ def is_writer() -> bool:
 
 
 def read_sweep_csv(path: Path) -> list[dict]:
-    """Rows of a `sweep.csv` written by `sweep_csv`, with their types."""
-    from frictionjax.sweep import ROW_FIELDS
+    """Rows of a `sweep.csv` written by `sweep_csv`, with their types. A last
+    line without its newline (a write cut short) is left out."""
+    from frictionjax.sweep import ROW_FIELDS, STAT_NAMES
 
-    with open(path, newline="") as handle:
-        reader = csv.DictReader(handle)
-        if tuple(reader.fieldnames or ()) != ROW_FIELDS:
-            raise UserError(f"{path}: not a sweep.csv of this version (header)")
-        rows = []
-        for line, cells in enumerate(reader, start=2):
-            try:
-                row = {}
-                for name in ROW_FIELDS:
-                    text = cells[name]
-                    if name == "model":
-                        row[name] = text
-                    elif name == "success":
-                        row[name] = text == "true"
-                    elif name in (
-                        "steps",
-                        "accepted_steps",
-                        "rejected_steps",
-                        "rhs_evals",
-                        "result",
-                    ):
-                        row[name] = int(text)
-                    else:
-                        row[name] = float(text) if text else math.nan
-            except (TypeError, ValueError) as error:
-                raise UserError(f"{path}, line {line}: {error}") from None
-            rows.append(row)
+    text = path.read_text()
+    reader = csv.DictReader(io.StringIO(text[: text.rfind("\n") + 1]))
+    if tuple(reader.fieldnames or ()) != ROW_FIELDS:
+        raise UserError(f"{path}: not a sweep.csv of this version (header)")
+    rows = []
+    for line, cells in enumerate(reader, start=2):
+        try:
+            row = {}
+            for name in ROW_FIELDS:
+                text = cells[name]
+                if name == "model":
+                    row[name] = text
+                elif name == "success":
+                    row[name] = text == "true"
+                elif name in STAT_NAMES:
+                    row[name] = int(text)
+                else:
+                    row[name] = float(text) if text else math.nan
+        except (TypeError, ValueError) as error:
+            raise UserError(f"{path}, line {line}: {error}") from None
+        rows.append(row)
     return rows
 
 
-def canonical_order(release_times, zetas, models) -> dict[tuple, int]:
-    """`row_key -> position` of every run, in the order a whole sweep writes."""
+def _key(row: dict) -> tuple[str, str, str]:
     from frictionjax.sweep import row_key
 
-    keys = []
-    for model in models:
-        if model == "lugre":
-            keys += [row_key(model, t, z) for t in release_times for z in zetas]
-        else:
-            keys += [row_key(model, t, math.nan) for t in release_times]
-    return {key: i for i, key in enumerate(keys)}
+    return row_key(row["model"], row["release_time"], row["zeta"])
 
 
 def _partial_settings(release_times, zetas, models, solver) -> dict:
@@ -394,11 +384,9 @@ def _partial_settings(release_times, zetas, models, solver) -> dict:
     }
 
 
-def load_partial(out: Path, settings: dict, order: dict) -> list[dict]:
+def load_partial(out: Path, settings: dict) -> list[dict]:
     """The runs an interrupted sweep saved in `out`, checked against this
     sweep's options; [] if there are none."""
-    from frictionjax.sweep import row_key
-
     csv_path, json_path = out / PARTIAL_CSV, out / PARTIAL_JSON
     if not csv_path.exists() or not json_path.exists():
         return []
@@ -413,19 +401,21 @@ def load_partial(out: Path, settings: dict, order: dict) -> list[dict]:
             f"({', '.join(differ) or 'format'} differ); rerun with the same "
             "options, or without --resume to start again"
         )
-    rows = read_sweep_csv(csv_path)
-    return [
-        r for r in rows if row_key(r["model"], r["release_time"], r["zeta"]) in order
-    ]
+    return read_sweep_csv(csv_path)
 
 
 def _flush_partial(out: Path, rows: list[dict]) -> None:
-    """Save the finished runs (atomically) so an interrupted sweep keeps them."""
-    write_text_atomic(out / PARTIAL_CSV, sweep_csv(rows))
+    """Append a finished chunk's rows to the partial file and flush them to
+    disk, so an interrupted sweep keeps them (one write per chunk, not a
+    rewrite of all rows so far)."""
+    with open(out / PARTIAL_CSV, "a") as handle:
+        handle.write(sweep_csv(rows, header=False))
+        handle.flush()
+        os.fsync(handle.fileno())
 
 
 def run(args: argparse.Namespace) -> int:
-    from frictionjax.sweep import row_key
+    from frictionjax.sweep import chapter_row_keys
 
     os.environ.setdefault("MPLBACKEND", "Agg")
     enable_cache()
@@ -433,17 +423,18 @@ def run(args: argparse.Namespace) -> int:
     models = parse_models(args.models)
     solver = solver_from(args)
     out = prepare_out_dir(args.out)
-    order = canonical_order(release_times, zetas, models)
+    order = {k: i for i, k in enumerate(chapter_row_keys(release_times, zetas, models))}
     settings = _partial_settings(release_times, zetas, models, solver)
-    done = load_partial(out, settings, order) if args.resume else []
+    done = load_partial(out, settings) if args.resume else []
     status = ensure_devices(args)
     if status is not None:
         return status
     writer = is_writer()
     if writer:
-        if not done:
-            # a fresh start must not inherit another sweep's saved runs
-            (out / PARTIAL_CSV).unlink(missing_ok=True)
+        # Start the partial file afresh (header and the rows kept, if any):
+        # a fresh start must not inherit another sweep's runs, and a resumed
+        # one must not append after a line cut short.
+        write_text_atomic(out / PARTIAL_CSV, sweep_csv(done))
         write_text_atomic(out / PARTIAL_JSON, json.dumps(settings, indent=2) + "\n")
     if done:
         print(f"resuming: {len(done)} of {len(order)} runs kept from {PARTIAL_CSV}")
@@ -452,12 +443,17 @@ def run(args: argparse.Namespace) -> int:
     def save(rows):
         kept.extend(rows)
         if writer:
-            _flush_partial(out, kept)
+            _flush_partial(out, rows)
 
-    skip = {row_key(r["model"], r["release_time"], r["zeta"]) for r in done}
     try:
         _, timing = run_chapter_sweep(
-            args, release_times, zetas, models, solver, skip=skip, on_rows=save
+            args,
+            release_times,
+            zetas,
+            models,
+            solver,
+            skip={_key(r) for r in done},
+            on_rows=save,
         )
     except KeyboardInterrupt:
         print(
@@ -468,9 +464,7 @@ def run(args: argparse.Namespace) -> int:
         return 130
     if not writer:
         return 0
-    rows = sorted(
-        kept, key=lambda r: order[row_key(r["model"], r["release_time"], r["zeta"])]
-    )
+    rows = sorted(kept, key=lambda r: order[_key(r)])
     timing["resumed_runs"] = len(done)
     timing["failed"] = sum(not r["success"] for r in rows)
     write_sweep_outputs(out, rows, timing)

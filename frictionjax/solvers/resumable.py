@@ -13,7 +13,6 @@ from collections.abc import Callable
 import diffrax
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float
 
 
 class ProposalRecorder(diffrax.AbstractAdaptiveStepSizeController):
@@ -63,12 +62,3 @@ class ProposalRecorder(diffrax.AbstractAdaptiveStepSizeController):
         shortened = keep & (t1 - t0 < proposed)
         new = jnp.where(shortened, jnp.maximum(new, proposed), new)
         return keep, next_t0, next_t1, made_jump, (inner_state, new), result
-
-
-def recorded_proposal(controller_state) -> Float[Array, ""]:
-    """The `proposed_dt` (s) from the state of a controller built by
-    `SolverConfig.step_size_controller` (a `ProposalRecorder`, possibly inside a
-    `diffrax.ClipStepSizeController`)."""
-    if isinstance(controller_state, tuple):
-        return controller_state[1]
-    return controller_state.inner_state[1]
