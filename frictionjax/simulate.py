@@ -95,7 +95,7 @@ def _solve(
     atol = solver.atol * system.state_scale() / system.position_scale
     controller = solver.step_size_controller(atol, system.jump_ts())
     term = diffrax.ODETerm(system.vector_field)
-    if solver.dt0 is None:
+    if solver.first_step is None:
         tnext, _ = controller.init(
             term,
             0.0,
@@ -108,7 +108,7 @@ def _solve(
         )
         first_dt = jnp.asarray(tnext, dtype=float)
     else:
-        first_dt = jnp.asarray(solver.dt0, dtype=float)
+        first_dt = jnp.asarray(solver.first_step, dtype=float)
     max_steps_code = _result_code(diffrax.RESULTS.max_steps_reached)
     zero = jnp.asarray(0, dtype=jnp.int32)
 

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .solvers import AbstractRosenbrock, Rodas5P
+from .solvers.fixed_step import FixedStep
 from .solvers.resumable import ProposalRecorder
 
 
@@ -48,6 +49,8 @@ class SolverConfig(eqx.Module):
     icoeff: float = eqx.field(static=True, default=1.0)
     dcoeff: float = eqx.field(static=True, default=0.0)
     samples_per_chunk: int = eqx.field(static=True, default=250)
+    fixed_step: float | None = eqx.field(static=True, default=None)
+    step_mantissa_bits: int | None = eqx.field(static=True, default=5)
 
     def __check_init__(self):
         if not (0 < self.rtol < 1):
@@ -59,6 +62,15 @@ class SolverConfig(eqx.Module):
         if not self.samples_per_chunk >= 1:
             raise ValueError(
                 f"samples_per_chunk must be >= 1, got {self.samples_per_chunk}"
+            )
+        if self.fixed_step is not None and not self.fixed_step > 0:
+            raise ValueError(f"fixed_step must be None or > 0, got {self.fixed_step}")
+        if self.step_mantissa_bits is not None and not (
+            1 <= self.step_mantissa_bits <= 40
+        ):
+            raise ValueError(
+                "step_mantissa_bits must be None or in 1..40, got "
+                f"{self.step_mantissa_bits}"
             )
 
     def rhs_evals(self, num_steps):
@@ -75,19 +87,29 @@ class SolverConfig(eqx.Module):
         return -1 * jnp.ones_like(num_steps)
 
     def step_size_controller(self, atol_per_state, jump_ts):
-        """The diffrax controller: PID that records its step proposal
-        (`ProposalRecorder`), clipped to the input's kinks."""
-        pid = diffrax.PIDController(
-            rtol=self.rtol,
-            atol=atol_per_state,
-            pcoeff=self.pcoeff,
-            icoeff=self.icoeff,
-            dcoeff=self.dcoeff,
-        )
-        pid = ProposalRecorder(pid)
+        """The diffrax controller: PID whose proposals are rounded to a lattice
+        and recorded (`ProposalRecorder`), clipped to the input's kinks."""
+        if self.fixed_step is not None:
+            fixed = FixedStep(dt=self.fixed_step, rtol=self.rtol, atol=atol_per_state)
+            pid = ProposalRecorder(fixed, mantissa_bits=None)
+        else:
+            pid = diffrax.PIDController(
+                rtol=self.rtol,
+                atol=atol_per_state,
+                pcoeff=self.pcoeff,
+                icoeff=self.icoeff,
+                dcoeff=self.dcoeff,
+            )
+            pid = ProposalRecorder(pid, mantissa_bits=self.step_mantissa_bits)
         if jump_ts is None:
             return pid
         return diffrax.ClipStepSizeController(pid, jump_ts=jump_ts)
+
+    @property
+    def first_step(self) -> float | None:
+        """The first step, s: `fixed_step` where set, else `dt0` (`None`: let
+        the controller choose)."""
+        return self.fixed_step if self.fixed_step is not None else self.dt0
 
     def proposed_step(self, controller_state) -> Float[Array, ""]:
         """The step (s) the controller of `step_size_controller` asked for

@@ -101,7 +101,7 @@ def solve_at(
         solver.solver,
         t0=0.0,
         t1=t1,
-        dt0=solver.dt0,
+        dt0=solver.first_step,
         y0=system.initial_state(),
         saveat=diffrax.SaveAt(ts=save_ts),
         stepsize_controller=solver.step_size_controller(atol, system.jump_ts()),

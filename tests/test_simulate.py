@@ -197,10 +197,9 @@ def test_trajectory_columns():
 PARAMS = ["sigma0", "sigma1", "Fs", "Vs"]
 GRADIENT_RELEASE_TIME = 0.3
 GRADIENT_SOLVER = fj.SolverConfig(rtol=1e-10, atol=1e-12, max_steps=20_000)
-# One checkpoint per step, so diffrax's reverse pass never recomputes steps:
-# with recomputation the reverse-mode gradient through Rodas5P was measured
-# 0.7-7 % off finite differences (README, known limitation).
-REVERSE_ADJOINT = diffrax.RecursiveCheckpointAdjoint(checkpoints=20_000)
+# The default adjoint with its default checkpoints (the reverse pass
+# recomputes steps; `SolverConfig.step_mantissa_bits` makes it take the same).
+REVERSE_ADJOINT = diffrax.RecursiveCheckpointAdjoint()
 
 
 def _positions(log_params, adjoint=diffrax.RecursiveCheckpointAdjoint()):

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import cached, drag_reference, finite_difference_grad, linkage_reference
+from helpers import cached, drag_reference, linkage_reference
 
 import frictionjax as fj
 from frictionjax.solvers import Rodas5P
@@ -125,45 +125,7 @@ def test_drag_dahl_accuracy_against_radau():
         assert err <= bound, (rtol, err)
 
 
-# --- gradients against central finite differences ----------------------------
-
-# Reverse mode through Rodas5P is exact only when diffrax's checkpointed
-# reverse pass recomputes no step (one checkpoint per step); with recomputation
-# it was seen 1e-4 to 1e-2 off here, while Kvaerno5 agreed to 1e-14 with any
-# number of checkpoints (README, known limitation). Forward mode is exact.
-GRAD_CONFIG = fj.SolverConfig(rtol=1e-10, atol=1e-12, max_steps=20_000)
-NO_RECOMPUTATION = diffrax.RecursiveCheckpointAdjoint(checkpoints=GRAD_CONFIG.max_steps)
-GRAD_HORIZON = 0.4
-
-
-def _loss(params, adjoint):
-    """Mean x over the first 0.4 s of a release, as a function of (sigma1, Fc)."""
-    sigma1, fc = params[0], params[1]
-    system = fj.Linkage(
-        friction=fj.LuGre(sigma1=sigma1, Fc=fc, Fs=1.5 * 0.981),
-        forcing=fj.LinearRelease(release_time=jnp.asarray(0.1)),
-    )
-    traj = fj.simulate(system, GRAD_HORIZON, solver=GRAD_CONFIG, adjoint=adjoint)
-    return jnp.mean(traj.x)
-
-
-@pytest.fixture(scope="module")
-def fd_grad():
-    params = np.array([316.2, 0.981])
-    loss = jax.jit(lambda p: _loss(p, diffrax.RecursiveCheckpointAdjoint()))
-    return params, finite_difference_grad(loss, params, relative_step=1e-5)
-
-
-def test_reverse_mode_gradient_matches_finite_differences(fd_grad):
-    params, expected = fd_grad
-    grad = jax.grad(lambda p: _loss(p, NO_RECOMPUTATION))(jnp.asarray(params))
-    np.testing.assert_allclose(np.asarray(grad), expected, rtol=1e-4)
-
-
-def test_forward_mode_gradient_matches_finite_differences(fd_grad):
-    params, expected = fd_grad
-    grad = jax.jacfwd(lambda p: _loss(p, diffrax.ForwardMode()))(jnp.asarray(params))
-    np.testing.assert_allclose(np.asarray(grad), expected, rtol=1e-4)
+# Gradients through the solver (both modes, finite differences): test_gradients.py
 
 
 # --- vmap gives the same as single runs --------------------------------------

@@ -42,7 +42,13 @@ class RosenbrockInterpolation(diffrax.AbstractLocalInterpolation):
     k: Float[Array, "m n"]
 
     def _value(self, t):
-        theta = (t - self.t0) / (self.t1 - self.t0)
+        # The zero-length steps of finished runs in a vmapped solve are
+        # interpolated too (and discarded); 0/0 there would put NaN into
+        # the gradient through the discarded branch.
+        empty = self.t1 == self.t0
+        theta = jnp.where(
+            empty, 0.0, (t - self.t0) / jnp.where(empty, 1.0, self.t1 - self.t0)
+        )
         inner = self.k[-1]
         for row in self.k[-2::-1]:
             inner = row + theta * inner
@@ -103,7 +109,14 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del solver_state, made_jump
         tab = self.tableau
-        h = t1 - t0
+        # A zero-length step happens to the finished runs of a vmapped solve
+        # (the loop runs on until every run is done, and discards their
+        # steps). Its W = I/(h gamma) - J is infinite, and the NaN it gives
+        # would leak into the gradient through the discarded branch
+        # (0*NaN = NaN), so it is computed with a tiny finite h (stages stay
+        # at y0) and returns y0.
+        empty = t1 == t0
+        h = jnp.where(empty, 1e-12, t1 - t0)
         dtype = jnp.result_type(y0)
         n = y0.shape[0]
 
@@ -145,9 +158,11 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
                 rhs = rhs + (h * tab.d[i]) * dfdt
             stages.append(solve(rhs))
 
-        y1 = y0 + _combine(tab.m, stages)
-        y_error = _combine(tab.e, stages)
-        k = jnp.stack([_combine(row, stages) for row in tab.dense])
+        y1 = jnp.where(empty, y0, y0 + _combine(tab.m, stages))
+        y_error = jnp.where(empty, 0.0, _combine(tab.e, stages))
+        k = jnp.where(
+            empty, 0.0, jnp.stack([_combine(row, stages) for row in tab.dense])
+        )
         dense_info = dict(y0=y0, y1=y1, k=k)
         return y1, y_error, dense_info, None, diffrax.RESULTS.successful
 
