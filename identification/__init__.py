@@ -2,8 +2,10 @@
 
 Built on `frictionjax`: experiments are read from an `EXPERIMENTS.toml` and its
 CSV records, turned into systems, simulated in batches under `vmap`, and
-fitted by Gauss-Newton / Levenberg-Marquardt with forward-mode Jacobians
-through the diffrax solver (SPEC section 5).
+fitted by Levenberg-Marquardt with forward-mode Jacobians through the diffrax
+solver, or by any optax transformation on reverse-mode
+gradients; `load_problem` and `loss_function` give the loss itself, pure, for
+a user's own loop.
 """
 
 import frictionjax as _frictionjax  # noqa: F401  (turns on float64)
@@ -25,6 +27,8 @@ from .model import ExperimentBatch as ExperimentBatch
 from .model import build_system as build_system
 from .model import make_batches as make_batches
 from .model import solve_at as solve_at
+from .objective import load_problem as load_problem
+from .objective import loss_function as loss_function
 from .pipeline import FitReport as FitReport
 from .pipeline import fit_experiments as fit_experiments
 from .pipeline import solver_from as solver_from

@@ -15,6 +15,12 @@ import numpy as np
 
 from frictionjax import Dahl, LuGre
 
+from .optax_stage import OPTAX_OPTIMIZERS
+
+#: What `[fit] optimizer` and `--optimizer` accept: Levenberg-Marquardt, or a
+#: named optax transformation.
+OPTIMIZER_NAMES = ("lm", *OPTAX_OPTIMIZERS)
+
 #: Friction models that can be identified, by their TOML name.
 FRICTION_MODELS = {"lugre": LuGre, "dahl": Dahl}
 
@@ -116,6 +122,7 @@ class ExperimentFile:
             from `initial`.
         seed: the `[synth]` seed (0 if absent).
         fit_params: `[fit] params` (default sigma0, sigma1, Fs, Vs).
+        optimizer: `[fit] optimizer`, one of `OPTIMIZER_NAMES` (default "lm").
         solver: `[solver]` options (rtol, atol, max_steps) as given.
     """
 
@@ -126,6 +133,7 @@ class ExperimentFile:
     seed: int
     fit_params: tuple
     solver: dict
+    optimizer: str = "lm"
 
 
 def _where(path, table):
@@ -313,7 +321,13 @@ def load_experiments(path: str | Path) -> ExperimentFile:
     fit = raw.get("fit", {})
     if not isinstance(fit, dict):
         raise DataError(f"{path}: [fit] must be a table")
-    _check_keys(fit, {"params"}, _where(path, "[fit]"))
+    _check_keys(fit, {"params", "optimizer"}, _where(path, "[fit]"))
+    optimizer = fit.get("optimizer", "lm")
+    if optimizer not in OPTIMIZER_NAMES:
+        raise DataError(
+            f"{path}: [fit]: optimizer must be one of {list(OPTIMIZER_NAMES)}, "
+            f"got {optimizer!r}"
+        )
     fit_params = fit.get("params", ["sigma0", "sigma1", "Fs", "Vs"])
     if isinstance(fit_params, str):
         fit_params = [p.strip() for p in fit_params.split(",") if p.strip()]
@@ -346,6 +360,7 @@ def load_experiments(path: str | Path) -> ExperimentFile:
         seed=seed,
         fit_params=fit_params,
         solver=dict(solver),
+        optimizer=optimizer,
     )
 
 

@@ -22,11 +22,19 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 from jaxtyping import Array, Float
 
 from frictionjax import SolverConfig
 
+from .experiments import OPTIMIZER_NAMES
 from .model import batch_residuals
+from .optax_stage import (
+    PRECONDITIONED,
+    named_optimizer,
+    optax_stage,
+)
+from .uncertainty import newton_decrement
 
 #: Default continuation: fractions of the longest record fitted at each stage.
 DEFAULT_STAGES = (0.125, 0.25, 0.5, 1.0)
@@ -156,13 +164,17 @@ class FitFailed(RuntimeError):
     """The fit could not evaluate the model (a failed simulation at the start)."""
 
 
-def _newton_decrement(gradient, hessian) -> float:
-    """`sqrt(g^T H^-1 g)`: the length of the remaining Gauss-Newton step in
-    units of the standard errors (residuals weighted by 1/noise_sd)."""
-    try:
-        return float(np.sqrt(max(gradient @ np.linalg.solve(hessian, gradient), 0.0)))
-    except np.linalg.LinAlgError:
-        return float("inf")
+def checked_normal_equations(problem, theta, t_end, clock):
+    """Loss, gradient, Gauss-Newton matrix and residuals at `theta` (NumPy),
+    timed by `clock`; `ok` is False if the simulation failed or any of them
+    is not finite."""
+    value, gradient, hessian, ok, r = clock.timed(
+        normal_equations, problem, jnp.asarray(theta), jnp.asarray(t_end, dtype=float)
+    )
+    value = float(value)
+    gradient, hessian = np.asarray(gradient), np.asarray(hessian)
+    ok = bool(ok) and all(np.all(np.isfinite(a)) for a in (value, gradient, hessian))
+    return value, gradient, hessian, ok, np.asarray(r)
 
 
 def _levenberg_marquardt(
@@ -183,37 +195,14 @@ def _levenberg_marquardt(
     state = {}
 
     def timed(fn, *args):
-        start = time.perf_counter()
-        out = jax.block_until_ready(fn(problem, *args))
-        first = time.perf_counter() - start
-        if fn in clock.seen:
-            clock.run_s += first
-            return out
-        # The first call traces and compiles; time a second, identical call
-        # to split compilation from running.
-        clock.seen.add(fn)
-        start = time.perf_counter()
-        jax.block_until_ready(fn(problem, *args))
-        second = time.perf_counter() - start
-        clock.compile_s += max(first - second, 0.0)
-        clock.run_s += second
-        return out
+        return clock.timed(fn, problem, *args)
 
     def linearized(th):
-        """Loss, gradient, Gauss-Newton matrix and residuals at `th`; `ok` is
-        False if the simulation failed or any of them is not finite."""
-        value, gradient, hessian, ok, r = timed(
-            normal_equations, jnp.asarray(th), t_arg
-        )
-        value = float(value)
-        gradient, hessian = np.asarray(gradient), np.asarray(hessian)
-        ok = bool(ok) and all(
-            np.all(np.isfinite(a)) for a in (value, gradient, hessian)
-        )
+        out = checked_normal_equations(problem, th, t_arg, clock)
         if progress is not None:
             progress.update(1)
-            progress.set_postfix(loss=f"{value:.6g}", t_end=f"{t_end:.3g}s")
-        return value, gradient, hessian, ok, np.asarray(r)
+            progress.set_postfix(loss=f"{out[0]:.6g}", t_end=f"{t_end:.3g}s")
+        return out
 
     def done(converged, message):
         return theta, value, iterations, evaluations, state, converged, message
@@ -226,7 +215,7 @@ def _levenberg_marquardt(
     evaluations = 0
     iterations = 1
     while True:
-        if _newton_decrement(gradient, hessian) < decrement_tol:
+        if newton_decrement(gradient, hessian) < decrement_tol:
             return done(True, "remaining Gauss-Newton step below tolerance")
         if iterations >= max_iterations:
             return done(False, "maximum iterations reached")
@@ -259,7 +248,7 @@ def _levenberg_marquardt(
             damping *= 4.0
         if not accepted:
             # No decrease at any damping: the loss is flat to solver precision.
-            converged = _newton_decrement(gradient, hessian) < 10 * decrement_tol
+            converged = newton_decrement(gradient, hessian) < 10 * decrement_tol
             return done(converged, "no further decrease of the loss")
         change = (value - trial_value) / max(value, 1e-300)
         theta = theta + step
@@ -271,6 +260,20 @@ def _levenberg_marquardt(
             return done(True, "relative change of loss and parameters below tolerance")
 
 
+def _optax_transformation(optimizer) -> optax.GradientTransformation | None:
+    """`None` for Levenberg-Marquardt, else the optax transformation."""
+    if isinstance(optimizer, optax.GradientTransformation):
+        return optimizer
+    if optimizer == "lm":
+        return None
+    if optimizer in OPTIMIZER_NAMES:
+        return named_optimizer(optimizer)
+    raise ValueError(
+        f"optimizer must be one of {list(OPTIMIZER_NAMES)} or an "
+        f"optax.GradientTransformation, got {optimizer!r}"
+    )
+
+
 class _Clock:
     """Compilation and run time of the jitted functions, apart."""
 
@@ -278,6 +281,23 @@ class _Clock:
         self.seen = set()
         self.compile_s = 0.0
         self.run_s = 0.0
+
+    def timed(self, fn, *args):
+        """`fn(*args)`, finished. The first call of each `fn` traces and
+        compiles; a second, identical call splits compilation from running."""
+        start = time.perf_counter()
+        out = jax.block_until_ready(fn(*args))
+        first = time.perf_counter() - start
+        if fn in self.seen:
+            self.run_s += first
+            return out
+        self.seen.add(fn)
+        start = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        second = time.perf_counter() - start
+        self.compile_s += max(first - second, 0.0)
+        self.run_s += second
+        return out
 
 
 def fit(
@@ -289,13 +309,22 @@ def fit(
     param_atol: float = 1e-6,
     decrement_tol: float = 1e-2,
     progress: bool = True,
+    optimizer: str | optax.GradientTransformation = "lm",
 ) -> FitResult:
-    """Fit `problem.names` by Levenberg-Marquardt with a continuation in
-    record length.
+    """Fit `problem.names` with a continuation in record length.
 
     Args:
         problem: batches, fitted names, solver.
         initial: starting value of each fitted parameter, SI (> 0).
+        optimizer: `"lm"` (default): Levenberg-Marquardt with Marquardt's
+            scaling, forward-mode Jacobians; `"lbfgs"` or `"adam"`: the optax
+            transformations of `identification.optax_stage.OPTAX_OPTIMIZERS`
+            on reverse-mode gradients; or any `optax.GradientTransformation`
+            (made once and passed in, e.g. `optax.lbfgs()`), which runs in
+            log(params). `"lbfgs"` runs preconditioned by the Gauss-Newton
+            matrix of each stage's start (`optax_stage`). For optax,
+            `max_iterations` counts gradients and only `decrement_tol` judges
+            convergence.
         stages: fractions of the longest record fitted in turn (the last
             should be 1.0); `(1.0,)` fits the full records at once.
         max_iterations: the most Jacobians per stage.
@@ -317,6 +346,8 @@ def fit(
     """
     from tqdm.auto import tqdm
 
+    transformation = _optax_transformation(optimizer)
+    precondition = isinstance(optimizer, str) and optimizer in PRECONDITIONED
     names = problem.names
     theta = np.log(np.asarray([initial[n] for n in names], dtype=float))
     longest = max(float(np.max(b.ts)) for b in problem.batches)
@@ -330,8 +361,8 @@ def fit(
         for fraction in stages:
             last = fraction >= 1.0
             t_end = longest if last else fraction * longest
-            theta, value, iterations, evaluations, state, converged, message = (
-                _levenberg_marquardt(
+            if transformation is None:
+                outcome = _levenberg_marquardt(
                     problem,
                     theta,
                     t_end,
@@ -343,7 +374,21 @@ def fit(
                     history,
                     clock,
                 )
-            )
+            else:
+                outcome = optax_stage(
+                    problem,
+                    transformation,
+                    theta,
+                    t_end,
+                    max_iterations,
+                    decrement_tol if last else 1.0,
+                    lambda th, t=t_end: checked_normal_equations(problem, th, t, clock),
+                    clock,
+                    bar,
+                    history,
+                    precondition=precondition,
+                )
+            theta, value, iterations, evaluations, state, converged, message = outcome
             total_iterations += iterations
             total_evaluations += evaluations
             logs.append(

@@ -56,6 +56,7 @@ class FitReport:
     known: dict
     solver: SolverConfig
     n_residuals: int
+    optimizer: str = "lm"
 
     def to_json(self) -> dict:
         """The `fit.json` content (SPEC section 8 keys first)."""
@@ -90,6 +91,7 @@ class FitReport:
             },
             "noise_scale": u.noise_scale,
             "known": self.known,
+            "optimizer": self.optimizer,
             "loss_evaluations": r.loss_evaluations,
             "samples": self.n_residuals,
             "reduced_chi2": 2.0 * r.loss / max(self.n_residuals - len(r.names), 1),
@@ -119,6 +121,7 @@ def fit_experiments(
     stages=DEFAULT_STAGES,
     progress: bool = True,
     max_iterations: int = 50,
+    optimizer=None,
 ) -> FitReport:
     """Read the records of `spec`, fit `params` jointly, and summarise.
 
@@ -130,7 +133,9 @@ def fit_experiments(
         solver: integrator (default `solver_from(spec)`).
         stages: the record-length continuation (see `fit`).
         progress: show a progress bar.
-        max_iterations: the most Jacobians per stage.
+        max_iterations: the most iterations per stage.
+        optimizer: "lm", "lbfgs", "adam" or an optax transformation (see
+            `fit`); default `[fit] optimizer` of the file, else "lm".
 
     Raises:
         DataError: a bad record or parameter name.
@@ -152,7 +157,10 @@ def fit_experiments(
         stages=stages,
         progress=progress,
         max_iterations=max_iterations,
+        optimizer=spec.optimizer if optimizer is None else optimizer,
     )
+    chosen = spec.optimizer if optimizer is None else optimizer
+    optimizer_name = chosen if isinstance(chosen, str) else type(chosen).__name__
     noise_given = all(e.noise_sd_given for e in spec.experiments)
     n = problem.size
     noise_scale = 1.0 if noise_given else 2.0 * result.loss / max(n - len(names), 1)
@@ -184,4 +192,5 @@ def fit_experiments(
         known=known,
         solver=solver,
         n_residuals=n,
+        optimizer=optimizer_name,
     )

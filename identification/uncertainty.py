@@ -97,3 +97,13 @@ def gauss_newton_uncertainty(
         else float("inf"),
         noise_scale=float(noise_scale),
     )
+
+
+def newton_decrement(gradient: np.ndarray, hessian: np.ndarray) -> float:
+    """`sqrt(g^T H^-1 g)`: the length of the remaining Gauss-Newton step in
+    units of the standard errors (residuals weighted by 1/noise_sd, `g` and
+    `H = J^T J` in log(params)); infinite where `H` is singular."""
+    try:
+        return float(np.sqrt(max(gradient @ np.linalg.solve(hessian, gradient), 0.0)))
+    except np.linalg.LinAlgError:
+        return float("inf")

@@ -182,7 +182,7 @@ def test_both_modes_match_finite_differences_at_fixed_steps(kind):
     leaves, treedef = jax.tree.flatten(start)
     values = jax.jit(loss)
     # In log space. The loss carries rounding noise that stiff stick-slip
-    # amplifies: the differences' error grew like 1/h below this (3e-5 off at
+    # amplifies: the differences' error grew like 1/h below this (4e-5 off at
     # h = 1e-4, 3e-4 at 1e-5) and like h^2 above it (h = 1e-3 fails).
     h = 3e-4
     central = []

@@ -3,6 +3,8 @@ project's simulator and from an independent SciPy Radau simulation; the loss
 gradient against finite differences; fixed parameters stay fixed; the
 uncertainty summary."""
 
+import diffrax
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -12,6 +14,8 @@ from identification import (
     TABLE_26_2,
     gauss_newton_uncertainty,
     load_experiments,
+    load_problem,
+    loss_function,
     make_batches,
     read_record,
     record_csv,
@@ -292,3 +296,35 @@ def test_trial_step_with_non_finite_jacobian_is_rejected(synthetic, monkeypatch)
     assert result.loss <= clean.loss * (1 + 1e-6)
     for name in ("Fs", "Vs"):
         assert result.params[name] == pytest.approx(clean.params[name], rel=1e-3)
+
+
+def test_optax_lbfgs_recovers_truth_from_table_defaults(synthetic):
+    # The same short joint example as the Levenberg-Marquardt fit above, by
+    # optax L-BFGS on reverse-mode gradients, from the Table 26.2 start.
+    report = fit_experiments(
+        synthetic, progress=False, optimizer="lbfgs", max_iterations=200
+    )
+    assert report.result.converged, report.result.message
+    assert report.to_json()["optimizer"] == "lbfgs"
+    assert_recovered(report, TRUTH)
+
+
+def test_public_loss_is_pure_and_its_modes_agree(synthetic):
+    problem, start = load_problem(synthetic.path)
+    assert set(start) == set(FITTED)
+    point = {n: start[n] + 0.05 for n in FITTED}  # away from the minimum
+    reverse = jax.jit(jax.grad(loss_function(problem, t_end=0.3)))(point)
+    forward = jax.jit(
+        jax.jacfwd(loss_function(problem, diffrax.ForwardMode(), t_end=0.3))
+    )(point)
+    for name in FITTED:
+        assert abs(float(reverse[name]) / float(forward[name]) - 1) < 1e-8, name
+    # The same number as the fit's own loss, and batched under vmap.
+    value = loss_function(problem, t_end=0.3)
+    theta = jnp.stack([point[n] for n in FITTED])
+    own, _ = loss(problem, theta, jnp.asarray(0.3, dtype=float))
+    batch = {n: jnp.stack([point[n], start[n]]) for n in FITTED}
+    values = jax.jit(jax.vmap(value))(batch)
+    # (a batched program rounds differently)
+    np.testing.assert_allclose(float(values[0]), float(own), rtol=1e-10)
+    assert float(values[1]) != float(values[0])

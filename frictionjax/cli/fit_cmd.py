@@ -19,7 +19,9 @@ def add_parser(subparsers) -> None:
         "fit",
         help="fit friction parameters to the experiments of a TOML file",
         description="Fit friction parameters jointly to every [[experiment]] of "
-        "EXPERIMENTS.toml by Levenberg-Marquardt through the solver, starting "
+        "EXPERIMENTS.toml by gradient through the solver (Levenberg-Marquardt "
+        "on forward-mode Jacobians, or optax L-BFGS / Adam on reverse-mode "
+        "gradients), starting "
         "from [initial] (default: Table 26.2), with a continuation in record "
         "length. Writes fit.json (values, standard errors, correlations, "
         "identifiability) and fit.png (data against the fitted model). A fit "
@@ -49,8 +51,14 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--max-iterations",
         type=int,
-        default=50,
-        help="most Gauss-Newton iterations per stage (default 50)",
+        default=None,
+        help="most iterations per stage (default 50 for lm, 200 for lbfgs and adam)",
+    )
+    parser.add_argument(
+        "--optimizer",
+        default=None,
+        help="lm (Levenberg-Marquardt, default), lbfgs or adam (optax); "
+        "default: [fit] optimizer, else lm",
     )
     parser.add_argument(
         "--out", default="results", help="output directory (default results/)"
@@ -94,13 +102,19 @@ def run(args: argparse.Namespace) -> int:
 
         return run_fit(args)
     from identification import DataError, load_experiments
+    from identification.experiments import OPTIMIZER_NAMES
     from identification.fit import DEFAULT_STAGES, FitFailed
     from identification.pipeline import fit_experiments, solver_from
 
     from ..plotting.fit import fit_figure
 
     stages = _stages(args.stages) or DEFAULT_STAGES
-    if args.max_iterations < 1:
+    if args.optimizer is not None and args.optimizer not in OPTIMIZER_NAMES:
+        raise UserError(
+            f"--optimizer must be one of {','.join(OPTIMIZER_NAMES)}, "
+            f"got {args.optimizer!r}"
+        )
+    if args.max_iterations is not None and args.max_iterations < 1:
         raise UserError(f"--max-iterations must be >= 1, got {args.max_iterations}")
     if args.rtol is not None and not 0 < args.rtol < 1:
         raise UserError(f"--rtol must be in (0, 1), got {args.rtol}")
@@ -109,13 +123,16 @@ def run(args: argparse.Namespace) -> int:
         solver = solver_from(spec, args.rtol)
         out = prepare_out_dir(args.out)
         enable_compilation_cache()
+        optimizer = args.optimizer or spec.optimizer
+        max_iterations = args.max_iterations or (50 if optimizer == "lm" else 200)
         report = fit_experiments(
             spec,
             params=_params(args.params),
             solver=solver,
             stages=stages,
             progress=not args.no_progress,
-            max_iterations=args.max_iterations,
+            max_iterations=max_iterations,
+            optimizer=optimizer,
         )
     except DataError as error:
         raise UserError(str(error))
@@ -138,7 +155,8 @@ def run(args: argparse.Namespace) -> int:
         value, error = content["params"][param], content["stderr"][param]
         print(f"{param:>7} = {value:.6g} +- {error:.3g}")
     print(
-        f"loss {r.loss:.6g}, {r.iterations} iterations, {r.wall_s:.1f} s "
+        f"{report.optimizer}: loss {r.loss:.6g}, {r.iterations} iterations, "
+        f"{r.wall_s:.1f} s "
         f"(+ {r.compile_s:.1f} s compile), converged: {converged}"
     )
     print(f"wrote {out / name} and {out / figure_name}")

@@ -26,6 +26,13 @@ def run_fit(args) -> int:
     from .experiment import load_carriage_experiment, run_carriage_experiment
     from .plots import closed_loop_figure
 
+    if args.optimizer not in (None, "lm"):
+        raise CarriageFitError(
+            f"--optimizer: the carriage fit runs Levenberg-Marquardt only, "
+            f"got {args.optimizer!r}"
+        )
+    if args.max_iterations is None:
+        args.max_iterations = 40
     if args.max_iterations < 1:
         raise CarriageFitError(
             f"--max-iterations must be >= 1, got {args.max_iterations}"

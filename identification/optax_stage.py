@@ -1,0 +1,208 @@
+"""One continuation stage of a fit by an optax gradient transformation.
+
+The loss `0.5*sum(r^2)` of the weighted residuals and its gradient come from
+one reverse-mode pass through the solver (`jax.value_and_grad` with diffrax's
+checkpointed adjoint; exact since step sizes are rounded to a lattice, see
+`frictionjax.solvers.resumable`). Any `optax.GradientTransformation` drives the
+update: `optax.lbfgs()` (whose zoom line search calls the loss again through
+`value_fn`), `optax.adam(...)`, or a user's chain.
+
+Each stage runs in preconditioned coordinates `u`, `theta = theta0 + P u`
+with `P^T H P = I` for the Gauss-Newton matrix `H` at the stage's start, so
+the optimizer sees a loss of unit curvature in every direction instead of one
+whose eigenvalues span ten decades (sigma0 and sigma1 barely move the records;
+Fs and Vs move them a lot).
+
+Convergence is judged the way Gauss-Newton judges it, in standard errors: the
+remaining Newton step `sqrt(g^T H^-1 g)` with `H = J^T J` (forward mode),
+refreshed every `refresh` iterations and at the end, where the standard errors
+need it anyway.
+"""
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .uncertainty import newton_decrement
+
+OPTAX_OPTIMIZERS: dict[str, Callable[[], optax.GradientTransformation]] = {
+    "lbfgs": lambda: optax.lbfgs(),
+    # In log(params) (not preconditioned): a learning rate of 0.03 moves each
+    # parameter by about 3 % per step, halved every 100 steps so the last
+    # steps resolve a fraction of a standard error.
+    "adam": lambda: optax.adam(
+        optax.exponential_decay(0.03, transition_steps=100, decay_rate=0.5)
+    ),
+}
+
+
+#: Named optimizers that run in preconditioned coordinates (see above); Adam
+#: is invariant to each coordinate's scale and keeps its learning rate in
+#: log(params).
+PRECONDITIONED = ("lbfgs",)
+
+
+def named_optimizer(name: str) -> optax.GradientTransformation:
+    """The optax transformation behind `--optimizer NAME`."""
+    return OPTAX_OPTIMIZERS[name]()
+
+
+class _Preconditioned(eqx.Module):
+    """The loss in coordinates `u` with `theta = theta0 + P u`, where
+    `P = L^-T` and `L L^T` is the Gauss-Newton matrix at `theta0`: there the
+    loss's curvature is the identity, which is what gradient methods need on
+    a problem whose parameters differ by decades in their effect."""
+
+    problem: eqx.Module
+    theta0: jax.Array
+    transform: jax.Array
+    t_end: jax.Array
+
+    def theta(self, u):
+        return self.theta0 + self.transform @ u
+
+    def loss(self, u):
+        r, ok = self.problem.residuals(self.theta(u), self.t_end)
+        value = 0.5 * jnp.sum(jnp.square(r))
+        # A failed simulation is an infinite loss: a line search backs off.
+        return jnp.where(ok & jnp.isfinite(value), value, jnp.inf)
+
+
+@eqx.filter_jit
+def _value_and_grad(objective: _Preconditioned, u):
+    return jax.value_and_grad(objective.loss)(u)
+
+
+@eqx.filter_jit
+def _update(objective: _Preconditioned, optimizer, u, opt_state, loss, grad):
+    """One optax update: the trial point, the new state, and the loss and
+    gradient there (from a line search's state where it left them)."""
+    # optax mixes int32 and int64 counters, which strict promotion refuses.
+    with jax.numpy_dtype_promotion("standard"):
+        updates, opt_state = optimizer.update(
+            grad, opt_state, u, value=loss, grad=grad, value_fn=objective.loss
+        )
+    trial = optax.apply_updates(u, updates)
+    cached_value = optax.tree_utils.tree_get(opt_state, "value")
+    cached_grad = optax.tree_utils.tree_get(opt_state, "grad")
+    if cached_value is None or cached_grad is None:
+        cached_value, cached_grad = jax.value_and_grad(objective.loss)(trial)
+    return trial, opt_state, cached_value, cached_grad
+
+
+def _transform(hessian: np.ndarray) -> np.ndarray:
+    """`L^-T` for `L L^T = H` (H regularised to be positive definite)."""
+    hessian = 0.5 * (hessian + hessian.T)
+    diagonal = np.maximum(np.diag(hessian), 1e-300)
+    scaled = hessian / np.sqrt(np.outer(diagonal, diagonal))
+    eigenvalues, vectors = np.linalg.eigh(scaled)
+    eigenvalues = np.maximum(eigenvalues, 1e-12 * max(eigenvalues[-1], 1e-300))
+    # scaled = V diag(e) V^T, so P = D^-1/2 V diag(e^-1/2) gives P^T H P = I.
+    return (vectors / np.sqrt(eigenvalues)) / np.sqrt(diagonal)[:, None]
+
+
+def optax_stage(
+    problem,
+    optimizer: optax.GradientTransformation,
+    theta: np.ndarray,
+    t_end: float,
+    max_iterations: int,
+    decrement_tol: float,
+    linearized: Callable,
+    clock,
+    progress=None,
+    history: list | None = None,
+    refresh: int = 10,
+    precondition: bool = True,
+):
+    """Run `optimizer` on the loss of `problem` windowed at `t_end` (s).
+
+    Args:
+        problem: the `Problem` (residuals of `theta = log(params)`).
+        optimizer: any optax transformation.
+        theta: start, log(params).
+        t_end: window end, s.
+        max_iterations: the most gradient evaluations.
+        decrement_tol: converged when `sqrt(g^T H^-1 g)` is below this, in
+            standard errors.
+        linearized: `theta -> (loss, gradient, J^T J, ok, residuals)` by
+            forward mode (the fit's own, timed).
+        clock: the fit's compile/run timer (`timed(fn, *args)`).
+        progress: a tqdm bar, ticked once per iteration.
+        history: accepted losses are appended here.
+        refresh: iterations between Gauss-Newton matrix refreshes.
+        precondition: run in coordinates of unit curvature (one unit = one
+            standard error at the stage's start); `False` runs in
+            `log(params)`, where a learning rate is a relative change.
+
+    Returns:
+        `(theta, loss, iterations, evaluations, state, converged, message)`
+        as the Levenberg-Marquardt stage returns them; `state` holds the
+        Gauss-Newton matrix and residuals at `theta`.
+    """
+    theta = np.asarray(theta, dtype=float)
+    value, gradient, hessian, ok, residuals = linearized(theta)
+    if not ok:
+        from .fit import FitFailed
+
+        raise FitFailed("the simulation failed at the starting parameters")
+    transform = _transform(hessian) if precondition else np.eye(theta.size)
+    objective = _Preconditioned(
+        problem=problem,
+        theta0=jnp.asarray(theta),
+        transform=jnp.asarray(transform),
+        t_end=jnp.asarray(t_end, dtype=float),
+    )
+    u = jnp.zeros_like(objective.theta0)
+    with jax.numpy_dtype_promotion("standard"):
+        opt_state = optimizer.init(u)
+    value, grad = clock.timed(_value_and_grad, objective, u)
+    iterations, evaluations, scale = 1, 0, 1.0
+    message, converged = "maximum iterations reached", False
+    while True:
+        # g_theta = P^-T g_u, so g_theta^T H^-1 g_theta = |g_u|^2 where H is
+        # the matrix P was made from; refreshed H's are used as they come.
+        gradient = np.linalg.solve(transform.T, np.asarray(grad))
+        if newton_decrement(gradient, hessian) < decrement_tol:
+            converged, message = True, "remaining Gauss-Newton step below tolerance"
+            break
+        if iterations >= max_iterations:
+            break
+        trial, trial_state, trial_value, trial_grad = clock.timed(
+            _update, objective, optimizer, u, opt_state, value, grad
+        )
+        evaluations += 1
+        if scale != 1.0:
+            trial = u + scale * (trial - u)
+            trial_value, trial_grad = clock.timed(_value_and_grad, objective, trial)
+        finite = np.isfinite(float(trial_value)) and bool(
+            jnp.all(jnp.isfinite(trial_grad))
+        )
+        if not finite:
+            # A step into a region where the model cannot be simulated (or
+            # its gradient overflows) is taken back and shortened.
+            scale *= 0.5
+            if scale < 1e-6:
+                message = "no finite step: the simulation fails around theta"
+                break
+            continue
+        scale = min(1.0, 2.0 * scale)
+        u, opt_state, value, grad = trial, trial_state, trial_value, trial_grad
+        iterations += 1
+        if history is not None:
+            history.append(float(value))
+        if progress is not None:
+            progress.update(1)
+            progress.set_postfix(loss=f"{float(value):.6g}", t_end=f"{t_end:.3g}s")
+        if iterations % refresh == 0:
+            _, _, hessian, _, residuals = linearized(np.asarray(objective.theta(u)))
+    theta = np.asarray(objective.theta(u))
+    loss, gradient, hessian, _, residuals = linearized(theta)
+    if not converged:
+        converged = newton_decrement(gradient, hessian) < decrement_tol
+    state = {"hessian": hessian, "residuals": residuals}
+    return theta, loss, iterations, evaluations, state, converged, message
