@@ -16,10 +16,12 @@ import numpy as np
 from frictionjax import Dahl, LuGre
 
 from .optax_stage import OPTAX_OPTIMIZERS
+from .optimistix_stage import OPTIMISTIX_SOLVERS
 
-#: What `[fit] optimizer` and `--optimizer` accept: Levenberg-Marquardt, or a
-#: named optax transformation.
-OPTIMIZER_NAMES = ("lm", *OPTAX_OPTIMIZERS)
+#: What `[fit] optimizer` and `--optimizer` accept: the project's
+#: Levenberg-Marquardt, an optimistix least-squares solver, or a named optax
+#: transformation.
+OPTIMIZER_NAMES = ("lm", *OPTIMISTIX_SOLVERS, *OPTAX_OPTIMIZERS)
 
 #: Friction models that can be identified, by their TOML name.
 FRICTION_MODELS = {"lugre": LuGre, "dahl": Dahl}

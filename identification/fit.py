@@ -28,13 +28,14 @@ from jaxtyping import Array, Float
 from frictionjax import SolverConfig
 
 from .experiments import OPTIMIZER_NAMES
+from .levenberg_marquardt import StartFailed, levenberg_marquardt
 from .model import batch_residuals
 from .optax_stage import (
     PRECONDITIONED,
     named_optimizer,
     optax_stage,
 )
-from .uncertainty import newton_decrement
+from .optimistix_stage import OPTIMISTIX_SOLVERS, optimistix_stage
 
 #: Default continuation: fractions of the longest record fitted at each stage.
 DEFAULT_STAGES = (0.125, 0.25, 0.5, 1.0)
@@ -141,6 +142,12 @@ class FitResult:
         message: why the fit stopped.
         hessian: `J^T J` in `theta` at the result (full records).
         residuals: weighted residuals at the result, flattened batch by batch.
+        calls: how often each compiled function ran, by name:
+            `normal_equations` (one simulation with 1 + p tangents),
+            `loss` (one simulation), `_value_and_grad` and `_update` (one
+            reverse pass each; `_update` also runs an optax line search,
+            whose extra reverse passes are in `linesearch_steps`), `_solve`
+            (one optimistix solve).
     """
 
     names: tuple
@@ -158,6 +165,7 @@ class FitResult:
     message: str = ""
     hessian: np.ndarray | None = None
     residuals: np.ndarray | None = None
+    calls: dict = field(default_factory=dict)
 
 
 class FitFailed(RuntimeError):
@@ -177,7 +185,7 @@ def checked_normal_equations(problem, theta, t_end, clock):
     return value, gradient, hessian, ok, np.asarray(r)
 
 
-def _levenberg_marquardt(
+def _levenberg_marquardt_stage(
     problem,
     theta,
     t_end,
@@ -189,13 +197,10 @@ def _levenberg_marquardt(
     history,
     clock,
 ):
-    """One stage of Levenberg-Marquardt; returns (theta, loss, iterations,
-    loss evaluations, {"hessian", "residuals"} at theta, converged, message)."""
+    """One stage of Levenberg-Marquardt on `problem` windowed at `t_end`;
+    returns (theta, loss, iterations, loss evaluations, {"hessian",
+    "residuals"} at theta, converged, message)."""
     t_arg = jnp.asarray(t_end, dtype=float)
-    state = {}
-
-    def timed(fn, *args):
-        return clock.timed(fn, problem, *args)
 
     def linearized(th):
         out = checked_normal_equations(problem, th, t_arg, clock)
@@ -204,67 +209,30 @@ def _levenberg_marquardt(
             progress.set_postfix(loss=f"{out[0]:.6g}", t_end=f"{t_end:.3g}s")
         return out
 
-    def done(converged, message):
-        return theta, value, iterations, evaluations, state, converged, message
+    def trial_loss(th):
+        value, ok = clock.timed(loss, problem, jnp.asarray(th), t_arg)
+        return float(value), bool(ok)
 
-    value, gradient, hessian, ok, r = linearized(theta)
-    if not ok:
+    try:
+        return levenberg_marquardt(
+            linearized,
+            trial_loss,
+            theta,
+            max_iterations,
+            loss_rtol,
+            param_atol,
+            decrement_tol,
+            history,
+        )
+    except StartFailed:
         raise FitFailed("the simulation failed at the starting parameters")
-    state["hessian"], state["residuals"] = hessian, r
-    damping = 1e-3
-    evaluations = 0
-    iterations = 1
-    while True:
-        if newton_decrement(gradient, hessian) < decrement_tol:
-            return done(True, "remaining Gauss-Newton step below tolerance")
-        if iterations >= max_iterations:
-            return done(False, "maximum iterations reached")
-        diagonal = np.diag(hessian)
-        scale = np.maximum(diagonal, 1e-12 * max(np.max(diagonal), 1e-300))
-        accepted = False
-        while damping < 1e12:
-            try:
-                step = -np.linalg.solve(hessian + damping * np.diag(scale), gradient)
-            except np.linalg.LinAlgError:
-                damping *= 10.0
-                continue
-            if not np.all(np.isfinite(step)):
-                damping *= 10.0
-                continue
-            trial_value, trial_ok = timed(loss, jnp.asarray(theta + step), t_arg)
-            evaluations += 1
-            trial_value = float(trial_value)
-            if bool(trial_ok) and np.isfinite(trial_value) and trial_value < value:
-                # The loss went down; the step stands only if the Jacobian
-                # there is finite too (a failed or overflowing sensitivity
-                # solve rejects the step like a failed simulation does).
-                trial = linearized(theta + step)
-                if trial[3]:
-                    predicted = -(gradient @ step + 0.5 * step @ hessian @ step)
-                    ratio = (value - trial_value) / max(predicted, 1e-300)
-                    damping *= max(1.0 / 3.0, 1.0 - (2.0 * ratio - 1.0) ** 3)
-                    accepted = True
-                    break
-            damping *= 4.0
-        if not accepted:
-            # No decrease at any damping: the loss is flat to solver precision.
-            converged = newton_decrement(gradient, hessian) < 10 * decrement_tol
-            return done(converged, "no further decrease of the loss")
-        change = (value - trial_value) / max(value, 1e-300)
-        theta = theta + step
-        value, gradient, hessian, _, r = trial
-        state["hessian"], state["residuals"] = hessian, r
-        iterations += 1
-        history.append(value)
-        if change < loss_rtol and np.max(np.abs(step)) < param_atol:
-            return done(True, "relative change of loss and parameters below tolerance")
 
 
 def _optax_transformation(optimizer) -> optax.GradientTransformation | None:
     """`None` for Levenberg-Marquardt, else the optax transformation."""
     if isinstance(optimizer, optax.GradientTransformation):
         return optimizer
-    if optimizer == "lm":
+    if optimizer == "lm" or optimizer in OPTIMISTIX_SOLVERS:
         return None
     if optimizer in OPTIMIZER_NAMES:
         return named_optimizer(optimizer)
@@ -281,10 +249,14 @@ class _Clock:
         self.seen = set()
         self.compile_s = 0.0
         self.run_s = 0.0
+        self.calls: dict = {}
 
     def timed(self, fn, *args):
         """`fn(*args)`, finished. The first call of each `fn` traces and
-        compiles; a second, identical call splits compilation from running."""
+        compiles; a second, identical call splits compilation from running
+        (and is not counted in `calls`)."""
+        name = getattr(fn, "__name__", type(fn).__name__)
+        self.calls[name] = self.calls.get(name, 0) + 1
         start = time.perf_counter()
         out = jax.block_until_ready(fn(*args))
         first = time.perf_counter() - start
@@ -317,7 +289,9 @@ def fit(
         problem: batches, fitted names, solver.
         initial: starting value of each fitted parameter, SI (> 0).
         optimizer: `"lm"` (default): Levenberg-Marquardt with Marquardt's
-            scaling, forward-mode Jacobians; `"lbfgs"` or `"adam"`: the optax
+            scaling, forward-mode Jacobians; `"gauss-newton"`: optimistix's
+            Gauss-Newton on the same Jacobians (`optimistix_stage`);
+            `"lbfgs"` or `"adam"`: the optax
             transformations of `identification.optax_stage.OPTAX_OPTIMIZERS`
             on reverse-mode gradients; or any `optax.GradientTransformation`
             (made once and passed in, e.g. `optax.lbfgs()`), which runs in
@@ -361,8 +335,21 @@ def fit(
         for fraction in stages:
             last = fraction >= 1.0
             t_end = longest if last else fraction * longest
-            if transformation is None:
-                outcome = _levenberg_marquardt(
+            if optimizer in OPTIMISTIX_SOLVERS:
+                outcome = optimistix_stage(
+                    problem,
+                    optimizer,
+                    theta,
+                    t_end,
+                    max_iterations,
+                    1e-8 if last else 1e-4,
+                    decrement_tol if last else 1.0,
+                    lambda th, t=t_end: checked_normal_equations(problem, th, t, clock),
+                    clock,
+                    bar,
+                )
+            elif transformation is None:
+                outcome = _levenberg_marquardt_stage(
                     problem,
                     theta,
                     t_end,
@@ -418,4 +405,5 @@ def fit(
         message=message,
         hessian=state["hessian"],
         residuals=state["residuals"],
+        calls=dict(clock.calls),
     )

@@ -71,13 +71,18 @@ def loss_function(
         problem: from `load_problem`, or built by hand.
         adjoint: how the solver is differentiated: the default (reverse mode,
             for `jax.grad`) or `diffrax.ForwardMode()` (for `jax.jacfwd`).
-        t_end: fit only the samples up to this time, s (all by default).
+        t_end: fit only the samples up to this time, s (all by default);
+            the returned `loss(log_params, t_end)` also takes it per call,
+            so a continuation in record length compiles once.
     """
     names = problem.names
-    window = None if t_end is None else jnp.asarray(t_end, dtype=float)
+    default_window = None if t_end is None else jnp.asarray(t_end, dtype=float)
 
-    def loss(log_params: dict) -> Float[Array, ""]:
+    def loss(log_params: dict, t_end=None) -> Float[Array, ""]:
+        """`0.5*sum(r^2)` at `log_params`; `t_end` (s, may be traced) moves
+        the window end of `loss_function`'s default."""
         theta = jnp.stack([jnp.asarray(log_params[n], dtype=float) for n in names])
+        window = default_window if t_end is None else jnp.asarray(t_end, dtype=float)
         residuals, _ = problem.residuals(theta, window, adjoint)
         return 0.5 * jnp.sum(jnp.square(residuals))
 

@@ -176,6 +176,11 @@ def optax_stage(
             _update, objective, optimizer, u, opt_state, value, grad
         )
         evaluations += 1
+        searched = optax.tree_utils.tree_get(trial_state, "num_linesearch_steps")
+        if searched is not None:
+            clock.calls["linesearch_steps"] = clock.calls.get(
+                "linesearch_steps", 0
+            ) + int(searched)
         if scale != 1.0:
             trial = u + scale * (trial - u)
             trial_value, trial_grad = clock.timed(_value_and_grad, objective, trial)

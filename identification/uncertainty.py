@@ -48,6 +48,7 @@ def gauss_newton_uncertainty(
     params: dict,
     hessian: np.ndarray,
     noise_scale: float = 1.0,
+    value_derivative: dict | None = None,
 ) -> Uncertainty:
     """Standard errors, correlations and an identifiability summary.
 
@@ -57,6 +58,9 @@ def gauss_newton_uncertainty(
         hessian: `J^T J` in `log(params)` coordinates, shape (p, p).
         noise_scale: multiply the covariance by this (reduced chi-square
             when the noise level was not given).
+        value_derivative: `dp/dtheta` of each parameter where `theta` is not
+            `log(p)` (a signed parameter fitted as itself has 1); default `p`,
+            i.e. every coordinate is `log(p)` and `hessian` is in log(params).
 
     Returns:
         An `Uncertainty`. A singular information matrix gives infinite
@@ -74,6 +78,11 @@ def gauss_newton_uncertainty(
         covariance = np.where(np.isfinite(covariance), covariance, np.inf)
     variance = np.diag(covariance)
     relative = np.sqrt(np.maximum(variance, 0.0))
+    derivative = np.asarray(
+        [params[n] if value_derivative is None else value_derivative[n] for n in names],
+        dtype=float,
+    )
+    stderr = np.abs(derivative) * relative
     with np.errstate(invalid="ignore", divide="ignore"):
         correlation = covariance / np.outer(relative, relative)
     worst = eigenvectors[:, 0]
@@ -81,8 +90,11 @@ def gauss_newton_uncertainty(
     smallest = float(eigenvalues[0])
     return Uncertainty(
         names=tuple(names),
-        stderr={n: float(params[n] * relative[i]) for i, n in enumerate(names)},
-        relative_stderr={n: float(relative[i]) for i, n in enumerate(names)},
+        stderr={n: float(stderr[i]) for i, n in enumerate(names)},
+        relative_stderr={
+            n: float(stderr[i] / abs(params[n])) if params[n] != 0 else float("inf")
+            for i, n in enumerate(names)
+        },
         correlation={
             a: {b: float(correlation[i, j]) for j, b in enumerate(names)}
             for i, a in enumerate(names)

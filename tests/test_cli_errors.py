@@ -186,6 +186,18 @@ CASES = [
         (EXPERIMENT, GOOD_CSV),
     ),
     (
+        "fit-unknown-optimizer",
+        ["fit", "{toml}", "--optimizer", "newton"],
+        "--optimizer",
+        (EXPERIMENT, GOOD_CSV),
+    ),
+    (
+        "fit-unknown-toml-optimizer",
+        ["fit", "{toml}"],
+        "optimizer",
+        ('[fit]\noptimizer = "sgd"\n' + EXPERIMENT, GOOD_CSV),
+    ),
+    (
         "fit-unknown-option",
         ["fit", "{toml}", "--lr", "1"],
         "--lr",

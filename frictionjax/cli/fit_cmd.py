@@ -57,7 +57,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--optimizer",
         default=None,
-        help="lm (Levenberg-Marquardt, default), lbfgs or adam (optax); "
+        help="lm (Levenberg-Marquardt, default), gauss-newton (optimistix), "
+        "lbfgs or adam (optax); "
         "default: [fit] optimizer, else lm",
     )
     parser.add_argument(
@@ -124,7 +125,9 @@ def run(args: argparse.Namespace) -> int:
         out = prepare_out_dir(args.out)
         enable_compilation_cache()
         optimizer = args.optimizer or spec.optimizer
-        max_iterations = args.max_iterations or (50 if optimizer == "lm" else 200)
+        max_iterations = args.max_iterations or (
+            50 if optimizer in ("lm", "gauss-newton") else 200
+        )
         report = fit_experiments(
             spec,
             params=_params(args.params),

@@ -1,8 +1,9 @@
 """Closed-loop identification of the EMPS carriage by input or output error.
 
 The model's closed loop is simulated over the record (the controller is part
-of the model) and its parameters are adjusted by Levenberg-Marquardt with
-forward-mode Jacobians through the whole simulation:
+of the model) and its parameters are adjusted by the project's
+Levenberg-Marquardt (`identification.levenberg_marquardt`, the engine of every
+fit) with forward-mode Jacobians through the whole simulation:
 
 - input error (`loss="input"`, the benchmark authors' recommendation for
   closed-loop data): the simulated controller output against the recorded
@@ -32,6 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..levenberg_marquardt import levenberg_marquardt
+from ..uncertainty import gauss_newton_uncertainty
 from .closed_loop import (
     EMPS_CONSTANTS,
     LATENCY_PARAMETERS,
@@ -311,58 +314,54 @@ def fit_closed_loop(
 
 
 def _levenberg_marquardt(problem, theta, max_iterations, tol):
-    """Marquardt-scaled damped Gauss-Newton on the host, Jacobians in JAX."""
-    residual, jacobian = (np.asarray(a) for a in _residual_and_jacobian(problem, theta))
-    cost = 0.5 * residual @ residual
-    history = [float(cost)]
-    damping = 1e-3
-    converged = False
-    iterations = 0
-    theta = np.asarray(theta)
-    while iterations < max_iterations and not converged:
-        iterations += 1
-        gradient = jacobian.T @ residual
-        hessian = jacobian.T @ jacobian
-        scale = np.diag(hessian).copy()
-        scale[scale <= 0] = 1.0
-        accepted = False
-        for _ in range(12):
-            step = np.linalg.solve(hessian + damping * np.diag(scale), -gradient)
-            trial = theta + step
-            trial_residual = np.asarray(_residual(problem, jnp.asarray(trial)))
-            trial_cost = 0.5 * trial_residual @ trial_residual
-            if np.isfinite(trial_cost) and trial_cost < cost:
-                accepted = True
-                break
-            damping *= 4.0
-        if not accepted:
-            # No decrease in any direction the damping allows: a minimum to
-            # the resolution of the simulation.
-            converged = True
-            break
-        decrease = (cost - trial_cost) / cost
-        theta = trial
+    """The project's Levenberg-Marquardt (`identification.levenberg_marquardt`)
+    on the carriage residuals: converged when an accepted step lowers the
+    cost by less than `tol` (relative), or when no step lowers it."""
+
+    def linearize(th):
         residual, jacobian = (
-            np.asarray(a) for a in _residual_and_jacobian(problem, jnp.asarray(theta))
+            np.asarray(a) for a in _residual_and_jacobian(problem, jnp.asarray(th))
         )
-        cost = 0.5 * residual @ residual
-        history.append(float(cost))
-        damping = max(damping / 3.0, 1e-9)
-        converged = decrease < tol or np.max(np.abs(step)) < 1e-8
-    return theta, iterations, converged, history, jacobian, residual
+        value = 0.5 * float(residual @ residual)
+        gradient, hessian = jacobian.T @ residual, jacobian.T @ jacobian
+        ok = bool(np.isfinite(value)) and bool(np.all(np.isfinite(jacobian)))
+        return value, gradient, hessian, ok, (residual, jacobian)
+
+    def trial_loss(th):
+        residual = np.asarray(_residual(problem, jnp.asarray(th)))
+        value = 0.5 * float(residual @ residual)
+        return value, bool(np.isfinite(value))
+
+    history: list = [linearize(np.asarray(theta))[0]]  # the starting cost
+    theta, value, iterations, _, state, converged, _ = levenberg_marquardt(
+        linearize,
+        trial_loss,
+        np.asarray(theta),
+        max_iterations + 1,
+        loss_rtol=tol,
+        param_atol=np.inf,
+        decrement_tol=None,
+        history=history,
+    )
+    residual, jacobian = state["residuals"]
+    return theta, iterations - 1, converged, history, jacobian, residual
 
 
 def _standard_errors(names, derivative, jacobian, residual) -> dict:
+    """Standard errors from the Gauss-Newton Fisher information with the noise
+    variance estimated from the residuals, `s^2 = |r|^2/(N - P)`
+    (`identification.gauss_newton_uncertainty`)."""
     rows, columns = jacobian.shape
-    # dr/dp = (dr/dtheta)/(dp/dtheta), e.g. dp/dtheta = p for theta = log p.
-    physical = jacobian / np.asarray(derivative)
-    variance = residual @ residual / max(rows - columns, 1)
-    try:
-        covariance = variance * np.linalg.inv(physical.T @ physical)
-        stderr = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
-    except np.linalg.LinAlgError:
-        stderr = np.full(columns, np.inf)
-    return {name: float(value) for name, value in zip(names, stderr)}
+    variance = float(residual @ residual) / max(rows - columns, 1)
+    # Only dp/dtheta enters the standard errors; the values are placeholders.
+    uncertainty = gauss_newton_uncertainty(
+        names,
+        {n: 1.0 for n in names},
+        jacobian.T @ jacobian,
+        noise_scale=variance,
+        value_derivative=dict(zip(names, derivative)),
+    )
+    return uncertainty.stderr
 
 
 def holdout_split(record: EMPSRecord, fraction: float = 2.0 / 3.0) -> int:

@@ -1,0 +1,122 @@
+"""Levenberg-Marquardt for weighted least squares, the project's one engine.
+
+Every system's fit (linkage and drag records, the EMPS carriage) hands it two
+functions of the parameter vector `theta`: a linearisation (loss
+`0.5*sum(r^2)`, gradient `J^T r`, Gauss-Newton matrix `J^T J`, a success flag
+and the residuals) and a loss-only trial evaluation. Steps use Marquardt's
+diagonal scaling and Nielsen's damping update; a trial is accepted only if the
+loss goes down and the Jacobian there is finite, so a failed or overflowing
+simulation rejects the step instead of ending the fit.
+
+Written here rather than taken from optimistix: on the short joint example
+optimistix's `LevenbergMarquardt` reached the same minimum in 2.8-6 times the
+run time (its damping is `lambda*I`, not Marquardt's `diag(J^T J)`, and near
+the solver's noise floor it pays a Jacobian for every rejected trial) and
+stops on a non-finite Jacobian rather than rejecting the step; optimistix's
+Gauss-Newton is offered beside it (`optimistix_stage`).
+"""
+
+from collections.abc import Callable
+
+import numpy as np
+
+from .uncertainty import newton_decrement
+
+
+class StartFailed(RuntimeError):
+    """The model cannot be evaluated at the starting parameters."""
+
+
+def levenberg_marquardt(
+    linearize: Callable,
+    trial_loss: Callable,
+    theta: np.ndarray,
+    max_iterations: int,
+    loss_rtol: float,
+    param_atol: float,
+    decrement_tol: float | None,
+    history: list,
+):
+    """Minimise `0.5*sum(r^2)` from `theta`.
+
+    Args:
+        linearize: `theta -> (loss, gradient, J^T J, ok, residuals)` (NumPy);
+            `ok` False where the model failed or anything is not finite.
+        trial_loss: `theta -> (loss, ok)`, the cheaper evaluation of a trial.
+        theta: start.
+        max_iterations: the most linearisations.
+        loss_rtol, param_atol: converged when an accepted step lowers the loss
+            by less than `loss_rtol` (relative) and moves no component of
+            `theta` by more than `param_atol`;
+        decrement_tol: or when the remaining Gauss-Newton step
+            `sqrt(g^T H^-1 g)` is below this (in standard errors where the
+            residuals are weighted by 1/noise); `None` skips that test, and a
+            loss that no damping can lower then counts as converged.
+        history: the loss after each accepted step is appended.
+
+    Returns:
+        `(theta, loss, iterations, trial evaluations, {"hessian", "residuals"}
+        at theta, converged, message)`.
+
+    Raises:
+        StartFailed: `linearize` fails at the start.
+    """
+    state = {}
+
+    def done(converged, message):
+        return theta, value, iterations, evaluations, state, converged, message
+
+    value, gradient, hessian, ok, r = linearize(theta)
+    if not ok:
+        raise StartFailed("the model failed at the starting parameters")
+    state["hessian"], state["residuals"] = hessian, r
+    damping = 1e-3
+    evaluations = 0
+    iterations = 1
+    while True:
+        if decrement_tol is not None and (
+            newton_decrement(gradient, hessian) < decrement_tol
+        ):
+            return done(True, "remaining Gauss-Newton step below tolerance")
+        if iterations >= max_iterations:
+            return done(False, "maximum iterations reached")
+        diagonal = np.diag(hessian)
+        scale = np.maximum(diagonal, 1e-12 * max(np.max(diagonal), 1e-300))
+        accepted = False
+        while damping < 1e12:
+            try:
+                step = -np.linalg.solve(hessian + damping * np.diag(scale), gradient)
+            except np.linalg.LinAlgError:
+                damping *= 10.0
+                continue
+            if not np.all(np.isfinite(step)):
+                damping *= 10.0
+                continue
+            trial_value, trial_ok = trial_loss(theta + step)
+            evaluations += 1
+            if trial_ok and np.isfinite(trial_value) and trial_value < value:
+                # The loss went down; the step stands only if the Jacobian
+                # there is finite too (a failed or overflowing sensitivity
+                # solve rejects the step like a failed simulation does).
+                trial = linearize(theta + step)
+                if trial[3]:
+                    predicted = -(gradient @ step + 0.5 * step @ hessian @ step)
+                    ratio = (value - trial_value) / max(predicted, 1e-300)
+                    damping *= max(1.0 / 3.0, 1.0 - (2.0 * ratio - 1.0) ** 3)
+                    accepted = True
+                    break
+            damping *= 4.0
+        if not accepted:
+            # No decrease at any damping: the loss is flat to solver precision.
+            if decrement_tol is None:
+                return done(True, "no further decrease of the loss")
+            converged = newton_decrement(gradient, hessian) < 10 * decrement_tol
+            return done(converged, "no further decrease of the loss")
+        change = (value - trial_value) / max(value, 1e-300)
+        theta = theta + step
+        value, gradient, hessian, _, r = trial
+        state["hessian"], state["residuals"] = hessian, r
+        iterations += 1
+        history.append(value)
+        if change < loss_rtol and np.max(np.abs(step)) < param_atol:
+            return done(True, "relative change of loss and parameters below tolerance")

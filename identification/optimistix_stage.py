@@ -1,0 +1,135 @@
+"""One continuation stage of a fit by an optimistix least-squares solver.
+
+`optx.least_squares` linearises the residual function with `jax.linearize`,
+which through diffrax's forward-mode loop keeps nothing of the forward pass,
+so every Jacobian-vector product would re-run the simulation. The residuals
+are therefore wrapped in a `jax.custom_jvp` whose rule takes the whole
+Jacobian by one `jax.jacfwd` (as Levenberg-Marquardt does) and returns `J @ t`:
+each product is then a matrix product, and Dogleg's `J^T r` works too (the
+transpose of a dense product, not of a while loop).
+
+Measured on the short joint example (`identification/examples/README.md`):
+optimistix Gauss-Newton reaches the same minimum as the project's
+Levenberg-Marquardt with 17 Jacobians against 11 (+7 loss-only trials), 1.2x
+its run time; optimistix LevenbergMarquardt takes 2.8-6x (its damping is
+`lambda*I`, not Marquardt's `diag(J^T J)`, and near the solver's noise floor it
+pays a Jacobian for every rejected trial), so the project's own stays the
+default. Gauss-Newton has no step rejection: a failed simulation ends it.
+"""
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import lineax as lx
+import numpy as np
+import optimistix as optx
+
+from .uncertainty import newton_decrement
+
+#: optimistix solvers by `--optimizer` name.
+OPTIMISTIX_SOLVERS = {
+    "gauss-newton": lambda tol: optx.GaussNewton(
+        rtol=tol, atol=tol, linear_solver=lx.AutoLinearSolver(well_posed=None)
+    ),
+}
+
+
+@jax.custom_jvp
+def _residuals(theta, problem, t_end):
+    return problem.residuals(theta, t_end, diffrax.ForwardMode())[0]
+
+
+@_residuals.defjvp
+def _residuals_jvp(primals, tangents):
+    theta, problem, t_end = primals
+
+    def with_aux(th):
+        r = problem.residuals(th, t_end, diffrax.ForwardMode())[0]
+        return r, r
+
+    jacobian, r = jax.jacfwd(with_aux, has_aux=True)(theta)
+    return r, jacobian @ tangents[0]
+
+
+def _fn(theta, args):
+    problem, t_end = args
+    return _residuals(theta, problem, t_end)
+
+
+@eqx.filter_jit
+def _solve(problem, solver, theta, t_end, max_steps):
+    solution = optx.least_squares(
+        _fn,
+        solver,
+        y0=theta,
+        args=(problem, t_end),
+        options={"jac": "fwd"},
+        max_steps=max_steps,
+        throw=False,
+    )
+    return solution.value, solution.result, solution.stats["num_steps"]
+
+
+def optimistix_stage(
+    problem,
+    name: str,
+    theta: np.ndarray,
+    t_end: float,
+    max_iterations: int,
+    tolerance: float,
+    decrement_tol: float,
+    linearized,
+    clock,
+    progress=None,
+):
+    """Run the optimistix solver `name` on `problem` windowed at `t_end` (s).
+
+    Args:
+        tolerance: the solver's rtol = atol (on residuals and log(params));
+            a traced value, so every stage shares one compilation.
+        decrement_tol: the result counts as converged when the remaining
+            Gauss-Newton step is below this, in standard errors.
+        Others as for `optax_stage`.
+
+    Returns:
+        `(theta, loss, iterations, evaluations, state, converged, message)`.
+    """
+    solver = OPTIMISTIX_SOLVERS[name](jnp.asarray(tolerance, dtype=float))
+    value, gradient, hessian, ok, residuals = linearized(np.asarray(theta))
+    if not ok:
+        from .fit import FitFailed
+
+        raise FitFailed("the simulation failed at the starting parameters")
+    theta_out, result, steps = clock.timed(
+        _solve,
+        problem,
+        solver,
+        jnp.asarray(theta, dtype=float),
+        jnp.asarray(t_end, dtype=float),
+        max_iterations,
+    )
+    steps = int(steps)
+    if progress is not None:
+        progress.update(steps)
+    theta_out = np.asarray(theta_out)
+    value, gradient, hessian, ok, residuals = linearized(theta_out)
+    if not ok:
+        # Gauss-Newton has no step rejection: report where it stopped.
+        return (
+            theta_out,
+            value,
+            steps,
+            0,
+            {"hessian": hessian, "residuals": residuals},
+            False,
+            "the simulation failed at the solver's last step",
+        )
+    converged = newton_decrement(gradient, hessian) < decrement_tol
+    message = (
+        "remaining Gauss-Newton step below tolerance"
+        if converged
+        else f"optimistix: {result}"
+    )
+    state = {"hessian": hessian, "residuals": residuals}
+    return theta_out, value, steps, 0, state, converged, message
