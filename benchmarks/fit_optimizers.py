@@ -9,10 +9,15 @@ own result). Writes a markdown table to stdout and JSON to `--json`.
 
     python benchmarks/fit_optimizers.py [--example PATH] [--optimizers lm,adam]
         [--json results/fit_optimizers.json]
+
+`FIT_MAX_ITERATIONS=N` caps every optimizer's iterations per stage (default
+50 for the least-squares solvers, 200 for the optax ones).
 """
 
 import argparse
 import json
+import os
+import sys
 import time
 from pathlib import Path
 
@@ -23,6 +28,10 @@ EXAMPLE = Path(__file__).resolve().parent.parent / "identification/examples"
 MAX_ITERATIONS = {"lm": 50, "gauss-newton": 50, "lbfgs": 200, "adam": 200}
 
 
+def _max_iterations(name: str) -> int:
+    return int(os.environ.get("FIT_MAX_ITERATIONS", MAX_ITERATIONS[name]))
+
+
 def run(example: Path, optimizer: str) -> dict:
     spec = load_experiments(example)
     started = time.perf_counter()
@@ -30,7 +39,7 @@ def run(example: Path, optimizer: str) -> dict:
         spec,
         progress=False,
         optimizer=optimizer,
-        max_iterations=MAX_ITERATIONS[optimizer],
+        max_iterations=_max_iterations(optimizer),
     )
     total = time.perf_counter() - started
     r, u = report.result, report.uncertainty
@@ -62,7 +71,10 @@ def main() -> None:
     parser.add_argument("--optimizers", default="lm,gauss-newton,lbfgs,adam")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
-    rows = [run(args.example, name) for name in args.optimizers.split(",")]
+    rows = []
+    for name in args.optimizers.split(","):
+        rows.append(run(args.example, name))
+        print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     names = list(rows[0]["error_in_stderr"])
     print(
         "| optimizer | iterations | Jacobians (1+p tangents) | loss-only sims "

@@ -1,10 +1,24 @@
-"""Weighted least squares by Levenberg-Marquardt through the diffrax solver.
+"""Weighted least squares through the diffrax solver: the fit's front end.
 
 The fitted friction parameters live in log space (`theta = log(p)`), so every
-step is relative and positivity holds. Each iteration takes one forward-mode
-Jacobian of the weighted residuals (`jax.jacfwd` through `diffeqsolve` with
-`diffrax.ForwardMode`), one Levenberg-Marquardt step with Marquardt's diagonal
-scaling, and one loss evaluation per trial step.
+step is relative and positivity holds. The optimizer is chosen by name or
+passed in (`fit(..., optimizer=...)`):
+
+- `"lm"` (default): the project's Levenberg-Marquardt
+  (`levenberg_marquardt.py`); each iteration takes one forward-mode Jacobian
+  of the weighted residuals (`jax.jacfwd` through `diffeqsolve` with
+  `diffrax.ForwardMode`), one step with Marquardt's diagonal scaling, and one
+  loss evaluation per trial step;
+- `"gauss-newton"`: optimistix's Gauss-Newton on the same Jacobians
+  (`optimistix_stage.py`);
+- `"lbfgs"`, `"adam"` or any `optax.GradientTransformation`: optax on
+  reverse-mode gradients (`optax_stage.py`).
+
+Levenberg-Marquardt is the default because it was the fastest to the same
+minimum on both examples (`benchmarks/fit_optimizers.py`; the table is in
+`identification/examples/README.md`): with four parameters a forward-mode
+Jacobian costs about as much as one reverse pass, and a Gauss-Newton step
+uses it far better than a quasi-Newton one.
 
 Output error on stick-slip records is non-convex in (Fs, Vs): the phase of the
 slip cycles moves with them. The fit therefore runs as a continuation in

@@ -160,7 +160,11 @@ def optax_stage(
     u = jnp.zeros_like(objective.theta0)
     with jax.numpy_dtype_promotion("standard"):
         opt_state = optimizer.init(u)
-    value, grad = clock.timed(_value_and_grad, objective, u)
+    # The stage's start: the loss and the gradient in u (g_u = P^T g_theta)
+    # from the linearisation already taken, so no reverse pass is compiled
+    # for it.
+    value = jnp.asarray(value)
+    grad = jnp.asarray(transform.T @ gradient)
     iterations, evaluations, scale = 1, 0, 1.0
     message, converged = "maximum iterations reached", False
     while True:

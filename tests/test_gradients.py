@@ -160,7 +160,7 @@ def test_reverse_mode_under_vmap_equals_forward_mode():
 
 
 @pytest.mark.parametrize("kind", ["linkage", "drag"])
-def test_both_modes_match_finite_differences_at_fixed_steps(kind):
+def test_reverse_mode_matches_finite_differences_at_fixed_steps(kind):
     """At a fixed step sequence the discrete solution is a smooth function of
     the parameters, so central differences are meaningful: 1 s records,
     constant steps of 0.2 ms (0.3 s, the linkage's kink, is on that grid)."""
@@ -173,11 +173,9 @@ def test_both_modes_match_finite_differences_at_fixed_steps(kind):
         )
         return losses[0]
 
+    # (reverse against forward mode is the test above; here both would
+    # cost one more compilation each)
     reverse = _flat(eqx.filter_jit(jax.grad(loss))(start))
-    forward = _flat(
-        eqx.filter_jit(jax.jacfwd(lambda s: loss(s, diffrax.ForwardMode())))(start)
-    )
-    _assert_close(reverse, forward, rtol=1e-8)
 
     leaves, treedef = jax.tree.flatten(start)
     values = jax.jit(loss)
