@@ -15,8 +15,8 @@ passed in (`fit(..., optimizer=...)`):
   reverse-mode gradients (`optax_stage.py`).
 
 Levenberg-Marquardt is the default because it was the fastest to the same
-minimum on both examples (`benchmarks/fit_optimizers.py`; the table is in
-`identification/examples/README.md`): with four parameters a forward-mode
+minimum on the short joint example (`benchmarks/fit_optimizers.py`; the table
+is in `identification/examples/README.md`): with four parameters a forward-mode
 Jacobian costs about as much as one reverse pass, and a Gauss-Newton step
 uses it far better than a quasi-Newton one.
 
