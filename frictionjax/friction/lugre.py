@@ -1,5 +1,7 @@
 """The LuGre friction model (chapter eq. 26.1-26.4, de Canudas Wit et al. 1995)."""
 
+import math
+
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -57,9 +59,12 @@ class LuGre(AbstractFriction):
             **kwargs: any other field (sigma0, sigma2, Fc, Fs, Vs).
         """
         sigma0 = kwargs.pop("sigma0", 1e5)
-        sigma1 = 2.0 * zeta * jnp.sqrt(sigma0 * mass)
-        if isinstance(zeta, float | int) and isinstance(sigma0, float | int):
-            sigma1 = float(sigma1)
+        numbers = (zeta, sigma0, mass)
+        if all(isinstance(n, float | int) for n in numbers):
+            # Plain arithmetic: under jit a jnp operation would be traced.
+            sigma1 = 2.0 * zeta * math.sqrt(sigma0 * mass)
+        else:
+            sigma1 = 2.0 * zeta * jnp.sqrt(sigma0 * mass)
         return cls(sigma0=sigma0, sigma1=sigma1, **kwargs)
 
     def stribeck(self, v: ArrayLike) -> Float[Array, "..."]:
