@@ -227,19 +227,16 @@ def _levenberg_marquardt_stage(
         value, ok = clock.timed(loss, problem, jnp.asarray(th), t_arg)
         return float(value), bool(ok)
 
-    try:
-        return levenberg_marquardt(
-            linearized,
-            trial_loss,
-            theta,
-            max_iterations,
-            loss_rtol,
-            param_atol,
-            decrement_tol,
-            history,
-        )
-    except StartFailed:
-        raise FitFailed("the simulation failed at the starting parameters")
+    return levenberg_marquardt(
+        linearized,
+        trial_loss,
+        theta,
+        max_iterations,
+        loss_rtol,
+        param_atol,
+        decrement_tol,
+        history,
+    )
 
 
 def _optax_transformation(optimizer) -> optax.GradientTransformation | None:
@@ -401,6 +398,9 @@ def fit(
                     params=dict(zip(names, np.exp(theta).tolist())),
                 )
             )
+    except StartFailed as error:
+        # Every stage runner raises it where the model fails at its start.
+        raise FitFailed(str(error)) from None
     finally:
         bar.close()
     return FitResult(

@@ -68,7 +68,7 @@ def levenberg_marquardt(
 
     value, gradient, hessian, ok, r = linearize(theta)
     if not ok:
-        raise StartFailed("the model failed at the starting parameters")
+        raise StartFailed("the simulation failed at the starting parameters")
     state["hessian"], state["residuals"] = hessian, r
     damping = 1e-3
     evaluations = 0

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .levenberg_marquardt import StartFailed
 from .uncertainty import newton_decrement
 
 OPTAX_OPTIMIZERS: dict[str, Callable[[], optax.GradientTransformation]] = {
@@ -147,9 +148,7 @@ def optax_stage(
     theta = np.asarray(theta, dtype=float)
     value, gradient, hessian, ok, residuals = linearized(theta)
     if not ok:
-        from .fit import FitFailed
-
-        raise FitFailed("the simulation failed at the starting parameters")
+        raise StartFailed("the simulation failed at the starting parameters")
     transform = _transform(hessian) if precondition else np.eye(theta.size)
     objective = _Preconditioned(
         problem=problem,

@@ -25,6 +25,7 @@ import lineax as lx
 import numpy as np
 import optimistix as optx
 
+from .levenberg_marquardt import StartFailed
 from .uncertainty import newton_decrement
 
 #: optimistix solvers by `--optimizer` name.
@@ -98,9 +99,7 @@ def optimistix_stage(
     solver = OPTIMISTIX_SOLVERS[name](jnp.asarray(tolerance, dtype=float))
     value, gradient, hessian, ok, residuals = linearized(np.asarray(theta))
     if not ok:
-        from .fit import FitFailed
-
-        raise FitFailed("the simulation failed at the starting parameters")
+        raise StartFailed("the simulation failed at the starting parameters")
     theta_out, result, steps = clock.timed(
         _solve,
         problem,

@@ -318,6 +318,8 @@ def _levenberg_marquardt(problem, theta, max_iterations, tol):
     on the carriage residuals: converged when an accepted step lowers the
     cost by less than `tol` (relative), or when no step lowers it."""
 
+    history: list = []
+
     def linearize(th):
         residual, jacobian = (
             np.asarray(a) for a in _residual_and_jacobian(problem, jnp.asarray(th))
@@ -325,6 +327,8 @@ def _levenberg_marquardt(problem, theta, max_iterations, tol):
         value = 0.5 * float(residual @ residual)
         gradient, hessian = jacobian.T @ residual, jacobian.T @ jacobian
         ok = bool(np.isfinite(value)) and bool(np.all(np.isfinite(jacobian)))
+        if not history:  # the starting cost (the engine appends accepted ones)
+            history.append(value)
         return value, gradient, hessian, ok, (residual, jacobian)
 
     def trial_loss(th):
@@ -332,7 +336,6 @@ def _levenberg_marquardt(problem, theta, max_iterations, tol):
         value = 0.5 * float(residual @ residual)
         return value, bool(np.isfinite(value))
 
-    history: list = [linearize(np.asarray(theta))[0]]  # the starting cost
     theta, value, iterations, _, state, converged, _ = levenberg_marquardt(
         linearize,
         trial_loss,
