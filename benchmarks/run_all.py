@@ -68,7 +68,7 @@ def _chapter_sweep_child(env: dict, quick: bool, lines: list[str]) -> dict:
     which is returned."""
     prelude = [
         "import json, time; t = time.perf_counter()",
-        "from frictionjax.cli._common import enable_compilation_cache",
+        "from frictionjax.cli.common import enable_compilation_cache",
         "enable_compilation_cache()",
         "import frictionjax as fj",
         "from frictionjax.sweep import chapter_sweep",

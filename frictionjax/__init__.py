@@ -1,49 +1,127 @@
 """frictionjax: differentiable simulation of mechanical linkages with friction.
 
-Importing the package turns on float64 in JAX: the bristle state of LuGre
-(about 1e-5 m) and tight tolerances need it.
+Importing the package turns on float64 in JAX (the bristle state of LuGre,
+about 1e-5 m, and tight tolerances need it) and nothing else: the names below
+load their modules on first use, so that a program such as the command line
+can choose settings read when equinox and diffrax are imported
+(`EQX_ON_ERROR`) or at JAX's first compilation (the persistent cache) first.
 """
+
+import importlib
+import sys
+import types
+from typing import TYPE_CHECKING
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from .controllers import EMPSController as EMPSController  # noqa: E402
-from .controllers import SampledRecord as SampledRecord  # noqa: E402
-from .controllers import simulate_closed_loop as simulate_closed_loop  # noqa: E402
-from .controllers import simulate_open_loop as simulate_open_loop  # noqa: E402
-from .forcing import AbstractForcing as AbstractForcing  # noqa: E402
-from .forcing import ExponentialRelease as ExponentialRelease  # noqa: E402
-from .forcing import LinearRelease as LinearRelease  # noqa: E402
-from .forcing import SmoothRelease as SmoothRelease  # noqa: E402
-from .forcing import TabulatedForce as TabulatedForce  # noqa: E402
-from .friction import (  # noqa: E402
-    AbstractFriction as AbstractFriction,
-)
-from .friction import AsymmetricCoulombViscous as AsymmetricCoulombViscous  # noqa: E402
-from .friction import CoulombSigmoid as CoulombSigmoid  # noqa: E402
-from .friction import CoulombViscous as CoulombViscous  # noqa: E402
-from .friction import Dahl as Dahl  # noqa: E402
-from .friction import LuGre as LuGre  # noqa: E402
-from .friction import Stribeck as Stribeck  # noqa: E402
-from .friction import Viscous as Viscous  # noqa: E402
-from .friction import coulomb_exact as coulomb_exact  # noqa: E402
-from .friction import stribeck_curve as stribeck_curve  # noqa: E402
-from .simulate import Trajectory as Trajectory  # noqa: E402
-from .simulate import sample_times as sample_times  # noqa: E402
-from .simulate import simulate as simulate  # noqa: E402
-from .solver import SolverConfig as SolverConfig  # noqa: E402
-from .solver import default_solver as default_solver  # noqa: E402
-from .systems import AbstractSystem as AbstractSystem  # noqa: E402
-from .systems import Carriage as Carriage  # noqa: E402
-from .systems import DragSystem as DragSystem  # noqa: E402
-from .systems import Linkage as Linkage  # noqa: E402
-from .systems import ZeroOrderHold as ZeroOrderHold  # noqa: E402
-
 __version__ = "0.1.0"
-from .metrics import Metrics as Metrics  # noqa: E402
-from .metrics import trajectory_metrics as trajectory_metrics  # noqa: E402
-from .sweep import SweepResult as SweepResult  # noqa: E402
-from .sweep import chapter_sweep as chapter_sweep  # noqa: E402
-from .sweep import grid as grid  # noqa: E402
-from .sweep import sweep as sweep  # noqa: E402
+
+# Public name -> the module that defines it.
+_EXPORTS = {
+    "EMPSController": ".controllers",
+    "SampledRecord": ".controllers",
+    "simulate_closed_loop": ".controllers",
+    "simulate_open_loop": ".controllers",
+    "AbstractForcing": ".forcing",
+    "ExponentialRelease": ".forcing",
+    "LinearRelease": ".forcing",
+    "SmoothRelease": ".forcing",
+    "TabulatedForce": ".forcing",
+    "AsymmetricCoulombViscous": ".friction",
+    "CoulombSigmoid": ".friction",
+    "CoulombViscous": ".friction",
+    "Dahl": ".friction",
+    "LuGre": ".friction",
+    "Stribeck": ".friction",
+    "Viscous": ".friction",
+    "coulomb_exact": ".friction",
+    "stribeck_curve": ".friction",
+    "AbstractFriction": ".friction",
+    "Trajectory": ".simulate",
+    "sample_times": ".simulate",
+    "simulate": ".simulate",
+    "SolverConfig": ".solver",
+    "default_solver": ".solver",
+    "AbstractSystem": ".systems",
+    "Carriage": ".systems",
+    "DragSystem": ".systems",
+    "Linkage": ".systems",
+    "ZeroOrderHold": ".systems",
+    "Metrics": ".metrics",
+    "trajectory_metrics": ".metrics",
+    "SweepResult": ".sweep",
+    "chapter_sweep": ".sweep",
+    "grid": ".sweep",
+    "sweep": ".sweep",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+class _Package(types.ModuleType):
+    """The package module, keeping the functions `simulate` and `sweep`.
+
+    Importing the submodule `frictionjax.sweep` (or `.simulate`) binds it on
+    the package under the same name as the function it defines; the function
+    is what users call, so that binding is not made.
+    """
+
+    def __setattr__(self, name: str, value) -> None:
+        if name in _EXPORTS and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:
+    from .controllers import EMPSController as EMPSController
+    from .controllers import SampledRecord as SampledRecord
+    from .controllers import simulate_closed_loop as simulate_closed_loop
+    from .controllers import simulate_open_loop as simulate_open_loop
+    from .forcing import AbstractForcing as AbstractForcing
+    from .forcing import ExponentialRelease as ExponentialRelease
+    from .forcing import LinearRelease as LinearRelease
+    from .forcing import SmoothRelease as SmoothRelease
+    from .forcing import TabulatedForce as TabulatedForce
+    from .friction import AbstractFriction as AbstractFriction
+    from .friction import AsymmetricCoulombViscous as AsymmetricCoulombViscous
+    from .friction import CoulombSigmoid as CoulombSigmoid
+    from .friction import CoulombViscous as CoulombViscous
+    from .friction import Dahl as Dahl
+    from .friction import LuGre as LuGre
+    from .friction import Stribeck as Stribeck
+    from .friction import Viscous as Viscous
+    from .friction import coulomb_exact as coulomb_exact
+    from .friction import stribeck_curve as stribeck_curve
+    from .metrics import Metrics as Metrics
+    from .metrics import trajectory_metrics as trajectory_metrics
+    from .simulate import Trajectory as Trajectory
+    from .simulate import sample_times as sample_times
+    from .simulate import simulate as simulate
+    from .solver import SolverConfig as SolverConfig
+    from .solver import default_solver as default_solver
+    from .sweep import SweepResult as SweepResult
+    from .sweep import chapter_sweep as chapter_sweep
+    from .sweep import grid as grid
+    from .sweep import sweep as sweep
+    from .systems import AbstractSystem as AbstractSystem
+    from .systems import Carriage as Carriage
+    from .systems import DragSystem as DragSystem
+    from .systems import Linkage as Linkage
+    from .systems import ZeroOrderHold as ZeroOrderHold

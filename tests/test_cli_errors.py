@@ -252,7 +252,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(
 
 
 def test_debug_lets_the_error_through(tmp_path):
-    from frictionjax.cli._common import UserError
+    from frictionjax.cli.common import UserError
 
     with pytest.raises((UserError, ValueError)):
         main(

@@ -85,7 +85,7 @@ def test_reproduce_help_lists_its_outputs(capsys):
 def test_interrupted_sweep_keeps_finished_runs_and_resumes(
     tmp_path, capsys, monkeypatch
 ):
-    from frictionjax.cli import sweep_cmd
+    from frictionjax import sweep_store
 
     monkeypatch.setenv("FRICTIONJAX_CACHE_DIR", "off")
     argv = [
@@ -107,23 +107,23 @@ def test_interrupted_sweep_keeps_finished_runs_and_resumes(
 
     # Ctrl-C after the second chunk has been saved
     out = tmp_path / "interrupted"
-    real_flush = sweep_cmd._flush_partial
+    real_append = sweep_store.PartialStore.append
     saved = []
 
-    def flush_then_interrupt(out_dir, rows):
-        real_flush(out_dir, rows)
+    def append_then_interrupt(store, rows):
+        real_append(store, rows)
         saved.append(len(rows))
         if len(saved) == 2:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(sweep_cmd, "_flush_partial", flush_then_interrupt)
+    monkeypatch.setattr(sweep_store.PartialStore, "append", append_then_interrupt)
     capsys.readouterr()
     assert main([*argv, "--out", str(out)]) == 130
     err = capsys.readouterr().err
     assert "2 of 6 runs saved" in err and "--resume" in err
     assert not (out / "sweep.csv").exists()
-    assert len(sweep_cmd.read_sweep_csv(out / "sweep.partial.csv")) == 2
-    monkeypatch.setattr(sweep_cmd, "_flush_partial", real_flush)
+    assert len(sweep_store.read_sweep_csv(out / "sweep.partial.csv")) == 2
+    monkeypatch.setattr(sweep_store.PartialStore, "append", real_append)
 
     # other options cannot resume it
     assert main([*argv[:-3], "--rtol", "1e-6", "--out", str(out), "--resume"]) == 2
@@ -133,8 +133,8 @@ def test_interrupted_sweep_keeps_finished_runs_and_resumes(
     timing = json.loads((out / "timing.json").read_text())
     assert timing["runs"] == 4 and timing["resumed_runs"] == 2
     assert not (out / "sweep.partial.csv").exists()
-    expected = sweep_cmd.read_sweep_csv(whole / "sweep.csv")
-    resumed = sweep_cmd.read_sweep_csv(out / "sweep.csv")
+    expected = sweep_store.read_sweep_csv(whole / "sweep.csv")
+    resumed = sweep_store.read_sweep_csv(out / "sweep.csv")
     assert [(r["model"], r["release_time"]) for r in resumed] == [
         (r["model"], r["release_time"]) for r in expected
     ]

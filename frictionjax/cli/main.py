@@ -1,19 +1,35 @@
-"""The `frictionjax` command line: one entry point, one module per command."""
+"""The `frictionjax` command line: one entry point, one module per command.
+
+The simulator's own commands are listed here. Other installed packages add
+theirs through the `frictionjax.commands` entry-point group (the
+`identification` package adds `synth` and `fit`): each entry names a module
+with `add_parser(subparsers)` and `run(args) -> int`, so this package imports
+none of them by name.
+"""
 
 import argparse
+import importlib
 import os
 import sys
+from importlib.metadata import entry_points
 
-from ._common import UserError
+from .common import UserError, configure_runtime
 
-# Each module exposes `add_parser(subparsers)` and `run(args) -> int`.
-_COMMAND_MODULES = [
-    "frictionjax.cli.simulate_cmd",
-    "frictionjax.cli.sweep_cmd",
-    "frictionjax.cli.reproduce_cmd",
-    "frictionjax.cli.synth_cmd",
-    "frictionjax.cli.fit_cmd",
-]
+COMMAND_GROUP = "frictionjax.commands"
+
+_CORE_COMMANDS = {
+    "simulate": "frictionjax.cli.simulate_cmd",
+    "sweep": "frictionjax.cli.sweep_cmd",
+    "reproduce": "frictionjax.cli.reproduce_cmd",
+}
+
+
+def command_modules() -> dict[str, str]:
+    """Every command's name and module: the core ones, then the entry points."""
+    modules = dict(_CORE_COMMANDS)
+    for entry in sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name):
+        modules.setdefault(entry.name, entry.value)
+    return modules
 
 
 class _Parser(argparse.ArgumentParser):
@@ -25,8 +41,6 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every available command."""
-    import importlib
-
     parser = _Parser(
         prog="frictionjax",
         description="Simulate mechanical linkages with friction, sweep them and "
@@ -38,19 +52,14 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(
         dest="command", required=True, parser_class=_Parser, metavar="COMMAND"
     )
-    for name in _COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as error:
-            if error.name == name:
-                continue
-            raise
-        module.add_parser(subparsers)
+    for module_name in command_modules().values():
+        importlib.import_module(module_name).add_parser(subparsers)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
+    configure_runtime()
     parser = build_parser()
     args = parser.parse_args(argv)
     debug = args.debug or bool(os.environ.get("FRICTIONJAX_DEBUG"))

@@ -4,15 +4,15 @@ Writes figures 26.3, 26.5, 26.6, 26.8 (from `frictionjax.plotting.chapter`)
 and 26.9-26.14 (the release-time sweep) as PNG, `sweep.csv`, `timing.json`
 and `report.md`, which states each claim of SPEC section 4, what this run
 found and whether they agree. Devices and several hosts work as for
-`frictionjax sweep` (see `frictionjax.cli.sweep_cmd`).
+`frictionjax sweep` (see `frictionjax.cli.sweep_options`).
 """
 
 import argparse
 import os
 import time
 
-from ._common import prepare_out_dir, save_figure_atomic, write_text_atomic
-from .sweep_cmd import (
+from .common import prepare_out_dir, save_figure_atomic, write_text_atomic
+from .sweep_options import (
     DEFAULT_RELEASE_TIMES,
     DEFAULT_ZETAS,
     add_sweep_options,

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from ._common import UserError, prepare_out_dir, save_figure_atomic, write_text_atomic
+from .common import UserError, prepare_out_dir, save_figure_atomic, write_text_atomic
 
 
 def add_parser(subparsers) -> None:
@@ -121,7 +121,7 @@ def build_system(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     """Simulate and write trajectory.csv and trajectory.png."""
-    from ._common import enable_compilation_cache
+    from .common import enable_compilation_cache
 
     system = build_system(args)
     if not (0 < args.rtol < 1):

@@ -194,7 +194,7 @@ def main(argv=None) -> int:
     import json
     import sys
 
-    from frictionjax.cli._common import prepare_out_dir, write_text_atomic
+    from frictionjax.cli.common import prepare_out_dir, write_text_atomic
 
     from .data import DATA_ENV, EMPSDataError, find_emps_data, load_emps
 

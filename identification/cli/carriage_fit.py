@@ -1,62 +1,57 @@
-"""The command-line run of a carriage experiment (files and figures here only)."""
+"""`frictionjax fit` on a `system = "carriage"` file: the closed-loop fit of the
+EMPS carriage (files and figures here only)."""
 
+import argparse
 import json
 
+from frictionjax.cli.common import (
+    UserError,
+    prepare_out_dir,
+    save_figure_atomic,
+    write_text_atomic,
+)
 
-class CarriageFitError(ValueError):
-    """A bad input to a carriage fit; one line naming the field."""
 
-
-def run_fit(args) -> int:
+def run_fit(args: argparse.Namespace) -> int:
     """Fit `args.experiments` and write `fit.json` and `fit.png` in `args.out`.
 
     `args` carries `experiments` (path), `params` (comma list or `None`),
     `max_iterations` and `out`. Returns the exit status (0, or 1 if the fit
     did not converge, in which case `fit.unconverged.json` is written).
     """
-    from frictionjax.cli._common import (
-        UserError,
-        prepare_out_dir,
-        save_figure_atomic,
-        write_text_atomic,
+    from identification.emps.closed_loop import simulate_record
+    from identification.emps.data import load_emps
+    from identification.emps.experiment import (
+        load_carriage_experiment,
+        run_carriage_experiment,
     )
-
-    from .closed_loop import simulate_record
-    from .data import load_emps
-    from .experiment import load_carriage_experiment, run_carriage_experiment
-    from .plots import closed_loop_figure
+    from identification.emps.fit import fittable
+    from identification.emps.plots import closed_loop_figure
 
     if args.optimizer not in (None, "lm"):
-        raise CarriageFitError(
+        raise UserError(
             f"--optimizer: the carriage fit runs Levenberg-Marquardt only, "
             f"got {args.optimizer!r}"
         )
     if args.max_iterations is None:
         args.max_iterations = 40
     if args.max_iterations < 1:
-        raise CarriageFitError(
-            f"--max-iterations must be >= 1, got {args.max_iterations}"
-        )
+        raise UserError(f"--max-iterations must be >= 1, got {args.max_iterations}")
     params = None
     if args.params is not None:
         params = tuple(p.strip() for p in args.params.split(",") if p.strip())
-    try:
-        experiment = load_carriage_experiment(args.experiments)
-        out = prepare_out_dir(args.out)
-        if params is not None:
-            from .fit import fittable
-
-            for name in params:
-                if name not in fittable(experiment.model):
-                    raise CarriageFitError(
-                        f"--params: {name!r} cannot be fitted for model "
-                        f"{experiment.model!r}"
-                    )
-        run = run_carriage_experiment(
-            experiment, max_iterations=args.max_iterations, params=params
-        )
-    except UserError as error:
-        raise CarriageFitError(str(error))
+    experiment = load_carriage_experiment(args.experiments)
+    out = prepare_out_dir(args.out)
+    if params is not None:
+        for name in params:
+            if name not in fittable(experiment.model):
+                raise UserError(
+                    f"--params: {name!r} cannot be fitted for model "
+                    f"{experiment.model!r}"
+                )
+    run = run_carriage_experiment(
+        experiment, max_iterations=args.max_iterations, params=params
+    )
     content = run.to_json()
     converged = content["converged"]
     name = "fit.json" if converged else "fit.unconverged.json"

@@ -1,10 +1,16 @@
 """`frictionjax synth EXPERIMENTS.toml`: noisy synthetic records from true
-parameters."""
+parameters.
+
+Registered in the `frictionjax.commands` entry-point group."""
 
 import argparse
 from pathlib import Path
 
-from ._common import UserError, write_text_atomic
+from frictionjax.cli.common import (
+    UserError,
+    enable_compilation_cache,
+    write_text_atomic,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -36,8 +42,6 @@ def add_parser(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from frictionjax import SolverConfig
     from identification import DataError, load_experiments, record_csv, synthesize
-
-    from ._common import enable_compilation_cache
 
     enable_compilation_cache()
     try:

@@ -1,11 +1,13 @@
-"""`frictionjax fit EXPERIMENTS.toml`: identify friction parameters."""
+"""`frictionjax fit EXPERIMENTS.toml`: identify friction parameters.
+
+Registered in the `frictionjax.commands` entry-point group."""
 
 import argparse
 import json
 import sys
 from pathlib import Path
 
-from ._common import (
+from frictionjax.cli.common import (
     UserError,
     enable_compilation_cache,
     prepare_out_dir,
@@ -99,15 +101,14 @@ def run(args: argparse.Namespace) -> int:
     from identification.emps import is_carriage_file
 
     if is_carriage_file(args.experiments):  # system = "carriage": closed-loop fit
-        from identification.emps.cli import run_fit
+        from .carriage_fit import run_fit
 
         return run_fit(args)
     from identification import DataError, load_experiments
     from identification.experiments import OPTIMIZER_NAMES
     from identification.fit import DEFAULT_STAGES, FitFailed
     from identification.pipeline import fit_experiments, solver_from
-
-    from ..plotting.fit import fit_figure
+    from identification.plots import fit_figure
 
     stages = _stages(args.stages) or DEFAULT_STAGES
     if args.optimizer is not None and args.optimizer not in OPTIMIZER_NAMES:

@@ -1,0 +1,2 @@
+"""The commands this package adds to `frictionjax` (`synth`, `fit`), found
+through the `frictionjax.commands` entry-point group."""

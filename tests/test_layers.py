@@ -1,0 +1,66 @@
+"""The layers point one way: the simulator (`frictionjax`) imports nothing of
+the identification package built on it, and the command line finds the
+identification commands through entry points."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _imported_modules(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module)
+    return names
+
+
+def test_simulator_package_imports_nothing_of_identification():
+    offenders = {
+        str(path.relative_to(ROOT)): sorted(
+            n for n in _imported_modules(path) if n.split(".")[0] == "identification"
+        )
+        for path in sorted((ROOT / "frictionjax").rglob("*.py"))
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def test_every_command_module_is_short():
+    commands = [
+        *(ROOT / "frictionjax/cli").glob("*_cmd.py"),
+        *(ROOT / "identification/cli").glob("*_cmd.py"),
+    ]
+    assert len(commands) == 5
+    lengths = {p.name: len(p.read_text().splitlines()) for p in commands}
+    assert max(lengths.values()) < 250, lengths
+
+
+def test_python_m_frictionjax_lists_every_command_and_sets_checks_to_nan():
+    # equinox's runtime checks must return NaN under the command line (host
+    # callbacks would keep programs out of the persistent cache); equinox reads
+    # EQX_ON_ERROR at its import, which the command line must precede.
+    code = (
+        "import os, runpy, sys\n"
+        "os.environ.pop('EQX_ON_ERROR', None)\n"
+        "sys.argv = ['frictionjax', '--help']\n"
+        "try:\n"
+        "    runpy.run_module('frictionjax', run_name='__main__')\n"
+        "except SystemExit as exit:\n"
+        "    assert exit.code == 0, exit.code\n"
+        "import equinox as eqx, jax, jax.numpy as jnp\n"
+        "checked = jax.jit(lambda x: eqx.error_if(x, x > 0, 'fired'))(jnp.ones(()))\n"
+        "print('check returns', float(checked))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    for command in ("simulate", "sweep", "reproduce", "synth", "fit"):
+        assert f"    {command}" in done.stdout
+    assert "check returns nan" in done.stdout
