@@ -27,7 +27,6 @@ from identification.emps import (
 from identification.emps.closed_loop import EMPS_CONSTANTS, LoopStart, simulate_from
 
 DATA = find_emps_data()
-needs_data = pytest.mark.skipif(DATA is None, reason="EMPS data not available")
 
 GAIN = 35.15065188
 KP, KV = 160.18, 243.45
@@ -163,7 +162,7 @@ def test_closed_loop_voltage_is_the_law_on_simulated_positions():
         assert np.max(np.abs(np.asarray(simulated.position) - reference)) < 2e-3
 
 
-@needs_data
+@pytest.mark.needs_emps_data
 def test_controller_reproduces_recorded_vir(record):
     """The loop law applied to the recorded qm, qg gives the recorded vir.
 
@@ -242,7 +241,7 @@ def test_carriage_toml_errors_name_the_field(tmp_path):
 # --- IDIM-LS ------------------------------------------------------------------
 
 
-@needs_data
+@pytest.mark.needs_emps_data
 def test_idim_ls_is_near_the_published_estimate(record):
     symmetric = idim_ls(record, "coulomb_viscous")
     published = PUBLISHED["coulomb_viscous"]["params"]
@@ -319,7 +318,7 @@ def test_gradient_through_closed_loop_matches_finite_differences():
 # --- closed-loop fit on the record ---------------------------------------------
 
 
-@needs_data
+@pytest.mark.needs_emps_data
 def test_fit_improves_closed_loop_errors(record):
     gain = EMPS_CONSTANTS["gtau"]
     start = idim_ls(record, "coulomb_viscous", gain=gain).params

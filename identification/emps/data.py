@@ -154,15 +154,19 @@ def find_emps_data(path: str | Path | None = None) -> Path | None:
     """The EMPS data file to use, or `None` if there is none.
 
     Looks at, in order: `path` (a file, or a folder holding `DATA_EMPS.csv`),
-    the environment variable `FRICTIONJAX_EMPS_DATA` (same), and
-    `../shared/data/emps/DATA_EMPS.csv` relative to the repository root.
+    then the environment variable `FRICTIONJAX_EMPS_DATA` (same) if it is
+    set, else `../shared/data/emps/DATA_EMPS.csv` relative to the repository
+    root. A variable that names no file means no data (it is not passed over
+    for the default place), so setting it to an empty folder runs everything
+    as on a machine without the record.
     """
     candidates = []
     if path is not None:
         candidates.append(Path(path))
     if os.environ.get(DATA_ENV):
         candidates.append(Path(os.environ[DATA_ENV]))
-    candidates.append(_repo_root().parent / "shared" / "data" / "emps")
+    else:
+        candidates.append(_repo_root().parent / "shared" / "data" / "emps")
     for candidate in candidates:
         if candidate.is_dir():
             candidate = candidate / DATA_NAME
