@@ -1,8 +1,9 @@
 """Benchmark cases, written twice: as frictionjax systems and as plain Python.
 
-The plain-Python right-hand sides are an independent transcription of SPEC
-sections 2-3 (Table 26.1 and 26.2 values). The SciPy peers and the Radau
-reference integrate them, so the reference shares no code with frictionjax.
+The plain-Python right-hand sides are an independent transcription of the
+equations in docs/systems.md (Table 26.1 and 26.2 values). The SciPy peers and
+the Radau reference integrate them, so the reference shares no code with
+frictionjax.
 """
 
 import hashlib
@@ -37,7 +38,7 @@ class Case:
 
 
 def chapter_cases() -> list[Case]:
-    """The 140-run chapter sweep (SPEC section 4)."""
+    """The 140-run chapter sweep (docs/metrics.md)."""
     trs = np.linspace(0.1, 2.0, 20)
     cases = [
         Case("linkage", "lugre", float(tr), float(zeta))
@@ -79,7 +80,7 @@ def lugre_force(v, z, p):
 
 
 def linkage_rhs(p: dict, model: str):
-    """`f(t, y) -> list` of the linkage (SPEC section 3, corrected signs) with
+    """`f(t, y) -> list` of the linkage (docs/systems.md, corrected signs) with
     parameters `p` (the keys of `linkage_params`); `model` 'lugre' (y = x, v,
     z) or 'coulomb' (sigmoid, y = x, v)."""
     m, inertia, l1, l2, k = p["m"], p["inertia"], p["l1"], p["l2"], p["k"]
@@ -108,7 +109,7 @@ def linkage_rhs(p: dict, model: str):
 
 
 def drag_lugre_rhs(p: dict):
-    """`f(t, y) -> list` of the drag system (SPEC section 2) with LuGre
+    """`f(t, y) -> list` of the drag system (docs/systems.md) with LuGre
     friction; `p` has m, k, u and the LuGre parameters."""
 
     def rhs(t, y):

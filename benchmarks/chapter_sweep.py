@@ -1,4 +1,4 @@
-"""The 140-run chapter sweep (SPEC section 4): frictionjax and its peers.
+"""The 140-run chapter sweep (docs/metrics.md): frictionjax and its peers.
 
 Every tool integrates the same runs at rtol 1e-6 / atol 1e-9 m (the bristle
 state z gets atol 1e-9 * (Fs/sigma0)/0.04, the per-state scaling that

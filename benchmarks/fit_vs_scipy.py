@@ -33,7 +33,7 @@ NAMES = ("sigma0", "sigma1", "Fs", "Vs")
 
 
 def simulate_np(experiment, ts, p, method, rtol):
-    """Position at `ts` of one experiment (SPEC sections 2-3) by solve_ivp."""
+    """Position at `ts` of one experiment (docs/systems.md) by solve_ivp."""
     known = experiment.known
     if experiment.system == "linkage":
         q = dict(

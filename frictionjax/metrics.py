@@ -1,4 +1,4 @@
-"""Response metrics of a sampled trajectory (SPEC section 4, figures 26.9-26.14).
+"""Response metrics of a sampled trajectory (figures 26.9-26.14; docs/metrics.md).
 
 Every function takes the samples of one run (times `ts` in s, positions `x` in
 m, on a regular grid) and returns scalars of fixed shape, so they `jax.vmap`

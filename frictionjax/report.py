@@ -268,7 +268,8 @@ def render_report(
         "# Release-time sweep: the chapter's claims checked",
         "",
         f"Produced by `{command}`. Linkage of Table 26.2 (spring sign corrected), "
-        f"linear release, 8 s horizon, metrics from 1 ms samples (SPEC section 4).",
+        "linear release, 8 s horizon, metrics from 1 ms samples "
+        "(see docs/metrics.md).",
         "",
         f"- runs: {len(rows)} ({', '.join(models)}); release times "
         f"{trs[0]:.2f}..{trs[-1]:.2f} s ({len(trs)} values)"

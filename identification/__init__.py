@@ -11,7 +11,7 @@ a user's own loop.
 import frictionjax as _frictionjax  # noqa: F401  (turns on float64)
 
 from .experiments import TABLE_26_2 as TABLE_26_2
-from .experiments import DataError as DataError
+from .records import DataError as DataError
 from .experiments import Experiment as Experiment
 from .experiments import ExperimentFile as ExperimentFile
 from .experiments import Record as Record

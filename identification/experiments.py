@@ -1,11 +1,11 @@
 """Experiments: reading `EXPERIMENTS.toml` and its CSV records, with validation.
 
-The file format is SPEC section 8. Every problem with the input is a
+The file format is described in docs/experiments.md. Every problem with the
+input is a
 `DataError` (a `ValueError`) whose one-line message names the file, the table
 or row, and the field, so the command line can print it and exit with status 2.
 """
 
-import csv
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -13,26 +13,25 @@ from pathlib import Path
 
 import numpy as np
 
-from frictionjax import Dahl, LuGre
+from frictionjax.models import RELEASE_PROFILES, friction_parameters
+from frictionjax.models import SYSTEM_FIELDS as _REGISTERED_SYSTEM_FIELDS
 
 from .optax_stage import OPTAX_OPTIMIZERS
 from .optimistix_stage import OPTIMISTIX_SOLVERS
+from .records import DataError, read_columns
 
 #: What `[fit] optimizer` and `--optimizer` accept: the project's
 #: Levenberg-Marquardt, an optimistix least-squares solver, or a named optax
 #: transformation.
 OPTIMIZER_NAMES = ("lm", *OPTIMISTIX_SOLVERS, *OPTAX_OPTIMIZERS)
 
-#: Friction models that can be identified, by their TOML name.
-FRICTION_MODELS = {"lugre": LuGre, "dahl": Dahl}
+#: Friction laws (registry names, `frictionjax.models`) that can be identified.
+IDENTIFIABLE_MODELS = ("lugre", "dahl")
 
-#: Friction parameters of each model, in the order they are reported.
-MODEL_PARAMETERS = {
-    "lugre": ("sigma0", "sigma1", "sigma2", "Fc", "Fs", "Vs"),
-    "dahl": ("sigma0", "Fc"),
-}
+#: Friction parameters of each identifiable law, in the order they are reported.
+MODEL_PARAMETERS = {name: friction_parameters(name) for name in IDENTIFIABLE_MODELS}
 
-#: Table 26.2 values (SPEC section 3): the default starting guess.
+#: Table 26.2 values (docs/systems.md): the default starting guess.
 TABLE_26_2 = {
     "sigma0": 1e5,
     "sigma1": 2 * 0.5 * math.sqrt(1e5 * 1.0),
@@ -45,28 +44,15 @@ TABLE_26_2 = {
 #: Parameters that must be > 0 (fitted in log space); the others are >= 0.
 STRICTLY_POSITIVE = {"sigma0", "Fc", "Fs", "Vs"}
 
-#: `[experiment.known]` keys: short names (SPEC tables) and the field names.
-SYSTEM_FIELDS = {
-    "linkage": {
-        "m": "mass",
-        "I": "inertia",
-        "l1": "pedal_arm",
-        "l2": "cable_arm",
-        "k": "stiffness",
-        "x0": "x0",
-    },
-    "drag": {"m": "mass", "k": "stiffness", "x0": "x0"},
-}
+#: `[experiment.known]` keys: short names (the chapter's tables, docs/systems.md)
+#: and the field names, as the registry gives them.
+SYSTEM_FIELDS = _REGISTERED_SYSTEM_FIELDS
 
-#: Linkage release profiles by TOML name.
-PROFILES = ("linear", "smooth", "exponential")
+#: Linkage release profiles by TOML name (the registry's).
+PROFILES = tuple(RELEASE_PROFILES)
 
 #: The fewest samples an experiment may have.
 MIN_SAMPLES = 10
-
-
-class DataError(ValueError):
-    """A bad experiment file or record; the message names file, row and field."""
 
 
 @dataclass(frozen=True)
@@ -211,9 +197,10 @@ def _experiment(raw, index, base: Path, path: Path) -> Experiment:
             f"{where}: system must be one of {sorted(SYSTEM_FIELDS)}, got {system!r}"
         )
     model = raw.get("model", "lugre")
-    if model not in FRICTION_MODELS:
+    if model not in IDENTIFIABLE_MODELS:
         raise DataError(
-            f"{where}: model must be one of {sorted(FRICTION_MODELS)}, got {model!r}"
+            f"{where}: model must be one of {sorted(IDENTIFIABLE_MODELS)}, "
+            f"got {model!r}"
         )
     data = raw.get("data")
     if not isinstance(data, str) or not data:
@@ -390,58 +377,11 @@ def read_record(path: str | Path) -> Record:
     Raises:
         DataError: missing file or column, a non-numeric or non-finite value,
             times not strictly increasing or negative, fewer than
-            `MIN_SAMPLES` rows; the message names the file, line and column.
+            `MIN_SAMPLES` rows; the message names the file, line and column
+            (`identification.records.read_columns`).
     """
-    path = Path(path)
-    try:
-        with open(path, newline="") as handle:
-            rows = list(csv.reader(handle))
-    except FileNotFoundError:
-        raise DataError(f"{path}: data file not found")
-    except (OSError, UnicodeDecodeError) as error:
-        raise DataError(f"{path}: cannot read: {error}")
-    if not rows:
-        raise DataError(f"{path}: empty file (expected a header t,x)")
-    header = [name.strip() for name in rows[0]]
-    for column in ("t", "x"):
-        if column not in header:
-            raise DataError(
-                f"{path}: line 1: missing column {column!r} (header {header})"
-            )
-    it, ix = header.index("t"), header.index("x")
-    t, x = [], []
-    for line, row in enumerate(rows[1:], start=2):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        values = []
-        for column, index in (("t", it), ("x", ix)):
-            if index >= len(row):
-                raise DataError(f"{path}: line {line}: column {column!r} is missing")
-            cell = row[index].strip()
-            try:
-                value = float(cell)
-            except ValueError:
-                raise DataError(
-                    f"{path}: line {line}: column {column!r} is not a number: {cell!r}"
-                )
-            if not math.isfinite(value):
-                raise DataError(f"{path}: line {line}: column {column!r} is {cell}")
-            values.append(value)
-        if t:
-            if values[0] == t[-1]:
-                raise DataError(f"{path}: line {line}: time {values[0]} is repeated")
-            if values[0] < t[-1]:
-                raise DataError(
-                    f"{path}: line {line}: time {values[0]} is before the previous "
-                    f"{t[-1]} (times must increase)"
-                )
-        elif values[0] < 0:
-            raise DataError(f"{path}: line {line}: time must be >= 0, got {values[0]}")
-        t.append(values[0])
-        x.append(values[1])
-    if len(t) < MIN_SAMPLES:
-        raise DataError(f"{path}: {len(t)} samples; at least {MIN_SAMPLES} are needed")
-    return Record(t=np.asarray(t), x=np.asarray(x))
+    columns = read_columns(path, ("t", "x"), MIN_SAMPLES, min_time=0.0)
+    return Record(t=columns["t"], x=columns["x"])
 
 
 def record_csv(t, x) -> str:

@@ -318,9 +318,9 @@ def fit(
         param_atol: ...and changes no `log(param)` by more than this (a
             relative change of the parameter); or when
         decrement_tol: the remaining Gauss-Newton step is shorter than this,
-            in standard errors (`sqrt(g^T H^-1 g)`).
-        Intermediate stages use loose tolerances (1e-4, 1e-3, 1 standard
-        error): they only need to bring the next stage near its minimum.
+            in standard errors (`sqrt(g^T H^-1 g)`). Intermediate stages
+            use loose tolerances (1e-4, 1e-3, 1 standard error): they only
+            need to bring the next stage near its minimum.
         progress: show a tqdm progress bar (one tick per iteration).
 
     Returns:

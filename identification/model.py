@@ -13,23 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from frictionjax import (
-    AbstractSystem,
-    DragSystem,
-    ExponentialRelease,
-    LinearRelease,
-    Linkage,
-    SmoothRelease,
-    SolverConfig,
-)
+from frictionjax import AbstractSystem, DragSystem, Linkage, SolverConfig
+from frictionjax.models import FRICTION_MODELS, make_forcing
 
-from .experiments import FRICTION_MODELS, MODEL_PARAMETERS, Experiment, Record
-
-_PROFILES = {
-    "linear": LinearRelease,
-    "smooth": SmoothRelease,
-    "exponential": ExponentialRelease,
-}
+from .experiments import MODEL_PARAMETERS, Experiment, Record
 
 
 def build_system(experiment: Experiment, friction_values: dict) -> AbstractSystem:
@@ -51,10 +38,7 @@ def build_system(experiment: Experiment, friction_values: dict) -> AbstractSyste
     known = {k: jnp.asarray(v, dtype=float) for k, v in experiment.known.items()}
     if experiment.system == "linkage":
         release = jnp.asarray(experiment.release_time, dtype=float)
-        if experiment.profile == "exponential":
-            forcing = ExponentialRelease(time_constant=release)
-        else:
-            forcing = _PROFILES[experiment.profile](release_time=release)
+        forcing = make_forcing(experiment.profile, release)
         defaults = {
             name: jnp.asarray(getattr(Linkage, name), dtype=float)
             for name in ("mass", "inertia", "pedal_arm", "cable_arm", "stiffness", "x0")

@@ -59,7 +59,8 @@ class FitReport:
     optimizer: str = "lm"
 
     def to_json(self) -> dict:
-        """The `fit.json` content (SPEC section 8 keys first)."""
+        """The `fit.json` content (the keys every fit writes first; see
+        docs/file-formats.md)."""
         r, u = self.result, self.uncertainty
         per_experiment = {}
         by_name = {e.name: e for e in self.spec.experiments}

@@ -106,11 +106,11 @@ BAD_CSV = [
         "line 2: column 'x' is not a number",
     ),
     (good_csv() + "0.2,nan\n", "line 22: column 'x' is nan"),
-    (good_csv() + "0.05,0.0\n", "line 22: time 0.05 is before the previous"),
-    (good_csv() + "0.1,0.0\n", "line 22: time 0.1 is repeated"),
+    (good_csv() + "0.05,0.0\n", "line 22: t 0.05 is before the previous"),
+    (good_csv() + "0.1,0.0\n", "line 22: t 0.1 is repeated"),
     (good_csv(5), "5 samples; at least 10"),
     (good_csv() + "0.2\n", "line 22: column 'x' is missing"),
-    ("t,x\n-1,0\n" + good_csv().split("\n", 1)[1], "line 2: time must be >= 0"),
+    ("t,x\n-1,0\n" + good_csv().split("\n", 1)[1], "line 2: t must be >= 0"),
 ]
 
 

@@ -2,8 +2,8 @@
 
 Writes figures 26.3, 26.5, 26.6, 26.8 (from `frictionjax.plotting.chapter`)
 and 26.9-26.14 (the release-time sweep) as PNG, `sweep.csv`, `timing.json`
-and `report.md`, which states each claim of SPEC section 4, what this run
-found and whether they agree. Devices and several hosts work as for
+and `report.md`, which states each claim of the chapter (docs/metrics.md),
+what this run found and whether they agree. Devices and several hosts work as for
 `frictionjax sweep` (see `frictionjax.cli.sweep_options`).
 """
 

@@ -33,7 +33,7 @@ def add_parser(subparsers) -> None:
         description="Simulate the linkage (Table 26.2) for every release time, "
         "LuGre at every bristle damping ratio zeta (sigma1 = 2*zeta*sqrt(sigma0*m)) "
         "and the other models once per release time; write sweep.csv (one row "
-        "per run: metrics of SPEC section 4, solver cost, result code), "
+        "per run: the metrics of docs/metrics.md, solver cost, result code), "
         "figures 26.9-26.14 as PNG and timing.json (compile_s, run_s, runs).",
     )
     parser.add_argument(

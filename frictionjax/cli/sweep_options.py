@@ -51,8 +51,9 @@ def add_sweep_options(parser: argparse.ArgumentParser) -> None:
         "--chunk-size",
         type=int,
         default=None,
-        help="runs per compiled batch, bounds memory (default: the number of "
-        "zetas, rounded up to a multiple of the device count)",
+        help="runs per compiled batch, bounds memory (default: four release "
+        "times' worth of zetas for LuGre, 16 runs per device for the other "
+        "models; rounded up to a multiple of the device count)",
     )
     parser.add_argument(
         "--devices",

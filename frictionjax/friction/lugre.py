@@ -17,9 +17,10 @@ class LuGre(AbstractFriction):
     `Ff = sigma0*z + sigma1*dz/dt + sigma2*v`.
 
     The chapter prints `g(v)` divided by sigma0 in eq. 26.3 and divides by `g`
-    in eq. 26.2; combined they give the form above (its eq. 26.4, SPEC
-    correction 4). At constant `v`, `z -> g(v)*sign(v)/sigma0` and `Ff` tends
-    to the Stribeck map; `|z(0)| <= Fs/sigma0` implies `|z(t)| <= Fs/sigma0`.
+    in eq. 26.2; combined they give the form above (its eq. 26.4;
+    docs/corrections.md, correction 4). At constant `v`,
+    `z -> g(v)*sign(v)/sigma0` and `Ff` tends to the Stribeck map;
+    `|z(0)| <= Fs/sigma0` implies `|z(t)| <= Fs/sigma0`.
 
     Args:
         sigma0: bristle stiffness, N/m.

@@ -13,7 +13,8 @@ class DragSystem(AbstractSystem):
 
     The chapter prints eq. 26.10 as `m*x'' + k*(y - x) - Ff = 0`; Newton's law
     for a mass pulled by a spring whose far end moves as `y = u*t` is
-    `m*x'' = k*(y - x) - Ff` (SPEC correction 2), which is what this uses.
+    `m*x'' = k*(y - x) - Ff` (docs/corrections.md, correction 2), which is what
+    this uses.
 
     Args:
         friction: the friction model between mass and floor.

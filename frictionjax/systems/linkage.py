@@ -17,8 +17,8 @@ class Linkage(AbstractSystem):
         (I/c + m*c) dv/dt = -F(t)*l1*c/l2 - Ff*c - k*x*c - I*x*v^2/c^3
 
     The chapter prints `+k*x*c`, which makes the spring push the mass away and
-    the linkage unstable; the spring restores, so the sign is `-k*x*c` (SPEC
-    correction 1). Its small-motion natural frequency is
+    the linkage unstable; the spring restores, so the sign is `-k*x*c`
+    (docs/corrections.md, correction 1). Its small-motion natural frequency is
     `sqrt(k/(m + I/l2^2))`, about 38.6 rad/s with Table 26.2's values
     (correction 3: the table's 5 rad/s does not follow from them).
 

@@ -1,6 +1,7 @@
 """The EMPS carriage models and their closed-loop simulation of a record.
 
-A model is named ("coulomb_viscous", "coulomb_viscous_asymmetric", "lugre")
+A model is named by its friction law's registry name (`frictionjax.models`:
+"coulomb_viscous", "coulomb_viscous_asymmetric", "lugre")
 and takes its parameters from one flat dict of floats (or JAX scalars, so the
 same code runs under `jax.jacfwd`). The closed loop is started from the
 record: the controller's memory is solved from the first recorded outputs and
@@ -13,14 +14,13 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from frictionjax import (
-    AsymmetricCoulombViscous,
+    AbstractFriction,
     Carriage,
-    CoulombViscous,
     EMPSController,
-    LuGre,
     SampledRecord,
     simulate_closed_loop,
 )
+from frictionjax.models import FRICTION_MODELS, friction_parameters
 
 from .data import EMPSRecord
 
@@ -75,29 +75,12 @@ def check_model(model: str) -> None:
         )
 
 
-def build_friction(model: str, values: dict):
-    """The friction model of `model` with parameters from `values`."""
+def build_friction(model: str, values: dict) -> AbstractFriction:
+    """The friction law `model` (a `frictionjax.models` name) with its
+    parameters (the law's fields) from `values`."""
     check_model(model)
-    if model == "coulomb_viscous":
-        return CoulombViscous(
-            Fc=_scalar(values["Fc"]), Fv=_scalar(values["Fv"]), n=_scalar(values["n"])
-        )
-    if model == "coulomb_viscous_asymmetric":
-        return AsymmetricCoulombViscous(
-            Fc_pos=_scalar(values["Fc_pos"]),
-            Fc_neg=_scalar(values["Fc_neg"]),
-            Fv_pos=_scalar(values["Fv_pos"]),
-            Fv_neg=_scalar(values["Fv_neg"]),
-            n=_scalar(values["n"]),
-        )
-    return LuGre(
-        sigma0=_scalar(values["sigma0"]),
-        sigma1=_scalar(values["sigma1"]),
-        sigma2=_scalar(values["sigma2"]),
-        Fc=_scalar(values["Fc"]),
-        Fs=_scalar(values["Fs"]),
-        Vs=_scalar(values["Vs"]),
-    )
+    fields = friction_parameters(model)
+    return FRICTION_MODELS[model](**{name: _scalar(values[name]) for name in fields})
 
 
 def build_carriage(model: str, values: dict, x0=0.0, v0=0.0) -> Carriage:

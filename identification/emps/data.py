@@ -5,13 +5,13 @@ then the environment variable `FRICTIONJAX_EMPS_DATA`, then
 `../shared/data/emps/DATA_EMPS.csv` beside the repository.
 """
 
-import csv
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from ..records import DataError, read_columns
 
 #: Columns the record must have, in any order.
 COLUMNS = ("t", "qm", "qg", "vir")
@@ -29,7 +29,7 @@ MIN_ROWS = 200
 SPACING_TOLERANCE = 1e-3
 
 
-class EMPSDataError(ValueError):
+class EMPSDataError(DataError):
     """A bad EMPS record; the message names the file, line and column."""
 
 
@@ -72,66 +72,19 @@ def load_emps(path: str | Path) -> EMPSRecord:
     """Read an EMPS CSV with header `t,qm,qg,vir` (extra columns ignored).
 
     Raises:
-        EMPSDataError: missing file or column; a non-numeric or non-finite
-            value; times not strictly increasing or not evenly spaced (to
-            `SPACING_TOLERANCE` of the median spacing); fewer than `MIN_ROWS`
-            rows. The message names the file, line and column.
+        EMPSDataError: what `identification.records.read_columns` rejects
+            (a missing file or column, a bad cell, times that do not
+            increase, fewer than `MIN_ROWS` rows), and times not evenly
+            spaced (to `SPACING_TOLERANCE` of the median spacing). The
+            message names the field `data`, the file, line and column.
     """
     path = Path(path)
     try:
-        with open(path, newline="") as handle:
-            rows = list(csv.reader(handle))
-    except FileNotFoundError:
-        raise EMPSDataError(f"data: {path}: file not found")
-    except (OSError, UnicodeDecodeError) as error:
-        raise EMPSDataError(f"data: {path}: cannot read: {error}")
-    if not rows:
-        raise EMPSDataError(f"data: {path}: empty file (expected header t,qm,qg,vir)")
-    header = [name.strip() for name in rows[0]]
-    for column in COLUMNS:
-        if column not in header:
-            raise EMPSDataError(
-                f"data: {path}: line 1: missing column {column!r} (header {header})"
-            )
-    index = [header.index(column) for column in COLUMNS]
-    values = []
-    for line, row in enumerate(rows[1:], start=2):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        numbers = []
-        for column, i in zip(COLUMNS, index):
-            if i >= len(row):
-                raise EMPSDataError(
-                    f"data: {path}: line {line}: column {column!r} is missing"
-                )
-            cell = row[i].strip()
-            try:
-                number = float(cell)
-            except ValueError:
-                raise EMPSDataError(
-                    f"data: {path}: line {line}: column {column!r} is not a number: "
-                    f"{cell!r}"
-                )
-            if not math.isfinite(number):
-                raise EMPSDataError(
-                    f"data: {path}: line {line}: column {column!r} is {cell}"
-                )
-            numbers.append(number)
-        values.append(numbers)
-    if len(values) < MIN_ROWS:
-        raise EMPSDataError(
-            f"data: {path}: {len(values)} rows; at least {MIN_ROWS} are needed"
-        )
-    table = np.asarray(values)
-    t = table[:, 0]
+        columns = read_columns(path, COLUMNS, MIN_ROWS)
+    except DataError as error:
+        raise EMPSDataError(f"data: {error}") from None
+    t = columns["t"]
     spacing = np.diff(t)
-    bad = np.flatnonzero(spacing <= 0)
-    if bad.size:
-        line = int(bad[0]) + 3
-        raise EMPSDataError(
-            f"data: {path}: line {line}: column 't' must increase, got "
-            f"{t[bad[0] + 1]!r} after {t[bad[0]]!r}"
-        )
     dt = float(np.median(spacing))
     uneven = np.flatnonzero(np.abs(spacing - dt) > SPACING_TOLERANCE * dt)
     if uneven.size:
@@ -142,7 +95,7 @@ def load_emps(path: str | Path) -> EMPSRecord:
             "model needs one sample per period"
         )
     return EMPSRecord(
-        t=t, qm=table[:, 1], qg=table[:, 2], vir=table[:, 3], dt=dt, path=path
+        t=t, qm=columns["qm"], qg=columns["qg"], vir=columns["vir"], dt=dt, path=path
     )
 
 

@@ -236,7 +236,8 @@ class CarriageRun:
     holdout_row: int | None
 
     def to_json(self) -> dict:
-        """`fit.json`: SPEC section 8 keys, then the errors and the hold-out."""
+        """`fit.json`: the keys every fit writes (docs/file-formats.md), then the
+        errors and the hold-out."""
         content = self.fit.to_json()
         content["experiment"] = self.experiment.name
         content["data"] = str(self.experiment.data)

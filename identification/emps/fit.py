@@ -84,7 +84,8 @@ class FitResult:
     history: list = field(default_factory=list)
 
     def to_json(self) -> dict:
-        """The `fit.json` contents (SPEC section 8 keys plus `errors`)."""
+        """The `fit.json` contents (the keys every fit writes, docs/file-formats.md,
+        plus `errors`)."""
         return {
             "params": {name: self.params[name] for name in self.fitted},
             "stderr": self.stderr,
