@@ -13,10 +13,12 @@ points so that neighbours cost alike (the chapter sweep puts release time
 outermost).
 
 Several hosts: start every process with `jax.distributed.initialize()` before
-the sweep and give each the same points. `jax.devices()` then lists every
-host's devices, each process builds and runs only the shards on its own
-devices, and the results are gathered to every process
+the sweep and give each the same points and arguments. `jax.devices()` then
+lists every host's devices, each process builds and runs only the shards on
+its own devices, and the results are gathered to every process
 (`multihost_utils.process_allgather`); write files from process 0 only.
+`devices=jax.local_devices()` instead runs a process's sweep on its own
+devices alone, with nothing gathered.
 
 Failed runs (e.g. `max_steps` reached) do not stop the sweep: their `result`
 is nonzero and their metrics are NaN.
@@ -234,14 +236,32 @@ def _compiled(run_chunk, system, solver, values):
     return _COMPILED[key]
 
 
-def _to_host(tree):
-    if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
+def _to_host(leaf):
+    """One output as a NumPy array of the whole chunk, on every process."""
+    if leaf.is_fully_addressable:
+        # Also with several processes when `devices` are all this process's
+        # own: process_allgather would concatenate every process's copy.
+        return np.asarray(leaf)
+    from jax.experimental import multihost_utils
 
-        return jax.tree.map(
-            np.asarray, multihost_utils.process_allgather(tree, tiled=True)
-        )
-    return jax.tree.map(np.asarray, tree)
+    return np.asarray(multihost_utils.process_allgather(leaf, tiled=True))
+
+
+def _replicate(tree, sharding: NamedSharding):
+    """`tree` with its arrays as global arrays replicated over `sharding`
+    (every process passes the same values).
+
+    Left on each process's own default device, they would give each process
+    a different `_exported` key (it names the argument shardings), so
+    processes sharing a cache folder would each trace and store the program."""
+    dynamic, static = eqx.partition(tree, eqx.is_array)
+    dynamic = jax.tree.map(
+        lambda leaf: jax.make_array_from_callback(
+            leaf.shape, sharding, lambda index, host=np.asarray(leaf): host[index]
+        ),
+        dynamic,
+    )
+    return eqx.combine(dynamic, static)
 
 
 def sweep(
@@ -269,6 +289,7 @@ def sweep(
         chunk_size: runs per compiled call (rounded up to a multiple of the
             device count); bounds memory. Default: 16 per device.
         devices: devices to shard over; default every JAX device (all hosts).
+            With several processes, some of them must be this process's own.
         progress: show a tqdm progress bar (process 0 only).
         description: progress bar label.
         on_chunk: called after each chunk with the indices of its points and
@@ -285,6 +306,13 @@ def sweep(
         duration = system.default_duration
     duration, dt = float(duration), float(dt)
     devices = list(jax.devices() if devices is None else devices)
+    here = jax.process_index()
+    if jax.process_count() > 1 and all(d.process_index != here for d in devices):
+        # Its peers would wait for it in their gathers until they time out.
+        raise ValueError(
+            f"devices: none is on this process (process {here} of "
+            f"{jax.process_count()}); include some of its jax.local_devices()"
+        )
     count = len(devices)
     if chunk_size is None:
         chunk_size = 16 * count
@@ -299,6 +327,8 @@ def sweep(
     # discard.
     padded = np.concatenate([table, np.repeat(table[:1], chunks * chunk - n, axis=0)])
     run_chunk = _batch_function(mesh, paths, duration, dt)
+    if any(d.process_index != here for d in devices):
+        system, solver = _replicate((system, solver), NamedSharding(mesh, P()))
 
     def device_values(k):
         block = padded[k * chunk : (k + 1) * chunk]
@@ -317,8 +347,9 @@ def sweep(
     with tqdm(total=n, unit="run", desc=description, disable=not show) as bar:
         for k in range(chunks):
             tick = time.perf_counter()
-            metrics, stats = _to_host(
-                jax.block_until_ready(compiled(system, solver, device_values(k)))
+            metrics, stats = jax.tree.map(
+                _to_host,
+                jax.block_until_ready(compiled(system, solver, device_values(k))),
             )
             wall = time.perf_counter() - tick
             keep = slice(0, min(chunk, n - k * chunk))
@@ -366,7 +397,7 @@ def _wall_shares(steps: np.ndarray, wall: float, count: int) -> np.ndarray:
     return shares
 
 
-# --- The chapter's release-time sweep (SPEC section 4) -----------------------
+# --- The chapter's release-time sweep (docs/metrics.md) ----------------------
 
 CHAPTER_RELEASE_TIMES = tuple(float(t) for t in np.linspace(0.1, 2.0, 20))
 """Release times of figures 26.9-26.14, s."""

@@ -23,6 +23,7 @@ from .sweep_options import (
     parse_grid,
     run_chapter_sweep,
     solver_from,
+    start_distributed,
     write_sweep_outputs,
 )
 
@@ -68,6 +69,7 @@ def _chapter_figures(out) -> tuple[dict[str, str], list[str]]:
 def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     os.environ.setdefault("MPLBACKEND", "Agg")
+    start_distributed(args)
     enable_cache()
     args.release_times, args.zetas = DEFAULT_RELEASE_TIMES, DEFAULT_ZETAS
     release_times, zetas = parse_grid(args)

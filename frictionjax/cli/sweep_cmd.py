@@ -22,6 +22,7 @@ from .sweep_options import (
     parse_models,
     run_chapter_sweep,
     solver_from,
+    start_distributed,
     write_sweep_outputs,
 )
 
@@ -67,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from frictionjax.sweep_store import PARTIAL_CSV, PartialStore, key_of
 
     os.environ.setdefault("MPLBACKEND", "Agg")
+    start_distributed(args)
     enable_cache()
     release_times, zetas = parse_grid(args)
     models = parse_models(args.models)

@@ -11,10 +11,11 @@ the child's exit status. Setting `XLA_FLAGS` yourself before starting
 `frictionjax` avoids the second start. On GPUs, `--devices N` takes the first N.
 
 Several hosts: pass `--distributed` on every process; it calls
-`jax.distributed.initialize()` (coordinator from the usual environment:
-SLURM, Open MPI, or `JAX_COORDINATOR_ADDRESS`, `JAX_NUM_PROCESSES`,
-`JAX_PROCESS_ID`), each process runs its share of every batch, and process 0
-writes the outputs.
+`jax.distributed.initialize()`, which finds the coordinator, the process count
+and the process id by itself under SLURM or Open MPI; elsewhere set
+`FRICTIONJAX_COORDINATOR` (host:port of process 0), `FRICTIONJAX_NUM_PROCESSES`
+and `FRICTIONJAX_PROCESS_ID`, which are passed on. Each process runs its share
+of every batch, and process 0 writes the outputs.
 """
 
 import argparse
@@ -103,15 +104,41 @@ def _option_argv(args) -> list[str]:
     return argv
 
 
+_DISTRIBUTED_ENV = {
+    "FRICTIONJAX_COORDINATOR": ("coordinator_address", str),
+    "FRICTIONJAX_NUM_PROCESSES": ("num_processes", int),
+    "FRICTIONJAX_PROCESS_ID": ("process_id", int),
+}
+
+
+def distributed_settings() -> dict:
+    """`jax.distributed.initialize` arguments from the `FRICTIONJAX_*`
+    variables that are set (none under SLURM or Open MPI, which JAX reads)."""
+    settings = {}
+    for variable, (name, kind) in _DISTRIBUTED_ENV.items():
+        text = os.environ.get(variable)
+        if text:
+            try:
+                settings[name] = kind(text)
+            except ValueError:
+                raise UserError(f"{variable}: expected an integer, got {text!r}")
+    return settings
+
+
+def start_distributed(args) -> None:
+    """With `--distributed`, join the other processes; first thing a command
+    does, since JAX allows it only before its backend starts."""
+    if args.distributed:
+        import jax
+
+        jax.distributed.initialize(**distributed_settings())
+
+
 def ensure_devices(args) -> int | None:
     """Make `args.devices` JAX devices available, or rerun in a child.
 
     Returns None to go on in this process, or the child's exit status.
     """
-    if args.distributed:
-        import jax
-
-        jax.distributed.initialize()
     if args.devices is None:
         return None
     if args.devices < 1:

@@ -4,6 +4,7 @@
 system (EMPS) benchmark's plant, a DC motor and ball screw moving a carriage.
 """
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
@@ -64,7 +65,9 @@ class Carriage(AbstractSystem):
     of EMPS", Workshop on Nonlinear System Identification Benchmarks, 2019.
     """
 
-    friction: AbstractFriction = CoulombViscous(Fc=20.3935, Fv=203.5034)
+    friction: AbstractFriction = eqx.field(
+        default_factory=lambda: CoulombViscous(Fc=20.3935, Fv=203.5034)
+    )
     mass: float | Float[Array, ""] = parameter(95.1089)
     gain: float | Float[Array, ""] = parameter(35.15065188)
     offset: float | Float[Array, ""] = parameter(-3.1648)

@@ -1,5 +1,6 @@
 """System A: a mass dragged through a spring at constant speed (eq. 26.10)."""
 
+import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -26,7 +27,7 @@ class DragSystem(AbstractSystem):
     Reference: Tripathi et al., section 26.3, Table 26.1.
     """
 
-    friction: AbstractFriction = CoulombSigmoid()
+    friction: AbstractFriction = eqx.field(default_factory=CoulombSigmoid)
     mass: float | Float[Array, ""] = parameter(1.0)
     stiffness: float | Float[Array, ""] = parameter(5.0)
     speed: float | Float[Array, ""] = parameter(0.1)

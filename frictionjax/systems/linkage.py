@@ -1,5 +1,6 @@
 """System B: the pedal-lever-cable linkage (chapter eq. 26.11, Table 26.2)."""
 
+import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -35,8 +36,8 @@ class Linkage(AbstractSystem):
     Reference: Tripathi et al., section 26.4, Table 26.2.
     """
 
-    friction: AbstractFriction = LuGre()
-    forcing: AbstractForcing = LinearRelease()
+    friction: AbstractFriction = eqx.field(default_factory=LuGre)
+    forcing: AbstractForcing = eqx.field(default_factory=LinearRelease)
     mass: float | Float[Array, ""] = parameter(1.0)
     inertia: float | Float[Array, ""] = parameter(0.01234)
     pedal_arm: float | Float[Array, ""] = parameter(0.25)
