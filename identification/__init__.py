@@ -11,7 +11,6 @@ a user's own loop.
 import frictionjax as _frictionjax  # noqa: F401  (turns on float64)
 
 from .experiments import TABLE_26_2 as TABLE_26_2
-from .records import DataError as DataError
 from .experiments import Experiment as Experiment
 from .experiments import ExperimentFile as ExperimentFile
 from .experiments import Record as Record
@@ -32,6 +31,7 @@ from .objective import loss_function as loss_function
 from .pipeline import FitReport as FitReport
 from .pipeline import fit_experiments as fit_experiments
 from .pipeline import solver_from as solver_from
+from .records import DataError as DataError
 from .synth import synthesize as synthesize
 from .uncertainty import Uncertainty as Uncertainty
 from .uncertainty import gauss_newton_uncertainty as gauss_newton_uncertainty
