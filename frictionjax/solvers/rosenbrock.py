@@ -3,45 +3,69 @@
 A Rosenbrock step replaces the Newton iterations of an implicit Runge-Kutta
 method by one linear solve per stage with the exact Jacobian, so every step
 costs a fixed number of vector-field evaluations and no step is lost to a
-non-converging nonlinear solve. For the 2-3 state systems here, the Jacobian
-by forward mode (one `jacfwd` of width n + 1, which also yields df/dt and f)
-and a small dense LU are cheap.
+non-converging nonlinear solve.
 
-Stages in the form of Hairer & Wanner (1996), section IV.7, eq. (7.25), with
-`W = I/(h*gamma) - J`:
+The state may be any PyTree of real or complex arrays (scalars included); the
+step works on its flattening `y = ravel_pytree(state)` of size n. With the
+increment over the step `g(t, y) = h f(t, y)` (diffrax's
+`terms.vf_prod(t, y, args, terms.contr(t0, t1))`, so the sign of a backward
+solve is the term's business) the stages in the form of Hairer & Wanner (1996),
+section IV.7, eq. (7.25), multiplied through by the step h, are
 
-    W u_i = f(t0 + alpha_i h, y0 + sum_j a_ij u_j) + sum_j (C_ij/h) u_j
-            + h d_i df/dt(t0, y0)
+    (I/gamma - dg/dy) u_i = g(t0 + alpha_i h, y0 + sum_j a_ij u_j)
+                            + sum_j C_ij u_j + d_i h dg/dt(t0, y0)
     y1 = y0 + sum_i m_i u_i,      error = sum_i e_i u_i
+
+with the Jacobians at (t0, y0). A step of zero length has g = 0, hence u = 0
+and y1 = y0 exactly, with a finite matrix `I/gamma`: the finished runs of a
+vmapped solve take such steps, and nothing infinite may reach the discarded
+branch that reverse mode differentiates too.
 """
 
 from collections.abc import Callable
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import diffrax
 import equinox as eqx
 import jax
+import jax.flatten_util as jfu
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
+import jax.tree_util as jtu
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Inexact, PyTree, Real
 
 from ._tableaus import RODAS5P, RosenbrockTableau
 
+INVERSE_MAX_SIZE = 8
+"""Largest flattened state that `linear_solver="auto"` solves with the unrolled
+inverse (`small_inverse`); larger states use a LAPACK LU. On CPU the unrolled
+inverse steps faster than the LU up to about 16 states (by 4x at 2-4 states),
+but its compile time grows with n (1.7x the LU's at 8 states)."""
+
+LinearSolverName = Literal["auto", "inverse", "lu"]
+
 
 class RosenbrockInterpolation(diffrax.AbstractLocalInterpolation):
-    """Dense output of a Rodas method over one step:
+    """Dense output of a Rodas method over one step, leaf by leaf of the state:
     `y(theta) = (1-theta) y0 + theta (y1 + (1-theta)(K_1 + theta (K_2 + ...)))`,
     `theta = (t - t0)/(t1 - t0)`, with `K` fixed combinations of the stages
-    (Steinebach 2023 for Rodas5P, order 4)."""
+    (Steinebach 2023 for Rodas5P, order 4).
 
-    t0: Float[Array, ""]
-    t1: Float[Array, ""]
-    y0: Float[Array, " n"]
-    y1: Float[Array, " n"]
-    k: Float[Array, "m n"]
+    Attributes:
+        t0, t1: the step's ends (time units of the solve).
+        y0, y1: the state at its ends, PyTrees like the state.
+        k: the coefficients `K`, a PyTree like the state whose leaves carry one
+            leading axis over `K_1, K_2, ...`.
+    """
 
-    def _value(self, t):
+    t0: Real[ArrayLike, ""]
+    t1: Real[ArrayLike, ""]
+    y0: PyTree[Inexact[Array, "..."]]
+    y1: PyTree[Inexact[Array, "..."]]
+    k: PyTree[Inexact[Array, "m ..."]]
+
+    def _value(self, t: Real[ArrayLike, ""]) -> PyTree[Inexact[Array, "..."]]:
         # The zero-length steps of finished runs in a vmapped solve are
         # interpolated too (and discarded); 0/0 there would put NaN into
         # the gradient through the discarded branch.
@@ -49,39 +73,68 @@ class RosenbrockInterpolation(diffrax.AbstractLocalInterpolation):
         theta = jnp.where(
             empty, 0.0, (t - self.t0) / jnp.where(empty, 1.0, self.t1 - self.t0)
         )
-        inner = self.k[-1]
-        for row in self.k[-2::-1]:
-            inner = row + theta * inner
-        return (1 - theta) * self.y0 + theta * (self.y1 + (1 - theta) * inner)
 
-    def evaluate(self, t0, t1=None, left: bool = True):
+        def leaf(y0, y1, k):
+            th = theta.astype(y0.dtype)
+            inner = k[-1]
+            for row in k[-2::-1]:
+                inner = row + th * inner
+            return (1 - th) * y0 + th * (y1 + (1 - th) * inner)
+
+        return jtu.tree_map(leaf, self.y0, self.y1, self.k)
+
+    def evaluate(
+        self,
+        t0: Real[ArrayLike, ""],
+        t1: Real[ArrayLike, ""] | None = None,
+        left: bool = True,
+    ) -> PyTree[Inexact[Array, "..."]]:
         del left
         if t1 is not None:
-            return self._value(t1) - self._value(t0)
+            return jtu.tree_map(jnp.subtract, self._value(t1), self._value(t0))
         return self._value(t0)
 
 
 class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
-    """A Rosenbrock method given by a `RosenbrockTableau`.
+    """A Rosenbrock method given by a `RosenbrockTableau`, for ODEs.
 
-    Works on `diffrax.ODETerm`s with an array state. Each step (accepted or
-    rejected) costs `tableau.num_stages` vector-field evaluations plus one
-    forward-mode Jacobian (n + 1 directional derivatives, shared with the
-    first evaluation).
+    Solves `diffrax.ODETerm`s whose state is any PyTree of floating or
+    complex arrays; other terms (`MultiTerm`, SDE terms, the adjoint term of
+    `BacksolveAdjoint`) are refused by diffrax at trace time. A complex state
+    is taken to have a holomorphic vector field: its Jacobian is the complex
+    derivative, as in diffrax's implicit solvers (lineax's
+    `JacobianLinearOperator`).
+
+    Each step (accepted or rejected) costs `tableau.num_stages` vector-field
+    evaluations plus one forward-mode Jacobian (n + 1 directional derivatives,
+    the first evaluation shared with them) and one factorisation of the n x n
+    stage matrix. Every step starts afresh from `f(t0, y0)` and its Jacobian,
+    so the solver carries no state from step to step (it is not FSAL) and a
+    discontinuity of the vector field at a step's start (`made_jump`) needs no
+    special handling.
+
+    Args:
+        linear_solver: how the stage matrix is solved: `"inverse"`, its
+            unrolled Gauss-Jordan inverse (`small_inverse`; fastest for a few
+            states); `"lu"`, a LAPACK LU factorisation; `"auto"` (default),
+            the inverse for a flattened state of at most `INVERSE_MAX_SIZE`
+            entries and the LU above.
     """
 
-    term_structure: ClassVar = diffrax.AbstractTerm
+    term_structure: ClassVar = diffrax.ODETerm
     interpolation_cls: ClassVar[Callable[..., RosenbrockInterpolation]] = (
         RosenbrockInterpolation
     )
     tableau: eqx.AbstractClassVar[RosenbrockTableau]
-    linear_solver: str = eqx.field(static=True, default="inverse")
+    linear_solver: LinearSolverName = eqx.field(static=True, default="auto")
 
     def __check_init__(self):
-        if self.linear_solver not in ("inverse", "lu"):
+        if self.linear_solver not in ("auto", "inverse", "lu"):
             raise ValueError(
-                "linear_solver must be 'inverse' (unrolled Gauss-Jordan, for "
-                f"small states) or 'lu' (LAPACK), got {self.linear_solver!r}"
+                "linear_solver must be 'auto' (the inverse up to "
+                f"{INVERSE_MAX_SIZE} states, LU above), 'inverse' (unrolled "
+                "Gauss-Jordan, for small states) or 'lu' (LAPACK), got "
+                f"{self.linear_solver!r}"
             )
 
     @property
@@ -89,90 +142,89 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
         """Vector-field evaluations per step (stages; the Jacobian aside)."""
         return self.tableau.num_stages
 
-    def order(self, terms):
+    def order(self, terms) -> int:
         del terms
         return self.tableau.order
 
-    def error_order(self, terms):
+    def error_order(self, terms) -> int:
         # The embedded solution has order `order - 1`, so the local error
         # estimate is O(h^order): the convention diffrax uses for Kvaerno5.
         del terms
         return self.tableau.order
 
-    def init(self, terms, t0, t1, y0, args):
+    def init(self, terms, t0, t1, y0, args) -> None:
         del terms, t0, t1, y0, args
         return None
 
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)
 
+    def _uses_inverse(self, size: int) -> bool:
+        if self.linear_solver == "auto":
+            return size <= INVERSE_MAX_SIZE
+        return self.linear_solver == "inverse"
+
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del solver_state, made_jump
         tab = self.tableau
-        # A zero-length step happens to the finished runs of a vmapped solve
-        # (the loop runs on until every run is done, and discards their
-        # steps). Its W = I/(h gamma) - J is infinite, and the NaN it gives
-        # would leak into the gradient through the discarded branch
-        # (0*NaN = NaN), so it is computed with a tiny finite h (stages stay
-        # at y0) and returns y0.
-        empty = t1 == t0
-        h = jnp.where(empty, 1e-12, t1 - t0)
-        dtype = jnp.result_type(y0)
-        n = y0.shape[0]
+        y0_flat, unravel = jfu.ravel_pytree(y0)
+        dtype = y0_flat.dtype
+        n = y0_flat.shape[0]
+        h = t1 - t0
+        control = terms.contr(t0, t1)
 
-        def f(t, y):
-            return terms.vf(t, y, args)
+        def increment(t, y_flat):
+            out = terms.vf_prod(t, unravel(y_flat), args, control)
+            return jfu.ravel_pytree(out)[0].astype(dtype)
 
-        def f_aug(ty):
-            out = f(ty[0], ty[1:])
-            return out, out
+        # One forward-mode pass of width n + 1 gives dg/dt, dg/dy and
+        # g(t0, y0); the time tangent is real even for a complex state.
+        t_tangents = jnp.zeros(n + 1, dtype=jnp.result_type(t0)).at[0].set(1)
+        y_tangents = jnp.eye(n + 1, n, k=-1, dtype=dtype)
+        g0, dg = jax.vmap(
+            lambda dt, dy: jax.jvp(increment, (t0, y0_flat), (dt, dy)),
+            out_axes=(None, 0),
+        )(t_tangents, y_tangents)
+        dgdt, jac = dg[0], dg[1:].T
+        matrix = jnp.eye(n, dtype=dtype) * (1 / tab.gamma) - jac
+        if self._uses_inverse(n):
+            inverse = small_inverse(matrix)
 
-        # One forward-mode pass gives df/dt, the Jacobian and f(t0, y0).
-        jac_aug, f0 = jax.jacfwd(f_aug, has_aux=True)(
-            jnp.concatenate([jnp.reshape(t0, (1,)).astype(dtype), y0])
-        )
-        dfdt, jac = jac_aug[:, 0], jac_aug[:, 1:]
-        w = jnp.eye(n, dtype=dtype) / (h * tab.gamma) - jac
-        if self.linear_solver == "lu":
-            lu_and_piv = jsl.lu_factor(w)
+            def solve(b):
+                return inverse @ b
+        else:
+            lu_and_piv = jsl.lu_factor(matrix)
 
             def solve(b):
                 return jsl.lu_solve(lu_and_piv, b)
-        else:
-            w_inv = small_inverse(w)
 
-            def solve(b):
-                return w_inv @ b
-
+        h_state = jnp.asarray(h).astype(dtype)
         stages = []
         for i in range(tab.num_stages):
             if i == 0:
-                fi = f0
+                rhs = g0
             else:
-                yi = y0 + _combine(tab.a[i, :i], stages)
-                fi = f(t0 + tab.alpha[i] * h, yi)
-            rhs = fi
-            if i > 0:
-                rhs = rhs + _combine(tab.c[i, :i], stages) / h
+                y_stage = y0_flat + _combine(tab.a[i, :i], stages)
+                rhs = increment(t0 + float(tab.alpha[i]) * h, y_stage)
+                rhs = rhs + _combine(tab.c[i, :i], stages)
             if tab.d[i] != 0:
-                rhs = rhs + (h * tab.d[i]) * dfdt
+                rhs = rhs + (float(tab.d[i]) * h_state) * dgdt
             stages.append(solve(rhs))
 
-        y1 = jnp.where(empty, y0, y0 + _combine(tab.m, stages))
-        y_error = jnp.where(empty, 0.0, _combine(tab.e, stages))
-        k = jnp.where(
-            empty, 0.0, jnp.stack([_combine(row, stages) for row in tab.dense])
-        )
+        y1 = unravel(y0_flat + _combine(tab.m, stages))
+        y_error = unravel(_combine(tab.e, stages))
+        k = jax.vmap(unravel)(jnp.stack([_combine(row, stages) for row in tab.dense]))
         dense_info = dict(y0=y0, y1=y1, k=k)
         return y1, y_error, dense_info, None, diffrax.RESULTS.successful
 
 
-def small_inverse(w: Float[Array, "n n"]) -> Float[Array, "n n"]:
+def small_inverse(w: Inexact[Array, "n n"]) -> Inexact[Array, "n n"]:
     """Inverse of a small matrix by Gauss-Jordan with partial pivoting, unrolled.
 
-    For the 2-4 states here, a handful of fused elementwise operations beat a
-    LAPACK call inside the solver's loop. Row pivoting keeps it stable for the
-    badly scaled `I/(h gamma) - J` of a stiff bristle state.
+    For the 2-4 states of the friction systems (and up to `INVERSE_MAX_SIZE`),
+    a handful of fused elementwise operations beat a LAPACK call inside the
+    solver's loop. Row pivoting keeps it stable for the badly scaled
+    `I/gamma - h J` of a stiff bristle state. Real or complex `w`.
     """
     n = w.shape[0]
     aug = jnp.concatenate([w, jnp.eye(n, dtype=w.dtype)], axis=1)
@@ -189,7 +241,7 @@ def small_inverse(w: Float[Array, "n n"]) -> Float[Array, "n n"]:
     return aug[:, n:]
 
 
-def _combine(coeffs: np.ndarray, vectors: list) -> Array:
+def _combine(coeffs: np.ndarray, vectors: list[Array]) -> Array:
     """`sum_j coeffs[j] * vectors[j]`, skipping exact zeros (static)."""
     out = None
     for coeff, vec in zip(coeffs, vectors, strict=False):
@@ -203,6 +255,10 @@ def _combine(coeffs: np.ndarray, vectors: list) -> Array:
 class Rodas5P(AbstractRosenbrock):
     """Rodas5P: 8-stage, order 5 (embedded 4), L-stable, stiffly accurate
     Rosenbrock method with an order-4 dense output.
+
+    Its stability function matches `exp(z)` to sixth order, so on linear
+    constant-coefficient problems `y' = A y` the global error falls as h^6;
+    on nonlinear problems the order is 5.
 
     Reference: G. Steinebach, "Construction of Rosenbrock-Wanner method Rodas5P
     and numerical benchmarks within the Julia Differential Equations package",
