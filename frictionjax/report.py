@@ -64,7 +64,9 @@ def _pairs(rows, key):
 def _fraction_verdict(fraction):
     if fraction >= AGREE_FRACTION:
         return "agrees"
-    if fraction <= 1 - AGREE_FRACTION:
+    # 1 - 0.9 is 0.09999999999999998 in binary: without the margin exactly
+    # 10 % (1 of 10) would come out "partly".
+    if fraction <= 1 - AGREE_FRACTION + 1e-12:
         return "disagrees"
     return "partly"
 
@@ -79,21 +81,26 @@ def _period_claim(rows):
     if not pairs:
         return Claim("26.13", statement, "no pair with a period", "undetermined")
     diff = np.array([lg - c for (_, _, lg, c) in pairs])
-    longer = diff > 0
+    longer, shorter = int(np.sum(diff > 0)), int(np.sum(diff < 0))
     finding = (
-        f"LuGre's period is longer in {int(longer.sum())} and shorter in "
-        f"{int((diff < 0).sum())} of {len(pairs)} (tr, zeta) pairs; LuGre minus "
+        f"LuGre's period is longer in {longer} and shorter in "
+        f"{shorter} of {len(pairs)} (tr, zeta) pairs; LuGre minus "
         f"Coulomb median {_ms(float(np.median(diff)))}, "
         f"range {_ms(float(diff.min()))} to {_ms(float(diff.max()))}"
     )
-    return Claim("26.13", statement, finding, _fraction_verdict(float(longer.mean())))
+    # Of the pairs that differ, as for the settling times.
+    fraction = longer / max(longer + shorter, 1)
+    return Claim("26.13", statement, finding, _fraction_verdict(fraction))
 
 
 def _later(pairs, tie):
     """(later, earlier, tied) counts of Coulomb against LuGre, and diffs."""
     diff = np.array([c - lg for (_, _, lg, c) in pairs])
-    later = int(np.sum(diff > tie))
-    earlier = int(np.sum(diff < -tie))
+    # One sample apart is a tie, though the difference of two sample times
+    # may come out a few ulp above `tie`.
+    margin = tie * (1 + 1e-9)
+    later = int(np.sum(diff > margin))
+    earlier = int(np.sum(diff < -margin))
     return later, earlier, diff.size - later - earlier, diff
 
 

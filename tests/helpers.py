@@ -1,24 +1,22 @@
-"""Shared test utilities: tree comparison, finite differences, SciPy references."""
+"""Shared test utilities: finite differences and SciPy references.
 
-import jax
-import jax.numpy as jnp
-import jax.tree_util as jtu
+The references are written from docs/friction.md, docs/systems.md and
+classical mechanics, not from the project's code: the linkage is integrated
+in its lever angle, with the equation of motion derived by hand from its Lagrangian
+(`linkage_angular_acceleration`; `tests/test_simulate.py` checks that
+derivation against the Lagrangian by finite differences).
+"""
+
+import ast
+import hashlib
+import inspect
+import json
+from pathlib import Path
+
 import numpy as np
 from scipy.integrate import solve_ivp
 
 G = 9.81
-
-
-def tree_allclose(a, b, rtol=1e-7, atol=1e-10) -> bool:
-    """True where two pytrees have the same structure and close leaves."""
-    leaves_a, tree_a = jtu.tree_flatten(a)
-    leaves_b, tree_b = jtu.tree_flatten(b)
-    if tree_a != tree_b:
-        return False
-    return all(
-        np.allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol)
-        for x, y in zip(leaves_a, leaves_b)
-    )
 
 
 def finite_difference_grad(f, x: np.ndarray, relative_step: float | None = None):
@@ -41,12 +39,95 @@ def finite_difference_grad(f, x: np.ndarray, relative_step: float | None = None)
     return grad
 
 
-# --- Independent NumPy/SciPy models (written from SPEC sections 1-3) --------
+# --- Friction and forcing (docs/friction.md, docs/systems.md) ---------------
+
+
+def stribeck_np(v, Fc, Fs, Vs):
+    """g(v) = Fc + (Fs - Fc)*exp(-(v/Vs)^2), N."""
+    return Fc + (Fs - Fc) * np.exp(-((v / Vs) ** 2))
 
 
 def lugre_rhs_np(v, z, sigma0, Fc, Fs, Vs):
-    g = Fc + (Fs - Fc) * np.exp(-((v / Vs) ** 2))
-    return v - sigma0 * abs(v) * z / g
+    """dz/dt of LuGre (eq. 26.4), m/s."""
+    return v - sigma0 * abs(v) * z / stribeck_np(v, Fc, Fs, Vs)
+
+
+def lugre_force_np(v, z, sigma0, sigma1, sigma2, Fc, Fs, Vs):
+    """LuGre friction force sigma0*z + sigma1*dz/dt + sigma2*v, N."""
+    dz = lugre_rhs_np(v, z, sigma0, Fc, Fs, Vs)
+    return sigma0 * z + sigma1 * dz + sigma2 * v
+
+
+def release_force_np(t, F0, profile, release_time, table=None):
+    """Pedal force F(t), N, of a release profile (docs/systems.md).
+
+    `profile`: "linear" `F0*max(0, 1 - t/tr)`; "smooth" the smooth step
+    `F0*(1 - 3s^2 + 2s^3)`, `s = min(t/tr, 1)`; "exponential"
+    `F0*exp(-t/tr)` (`tr` the time constant); "tabulated" linear
+    interpolation of `table = (times, forces)`, held past its ends.
+    """
+    if profile == "linear":
+        return F0 * max(0.0, 1.0 - t / release_time)
+    if profile == "smooth":
+        s = min(t / release_time, 1.0)
+        return F0 * (1.0 - 3.0 * s**2 + 2.0 * s**3)
+    if profile == "exponential":
+        return F0 * np.exp(-t / release_time)
+    if profile == "tabulated":
+        times, forces = table
+        return float(np.interp(t, times, forces))
+    raise ValueError(f"unknown profile {profile!r}")
+
+
+def release_kinks(profile, release_time, table=None):
+    """Times (s) where the profile's force or one of its derivatives jumps."""
+    if profile in ("linear", "smooth"):
+        return [release_time]
+    if profile == "tabulated":
+        return list(table[0])
+    return []
+
+
+# --- The linkage in its lever angle (classical mechanics) -------------------
+#
+# Lever angle theta, rate omega; the cable end sits on the lever at l2, so the
+# cable mass is at x = l2*sin(theta) and moves at v = l2*cos(theta)*omega.
+# The pedal force F acts parallel to the cable at the pedal arm l1, so its
+# point of application moves along F by l1*sin(theta). Then
+#
+#   T = I*omega^2/2 + m*(l2*cos(theta)*omega)^2/2,   V = k*(l2*sin(theta))^2/2,
+#   Q = -(F*l1 + Ff*l2)*cos(theta)  (virtual work of pedal force and friction),
+#
+# and d/dt(dT/domega) - dT/dtheta + dV/dtheta = Q gives
+#
+#   (I + m*l2^2*cos^2) * domega/dt
+#       = m*l2^2*sin*cos*omega^2 - k*l2^2*sin*cos - (F*l1 + Ff*l2)*cos.
+#
+# At rest, F = k*|x0|*l2/l1 holds any x0 (the torques F*l1*cos and k*x*l2*cos
+# balance), which is the holding force of docs/systems.md.
+
+
+def linkage_lagrangian(theta, omega, m, inertia, l2, k):
+    """T - V of the linkage at lever angle `theta` (rad), rate `omega` (rad/s), J."""
+    kinetic = 0.5 * inertia * omega**2 + 0.5 * m * (l2 * np.cos(theta) * omega) ** 2
+    potential = 0.5 * k * (l2 * np.sin(theta)) ** 2
+    return kinetic - potential
+
+
+def linkage_generalized_force(theta, F, Ff, l1, l2):
+    """Virtual work per unit lever angle of the pedal force F and the friction
+    Ff on the cable mass (both along the cable), N m."""
+    return -(F * l1 + Ff * l2) * np.cos(theta)
+
+
+def linkage_angular_acceleration(theta, omega, F, Ff, m, inertia, l1, l2, k):
+    """domega/dt from the Euler-Lagrange equation above, rad/s^2."""
+    s, c = np.sin(theta), np.cos(theta)
+    return (
+        m * l2**2 * s * c * omega**2
+        - k * l2**2 * s * c
+        + linkage_generalized_force(theta, F, Ff, l1, l2)
+    ) / (inertia + m * (l2 * c) ** 2)
 
 
 def linkage_reference(
@@ -70,11 +151,16 @@ def linkage_reference(
     Vs=0.01,
     sigma1=None,
     Fs=None,
+    profile="linear",
+    table=None,
 ):
-    """Radau solution of the linkage (SPEC section 3, corrected signs) on a grid.
+    """Radau solution of the linkage (docs/systems.md) on a grid, integrated in
+    the lever angle.
 
-    `Fs` (N) overrides `Fs_ratio*Fc`. Returns (ts, ys) with ys of shape
-    (len(ts), 3) as [x, v, z] (z = 0 for Coulomb).
+    `model` "lugre" or "coulomb" (sigmoid); `Fs` (N) overrides `Fs_ratio*Fc`;
+    `profile` and `table` as in `release_force_np` (`release_time` is the time
+    constant of "exponential"). Returns (ts, ys) with ys of shape (len(ts), 3)
+    as [x, v, z] (z = 0 for Coulomb).
     """
     Fc = mu * m * G
     if Fs is None:
@@ -83,24 +169,30 @@ def linkage_reference(
         sigma1 = 2 * zeta * np.sqrt(sigma0 * m)
     F0 = k * abs(x0) * l2 / l1
 
-    def force_in(t):
-        return F0 * max(0.0, 1.0 - t / release_time)
-
     def rhs(t, y):
-        x, v, z = y
+        theta, omega, z = y
+        v = l2 * np.cos(theta) * omega
         if model == "lugre":
             dz = lugre_rhs_np(v, z, sigma0, Fc, Fs, Vs)
             Ff = sigma0 * z + sigma1 * dz + sigma2 * v
         else:
             dz = 0.0
             Ff = Fc * np.tanh(0.5 * n * v)
-        c = np.sqrt(l2 * l2 - x * x)
-        dv = (
-            -force_in(t) * l1 * c / l2 - Ff * c - k * x * c - inertia * x * v * v / c**3
-        ) / (inertia / c + m * c)
-        return [v, dv, dz]
+        F = release_force_np(t, F0, profile, release_time, table)
+        domega = linkage_angular_acceleration(
+            theta, omega, F, Ff, m, inertia, l1, l2, k
+        )
+        return [omega, domega, dz]
 
-    return _radau_in_pieces(rhs, [x0, 0.0, 0.0], duration, dt, rtol, [release_time])
+    y0 = [np.arcsin(x0 / l2), 0.0, 0.0]
+    # atol 1e-13 m on x and m/s on v, in the angle's units
+    atol = np.array([1e-13 / l2, 1e-13 / l2, 1e-17])
+    kinks = release_kinks(profile, release_time, table)
+    ts, ys = _radau_in_pieces(rhs, y0, duration, dt, rtol, atol, kinks)
+    theta, omega = ys[:, 0], ys[:, 1]
+    x = l2 * np.sin(theta)
+    v = l2 * np.cos(theta) * omega
+    return ts, np.stack([x, v, ys[:, 2]], axis=1)
 
 
 def drag_reference(
@@ -119,7 +211,7 @@ def drag_reference(
     Fs=None,
     Vs=0.01,
 ):
-    """Radau solution of the drag system (SPEC section 2) on a grid; `model`
+    """Radau solution of the drag system (docs/systems.md) on a grid; `model`
     'dahl', 'coulomb' (sigmoid) or 'lugre' (sigma1 default
     `sqrt(sigma0*m)`, i.e. zeta 0.5; Fs default 1.5 Fc)."""
     Fc = mu * m * G
@@ -141,16 +233,16 @@ def drag_reference(
             Ff = Fc * np.tanh(0.5 * n * v)
         return [v, (k * (u * t - x) - Ff) / m, dz]
 
-    return _radau_in_pieces(rhs, [0.0, 0.0, 0.0], duration, dt, rtol, [])
+    atol = np.array([1e-13, 1e-13, 1e-17])
+    return _radau_in_pieces(rhs, [0.0, 0.0, 0.0], duration, dt, rtol, atol, [])
 
 
-def _radau_in_pieces(rhs, y0, duration, dt, rtol, kinks):
+def _radau_in_pieces(rhs, y0, duration, dt, rtol, atol, kinks):
     n = int(round(duration / dt)) + 1
     ts = np.linspace(0.0, duration, n)
-    edges = [0.0] + [t for t in kinks if 0 < t < duration] + [duration]
-    ys = np.empty((n, 3))
+    edges = [0.0] + sorted(t for t in set(kinks) if 0 < t < duration) + [duration]
+    ys = np.empty((n, len(y0)))
     y = np.asarray(y0, dtype=float)
-    atol = np.array([1e-13, 1e-13, 1e-17])
     for a, b in zip(edges[:-1], edges[1:]):
         mask = (ts >= a) & (ts <= b)
         sol = solve_ivp(
@@ -165,40 +257,80 @@ def _radau_in_pieces(rhs, y0, duration, dt, rtol, kinks):
         )
         assert sol.success, sol.message
         ys[mask] = sol.y.T
-        y = sol.y[:, -1] if sol.t[-1] == b else _final(rhs, a, b, y, rtol, atol)
+        if sol.t.size and sol.t[-1] == b:
+            y = sol.y[:, -1]
+        else:
+            end = solve_ivp(rhs, (a, b), y, method="Radau", rtol=rtol, atol=atol)
+            y = end.y[:, -1]
     return ts, ys
 
 
-def _final(rhs, a, b, y, rtol, atol):
-    sol = solve_ivp(rhs, (a, b), y, method="Radau", rtol=rtol, atol=atol)
-    return sol.y[:, -1]
+# --- Reference cache ----------------------------------------------------------
+
+#: Everything a reference's numbers depend on besides its arguments.
+_REFERENCE_CODE = (
+    stribeck_np,
+    lugre_rhs_np,
+    release_force_np,
+    release_kinks,
+    linkage_generalized_force,
+    linkage_angular_acceleration,
+    linkage_reference,
+    drag_reference,
+    _radau_in_pieces,
+)
 
 
-def as_jnp(x):
-    return jnp.asarray(x, dtype=float)
+def _code_text(function) -> str:
+    """The syntax tree of `function` without docstrings: what it computes, not
+    how it is laid out, commented or documented."""
+    tree = ast.parse(inspect.getsource(function))
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (
+            isinstance(node, ast.FunctionDef)
+            and body
+            and isinstance(body[0], ast.Expr)
+            and isinstance(body[0].value, ast.Constant)
+            and isinstance(body[0].value.value, str)
+        ):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree)
 
 
-def jit_value_and_grad(f):
-    return jax.jit(jax.value_and_grad(f))
-
-
-def cached(name: str, compute):
-    """Compute `(ts, ys)` once per checkout and keep it under `.pytest_cache/`.
-
-    The references are slow (Radau at rtol 1e-10 on a stiff LuGre run takes
-    tens of seconds) and independent of the project's code, so reusing them
-    across test modules and runs is safe.
-    """
-    from pathlib import Path
-
+def reference_path(reference, **params) -> Path:
+    """Where `cached(reference, **params)` keeps its result: named by a hash of
+    the arguments and of the reference code, so a changed parameter or model
+    gets a new file."""
+    text = json.dumps(params, sort_keys=True, default=repr)
+    code = "".join(_code_text(f) for f in _REFERENCE_CODE)
+    digest = hashlib.sha256((reference.__name__ + text + code).encode()).hexdigest()
     folder = Path(__file__).resolve().parent.parent / ".pytest_cache" / "references"
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{name}.npz"
-    if path.exists():
-        data = np.load(path)
-        return data["ts"], data["ys"]
-    ts, ys = compute()
+    return folder / f"{reference.__name__}_{digest[:20]}.npz"
+
+
+def save_reference(reference, ts, ys, **params) -> None:
+    """Keep `(ts, ys)`, computed as `reference(**params)`, where `cached` finds it."""
+    path = reference_path(reference, **params)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, ts=ts, ys=ys)
     tmp.replace(path)
+
+
+def cached(reference, **params):
+    """`reference(**params)` (a `(ts, ys)` pair), computed once per checkout and
+    kept under `.pytest_cache/references/`.
+
+    The references are slow (Radau at rtol 1e-10 on a stiff LuGre run takes
+    tens of seconds) and independent of the project's code, so reusing them
+    across test modules and runs is safe; the file is keyed by the arguments
+    and the reference code (`reference_path`).
+    """
+    path = reference_path(reference, **params)
+    if path.exists():
+        data = np.load(path)
+        return data["ts"], data["ys"]
+    ts, ys = reference(**params)
+    save_reference(reference, ts, ys, **params)
     return ts, ys

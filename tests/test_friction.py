@@ -1,4 +1,4 @@
-"""Friction models against the analytic properties of SPEC section 1."""
+"""Friction models against the analytic properties listed in docs/friction.md."""
 
 import diffrax
 import equinox as eqx
@@ -86,14 +86,26 @@ def test_lugre_bristle_bound_under_oscillating_velocity():
     v=st.floats(-10.0, 10.0, allow_nan=False),
     frac=st.floats(-1.0, 1.0),
 )
-def test_lugre_rate_points_inward_at_bound(v, frac):
-    """On |z| = Fs/sigma0 the rate never points outward: the invariant set."""
+def test_lugre_rate_relaxes_to_steady_state_and_points_inward_at_bound(v, frac):
+    """Inside the band, at z = frac*Fs/sigma0, the rate is the relaxation
+    sigma0*|v|/g(v)*(z_ss - z) towards z_ss = g(v)*sign(v)/sigma0 (eq. 26.4
+    rearranged, g the Stribeck curve); on |z| = Fs/sigma0 it never points
+    outward: the band is invariant."""
     model = fj.LuGre()
-    bound = model.Fs / model.sigma0
+    sigma0, Fc, Fs, Vs = (
+        float(getattr(model, n)) for n in ("sigma0", "Fc", "Fs", "Vs")
+    )
+    bound = Fs / sigma0
+    g = Fc + (Fs - Fc) * np.exp(-((v / Vs) ** 2))
+    z_ss = g * np.sign(v) / sigma0
+    z = frac * bound
+    rate = float(model.state_rhs(jnp.asarray(v), jnp.asarray([z]))[0])
+    expected = sigma0 * abs(v) / g * (z_ss - z)
+    assert rate == pytest.approx(expected, rel=1e-12, abs=1e-13 * max(abs(v), 1.0))
+    assert rate * (z_ss - z) >= -1e-13 * max(abs(v), 1.0) * abs(z_ss - z)
     for z in (bound, -bound):
         rate = float(model.state_rhs(jnp.asarray(v), jnp.asarray([z]))[0])
         assert rate * np.sign(z) <= 1e-12 * max(abs(v), 1.0)
-    del frac
 
 
 def test_dahl_constant_velocity_limit():

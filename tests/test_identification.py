@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from helpers import cached, drag_reference, finite_difference_grad, linkage_reference
 
+import frictionjax as fj
 from identification import (
     TABLE_26_2,
     gauss_newton_uncertainty,
@@ -114,14 +115,26 @@ def full_problem(spec) -> Problem:
     return Problem(batches, FITTED, solver_from(spec))
 
 
-def test_window_end_masks_later_samples(synthetic):
-    # The staged fit's first window is short; check it is a real restriction:
-    # the loss over the first window ignores the later samples.
+WINDOW_END = 0.5  # s, a sample time of every record
+
+
+def test_window_loss_is_the_loss_of_the_samples_up_to_its_end(synthetic):
+    """The loss over the window t <= t_end equals 0.5*sum(((x - data)/sd)^2)
+    over those samples only, with x from the SciPy Radau reference."""
     problem = full_problem(synthetic)
     theta = np.log([TABLE_26_2[n] for n in FITTED])
-    short, _ = loss(problem, jnp.asarray(theta), jnp.asarray(0.5, dtype=float))
-    full, _ = loss(problem, jnp.asarray(theta), jnp.asarray(4.0, dtype=float))
-    assert 0 < float(short) < float(full)
+    short, _ = loss(problem, jnp.asarray(theta), jnp.asarray(WINDOW_END, dtype=float))
+    expected = 0.0
+    for experiment in synthetic.experiments:
+        record = read_record(experiment.data)
+        x = radau_positions(experiment, TABLE_26_2, duration=WINDOW_END)
+        inside = record.t <= WINDOW_END + 1e-12
+        assert inside.sum() == x.size
+        residual = (x - record.x[inside]) / experiment.noise_sd
+        expected += 0.5 * float(np.sum(residual**2))
+    # The solver (rtol 1e-8) and Radau agree to 1e-6 of this loss; the
+    # samples at t_end alone carry 4 % of it.
+    assert float(short) == pytest.approx(expected, rel=1e-5)
 
 
 def test_loss_gradient_matches_central_differences(synthetic):
@@ -144,37 +157,28 @@ def test_loss_gradient_matches_central_differences(synthetic):
     assert np.linalg.norm(np.asarray(gradient) - reference) < 1e-3 * scale
 
 
-# --- independent reference data: SciPy Radau (tests/helpers.py, SPEC 1-3) ----
+# --- independent reference data: SciPy Radau (tests/helpers.py, docs/systems.md)
 
 
-def radau_linkage(release_time, ts, p):
-    dt = float(ts[1] - ts[0])
-    _, ys = linkage_reference(
-        release_time,
-        "lugre",
-        duration=float(ts[-1]),
-        dt=dt,
+def radau_positions(experiment, p, duration=None):
+    """x (m) of `experiment` with the friction parameters `p`, from the SciPy
+    Radau reference at its sample interval, over `duration` (s; default the
+    experiment's)."""
+    common = dict(
+        model="lugre",
+        duration=float(experiment.duration if duration is None else duration),
+        dt=float(experiment.sample_interval),
         sigma0=p["sigma0"],
         sigma1=p["sigma1"],
         Fs=p["Fs"],
         Vs=p["Vs"],
     )
-    return ys[:, 0]
-
-
-def radau_drag(speed, ts, p):
-    dt = float(ts[1] - ts[0])
-    _, ys = drag_reference(
-        "lugre",
-        duration=float(ts[-1]),
-        dt=dt,
-        k=DRAG_STIFFNESS,
-        u=speed,
-        sigma0=p["sigma0"],
-        sigma1=p["sigma1"],
-        Fs=p["Fs"],
-        Vs=p["Vs"],
-    )
+    if experiment.system == "linkage":
+        _, ys = cached(
+            linkage_reference, release_time=experiment.release_time, **common
+        )
+    else:
+        _, ys = cached(drag_reference, k=DRAG_STIFFNESS, u=experiment.speed, **common)
     return ys[:, 0]
 
 
@@ -191,17 +195,7 @@ def radau_data(tmp_path_factory):
             experiment.duration,
             1 + round(experiment.duration / experiment.sample_interval),
         )
-        if experiment.system == "linkage":
-            tr = experiment.release_time
-            _, x = cached(
-                f"identification_linkage_{tr}",
-                lambda: (ts, radau_linkage(tr, ts, TRUTH)),
-            )
-        else:
-            u = experiment.speed
-            _, x = cached(
-                f"identification_drag_{u}", lambda: (ts, radau_drag(u, ts, TRUTH))
-            )
+        x = radau_positions(experiment, TRUTH)
         noisy = x + rng.normal(0.0, experiment.noise_sd, size=x.shape)
         experiment.data.parent.mkdir(parents=True, exist_ok=True)
         experiment.data.write_text(record_csv(ts, noisy))
@@ -222,8 +216,9 @@ def test_recovers_truth_from_independent_radau_data(radau_data, synthetic_fit):
 # --- fixed parameters -------------------------------------------------------
 
 
-def short_drag_problem(spec):
-    """One 1 s drag record of `spec`: a small problem fitting Fs and Vs only;
+def short_drag_problem(spec, held=None):
+    """One 1 s drag record of `spec`: a small problem fitting Fs and Vs only,
+    the other parameters held at Table 26.2's values updated by `held`;
     returns (problem, start)."""
     from identification import Record
 
@@ -231,21 +226,43 @@ def short_drag_problem(spec):
     record = read_record(experiment.data)
     keep = record.t <= 1.0
     short = Record(t=record.t[keep], x=record.x[keep])
-    start = dict(TABLE_26_2)
+    start = dict(TABLE_26_2, **(held or {}))
     batches = make_batches([experiment], [short], start)
     return Problem(batches, ("Fs", "Vs"), solver_from(spec)), start
 
 
-def test_fixed_parameter_gets_no_update(synthetic, tmp_path):
-    problem, start = short_drag_problem(synthetic)
+def test_fixed_parameters_keep_their_held_values_in_the_fit(synthetic):
+    """sigma0 and sigma1, held at values other than the model's defaults, are
+    the ones the fitted simulation used: its residuals are those of a
+    simulation with the held values and the fitted Fs, Vs, not with the
+    defaults."""
+    held = {"sigma0": TRUTH["sigma0"], "sigma1": TRUTH["sigma1"]}
+    problem, start = short_drag_problem(synthetic, held)
     result = fit(problem, start, stages=(1.0,), progress=False)
     assert set(result.params) == {"Fs", "Vs"}
     assert result.params["Fs"] != start["Fs"]
-    system = problem.batches[0].systems
-    # The held values in the model are exactly the starting ones.
-    assert float(system.friction.sigma0[0]) == start["sigma0"]
-    assert float(system.friction.sigma1[0]) == start["sigma1"]
     assert result.hessian.shape == (2, 2)
+    experiment = synthetic.experiments[-1]
+    batch = problem.batches[0]
+    data, ts = np.asarray(batch.x[0]), np.asarray(batch.ts[0])
+
+    def residuals(**friction):
+        values = dict(TABLE_26_2, **friction)
+        system = fj.DragSystem(
+            friction=fj.LuGre(**{n: jnp.asarray(values[n]) for n in TABLE_26_2}),
+            stiffness=jnp.asarray(DRAG_STIFFNESS),
+            speed=jnp.asarray(experiment.speed),
+        )
+        traj = fj.simulate(system, float(ts[-1]), float(ts[1] - ts[0]), problem.solver)
+        return (np.asarray(traj.x) - data) / experiment.noise_sd
+
+    fitted = np.asarray(result.residuals)
+    with_held = residuals(**held, **result.params)
+    with_defaults = residuals(**result.params)
+    # Two solvers at rtol 1e-8 agree to 1e-10 m, 1e-5 of the noise.
+    np.testing.assert_allclose(fitted, with_held, rtol=0, atol=1e-3)
+    # The defaults move the bristle deflection (Fs/sigma0) by micrometres.
+    assert np.max(np.abs(fitted - with_defaults)) > 1.0
 
 
 def test_uncertainty_of_a_known_information_matrix():

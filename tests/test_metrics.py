@@ -1,4 +1,4 @@
-"""Metrics of SPEC section 4 on synthetic signals with known answers."""
+"""Metrics (docs/metrics.md) on synthetic signals with known answers."""
 
 import jax
 import jax.numpy as jnp

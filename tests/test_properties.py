@@ -1,9 +1,13 @@
-"""Property tests over wide parameter ranges: every run either returns finite
-states that keep the LuGre bristle bound and the linkage's energy balance, or
-is flagged as failed. None hangs: `max_steps` bounds every solve."""
+"""Property tests over wide parameter ranges: every run finishes with finite
+states that keep the LuGre bristle bound, the linkage's energy balance and the
+drag system's momentum balance; successes and failures are counted, and no
+example is expected to fail. None hangs: `max_steps` bounds every solve."""
+
+from collections import Counter
 
 import jax.numpy as jnp
 import numpy as np
+from helpers import lugre_force_np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -62,53 +66,100 @@ def _linkage_energy_residual(traj, system):
     return np.max(np.abs(energy - energy[0] - work)) / energy[0]
 
 
-@PROPERTY_SETTINGS
-@given(
-    sigma0=_log_uniform(1e3, 1e7),
-    Vs=_log_uniform(1e-4, 1.0),
-    zeta=st.floats(0.05, 2.0),
-    release_time=_log_uniform(0.01, 5.0),
-)
-def test_linkage_lugre_is_finite_bounded_and_balanced_or_flagged(
-    sigma0, Vs, zeta, release_time
-):
-    friction = _lugre(sigma0, Vs, zeta)
-    system = fj.Linkage(
-        friction=friction, forcing=fj.LinearRelease(jnp.asarray(release_time))
+def _drag_momentum_residual(traj, system):
+    """max |m*(v(t) - v(0)) - integral of (k*(u*t - x) - Ff)| relative to the
+    impulse Fs*t_end that friction alone could deliver; Ff from the sampled
+    v and z by the LuGre law (docs/friction.md), integrated by trapezoids."""
+    f = system.friction
+    ts, x, v = np.asarray(traj.ts), np.asarray(traj.x), np.asarray(traj.v)
+    friction = lugre_force_np(
+        v,
+        np.asarray(traj.z),
+        *(
+            float(getattr(f, n))
+            for n in ("sigma0", "sigma1", "sigma2", "Fc", "Fs", "Vs")
+        ),
     )
-    traj = fj.simulate(system, duration=DURATION, dt=DT, solver=SOLVER)
-    assert int(traj.steps) <= SOLVER.max_steps
-    if not bool(traj.success):
-        # Flagged: every sample is NaN, so nothing can pass for a result.
-        assert np.all(np.isnan(np.asarray(traj.x)))
-        return
-    assert np.all(np.isfinite(np.asarray(traj.ys)))
-    assert np.max(np.abs(np.asarray(traj.x))) < float(system.cable_arm)
-    _check_bristle_bound(traj, friction)
-    # Trapezoid quadrature on the sample grid limits how well the balance closes
-    # where the bristle force rings faster than the grid; 2% of E(0) is far
-    # below any sign or factor error in the equation of motion.
-    assert _linkage_energy_residual(traj, system) < 2e-2
+    net = float(system.stiffness) * (float(system.speed) * ts - x) - friction
+    impulse = np.concatenate([[0.0], np.cumsum(0.5 * (net[1:] + net[:-1]) * DT)])
+    momentum = float(system.mass) * (v - v[0])
+    return np.max(np.abs(momentum - impulse)) / (float(f.Fs) * ts[-1])
 
 
-@PROPERTY_SETTINGS
-@given(
-    sigma0=_log_uniform(1e3, 1e7),
-    Vs=_log_uniform(1e-4, 1.0),
-    zeta=st.floats(0.05, 2.0),
-    speed=_log_uniform(1e-4, 1.0),
-)
-def test_drag_lugre_is_finite_and_bounded_or_flagged(sigma0, Vs, zeta, speed):
-    friction = _lugre(sigma0, Vs, zeta)
-    system = fj.DragSystem(friction=friction, speed=jnp.asarray(speed))
-    traj = fj.simulate(system, duration=DURATION, dt=DT, solver=SOLVER)
-    assert int(traj.steps) <= SOLVER.max_steps
-    if not bool(traj.success):
-        assert np.all(np.isnan(np.asarray(traj.x)))
-        return
-    assert np.all(np.isfinite(np.asarray(traj.ys)))
-    _check_bristle_bound(traj, friction)
-    # The spring can never pull the mass ahead of the wall by more than the
-    # force it takes to overcome friction would allow: x <= u*t + Fs/k.
-    wall = speed * np.asarray(traj.ts)
-    assert np.all(np.asarray(traj.x) <= wall + float(friction.Fs) / 5.0 + 1e-9)
+def _tally(outcomes):
+    return ", ".join(f"{n} {name}" for name, n in sorted(outcomes.items()))
+
+
+def test_linkage_lugre_is_finite_bounded_and_balanced():
+    """Every example finishes within the step budget and keeps the bristle
+    bound and the energy balance. None is expected to fail: the hardest takes
+    about 2 600 of the 20 000 steps; a run flagged as failed is counted and
+    fails the test."""
+    outcomes = Counter()
+
+    @PROPERTY_SETTINGS
+    @given(
+        sigma0=_log_uniform(1e3, 1e7),
+        Vs=_log_uniform(1e-4, 1.0),
+        zeta=st.floats(0.05, 2.0),
+        release_time=_log_uniform(0.01, 5.0),
+    )
+    def example(sigma0, Vs, zeta, release_time):
+        friction = _lugre(sigma0, Vs, zeta)
+        system = fj.Linkage(
+            friction=friction, forcing=fj.LinearRelease(jnp.asarray(release_time))
+        )
+        traj = fj.simulate(system, duration=DURATION, dt=DT, solver=SOLVER)
+        assert int(traj.steps) <= SOLVER.max_steps
+        if not bool(traj.success):
+            # Flagged: every sample is NaN, so nothing can pass for a result.
+            assert np.all(np.isnan(np.asarray(traj.x)))
+            outcomes["failed"] += 1
+            return
+        outcomes["succeeded"] += 1
+        assert np.all(np.isfinite(np.asarray(traj.ys)))
+        assert np.max(np.abs(np.asarray(traj.x))) < float(system.cable_arm)
+        _check_bristle_bound(traj, friction)
+        # Trapezoid quadrature on the sample grid limits how well the balance
+        # closes where the bristle force rings faster than the grid; 2% of E(0)
+        # is far below any sign or factor error in the equation of motion.
+        assert _linkage_energy_residual(traj, system) < 2e-2
+
+    example()
+    assert outcomes["succeeded"] == PROPERTY_SETTINGS.max_examples, _tally(outcomes)
+    assert outcomes["failed"] == 0, _tally(outcomes)
+
+
+def test_drag_lugre_is_finite_bounded_and_keeps_its_momentum_balance():
+    """Every example finishes within the step budget, keeps the bristle bound
+    and Newton's law for the mass: m*dv/dt = k*(u*t - x) - Ff, integrated over
+    the samples. None is expected to fail (the hardest takes about 100 of the
+    20 000 steps); a run flagged as failed is counted and fails the test."""
+    outcomes = Counter()
+
+    @PROPERTY_SETTINGS
+    @given(
+        sigma0=_log_uniform(1e3, 1e7),
+        Vs=_log_uniform(1e-4, 1.0),
+        zeta=st.floats(0.05, 2.0),
+        speed=_log_uniform(1e-4, 1.0),
+    )
+    def example(sigma0, Vs, zeta, speed):
+        friction = _lugre(sigma0, Vs, zeta)
+        system = fj.DragSystem(friction=friction, speed=jnp.asarray(speed))
+        traj = fj.simulate(system, duration=DURATION, dt=DT, solver=SOLVER)
+        assert int(traj.steps) <= SOLVER.max_steps
+        if not bool(traj.success):
+            assert np.all(np.isnan(np.asarray(traj.x)))
+            outcomes["failed"] += 1
+            return
+        outcomes["succeeded"] += 1
+        assert np.all(np.isfinite(np.asarray(traj.ys)))
+        _check_bristle_bound(traj, friction)
+        # Measured: at most 2e-7 of Fs*t_end; a lost term or a wrong sign in the
+        # equation of motion gives order one.
+        assert _drag_momentum_residual(traj, system) < 1e-5
+
+    example()
+    assert outcomes["succeeded"] == PROPERTY_SETTINGS.max_examples, _tally(outcomes)
+    assert outcomes["failed"] == 0, _tally(outcomes)

@@ -6,7 +6,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import cached, drag_reference, linkage_reference
+from helpers import (
+    cached,
+    drag_reference,
+    linkage_angular_acceleration,
+    linkage_lagrangian,
+    linkage_reference,
+)
 
 import frictionjax as fj
 
@@ -26,10 +32,7 @@ CASES = [(0.1, "lugre"), (1.0, "lugre"), (0.1, "coulomb"), (1.0, "coulomb")]
 @pytest.fixture(scope="module")
 def linkage_references():
     return {
-        (tr, model): cached(
-            f"linkage_{model}_{tr}",
-            lambda tr=tr, model=model: linkage_reference(tr, model),
-        )
+        (tr, model): cached(linkage_reference, release_time=tr, model=model)
         for tr, model in CASES
     }
 
@@ -50,7 +53,7 @@ def test_linkage_matches_radau(linkage_references, release_time, model, rtol, bo
 
 @pytest.mark.parametrize("rtol, bound", [(1e-8, 1e-6), (1e-6, 2e-5)])
 def test_drag_dahl_matches_radau(rtol, bound):
-    ts_ref, ys_ref = cached("drag_dahl", lambda: drag_reference("dahl"))
+    ts_ref, ys_ref = cached(drag_reference, model="dahl")
     system = fj.DragSystem(friction=fj.Dahl())
     traj = fj.simulate(system, solver=fj.default_solver(rtol))
     assert int(traj.result) == 0
@@ -60,7 +63,7 @@ def test_drag_dahl_matches_radau(rtol, bound):
 
 
 def test_drag_coulomb_matches_radau():
-    ts_ref, ys_ref = cached("drag_coulomb", lambda: drag_reference("coulomb"))
+    ts_ref, ys_ref = cached(drag_reference, model="coulomb")
     traj = fj.simulate(fj.DragSystem(), solver=fj.default_solver(1e-8))
     error = np.max(np.abs(np.asarray(traj.x) - ys_ref[:, 0]))
     assert error <= 1e-6, f"max |x - Radau| = {error:.3e} m"
@@ -75,8 +78,9 @@ def test_linkage_starts_in_equilibrium():
 
 
 def test_linkage_restoring_spring_and_natural_frequency():
-    """Corrected sign (SPEC 7.1): a frictionless linkage released instantly
-    oscillates at sqrt(k/(m + I/l2^2)) with small amplitude and bounded energy."""
+    """Corrected sign (docs/corrections.md, correction 1): a frictionless
+    linkage released instantly oscillates at sqrt(k/(m + I/l2^2)) with small
+    amplitude and bounded energy."""
     system = fj.Linkage(
         friction=fj.Viscous(0.0),
         forcing=fj.LinearRelease(1e-4),
@@ -159,18 +163,91 @@ def test_forcing_profiles_and_kinks():
     assert abs(float(slope(0.5 - 1e-9))) < 1e-5
 
 
-@pytest.mark.parametrize("profile", ["smooth", "tabulated"])
-def test_other_profiles_release_the_linkage(profile):
-    forcing = (
-        fj.SmoothRelease(0.3)
-        if profile == "smooth"
-        else fj.TabulatedForce([0.0, 0.1, 0.3], [63.36, 30.0, 0.0])
-    )
+PROFILE_CASES = {
+    # profile: (the project's forcing, the reference's profile arguments)
+    "smooth": (fj.SmoothRelease(0.3), dict(profile="smooth", release_time=0.3)),
+    "tabulated": (
+        fj.TabulatedForce([0.0, 0.1, 0.3], [63.36, 30.0, 0.0]),
+        dict(
+            profile="tabulated",
+            release_time=0.3,
+            table=((0.0, 0.1, 0.3), (63.36, 30.0, 0.0)),
+        ),
+    ),
+    "exponential": (
+        fj.ExponentialRelease(0.06),
+        dict(profile="exponential", release_time=0.06),
+    ),
+}
+
+
+@pytest.mark.parametrize("profile", list(PROFILE_CASES))
+def test_other_profiles_match_radau(profile):
+    """Smooth-step, tabulated and exponential releases against Radau (rtol
+    1e-10) over 1 s at rtol 1e-6."""
+    forcing, reference_args = PROFILE_CASES[profile]
+    _, ys_ref = cached(linkage_reference, model="lugre", duration=1.0, **reference_args)
     traj = fj.simulate(
         fj.Linkage(forcing=forcing), duration=1.0, solver=fj.default_solver(1e-6)
     )
     assert int(traj.result) == 0
-    assert float(jnp.max(traj.x)) > 0.002
+    # Over 1 s the errors measured are 1e-8 to 4e-8 m (smooth, tabulated,
+    # exponential); the bound leaves a factor of ten.
+    error = np.max(np.abs(np.asarray(traj.x) - ys_ref[:, 0]))
+    assert error <= 5e-7, f"max |x - Radau| = {error:.3e} m"
+    # The release moves the mass far beyond that bound.
+    assert np.ptp(ys_ref[:, 0]) > 0.01
+
+
+def test_reference_linkage_equation_follows_from_its_lagrangian():
+    """The hand-derived lever equation of tests/helpers.py against the
+    Euler-Lagrange equation of its Lagrangian, by central differences:
+    d/dt(dL/domega) - dL/dtheta = Q, with Q the virtual work of the pedal force
+    (along the cable at arm l1) and of the friction on the cable mass."""
+    m, inertia, l1, l2, k = 1.0, 0.01234, 0.25, 0.06, 6600.0
+    rng = np.random.default_rng(5)
+    h = 1e-3
+
+    def lagrangian(theta, omega):
+        return linkage_lagrangian(theta, omega, m, inertia, l2, k)
+
+    for theta, omega, F, Ff in zip(
+        rng.uniform(-1.2, 1.2, 20),
+        rng.uniform(-20.0, 20.0, 20),
+        rng.uniform(0.0, 70.0, 20),
+        rng.uniform(-2.0, 2.0, 20),
+    ):
+        d_theta = (lagrangian(theta + h, omega) - lagrangian(theta - h, omega)) / (
+            2 * h
+        )
+        d_omega2 = (
+            lagrangian(theta, omega + h)
+            - 2 * lagrangian(theta, omega)
+            + lagrangian(theta, omega - h)
+        ) / h**2
+        d_omega_theta = (
+            lagrangian(theta + h, omega + h)
+            - lagrangian(theta + h, omega - h)
+            - lagrangian(theta - h, omega + h)
+            + lagrangian(theta - h, omega - h)
+        ) / (4 * h * h)
+
+        # Points of application along the cable: pedal l1*sin, cable mass l2*sin.
+        def along(arm):
+            return (arm * np.sin(theta + h) - arm * np.sin(theta - h)) / (2 * h)
+
+        generalized_force = -F * along(l1) - Ff * along(l2)
+        acceleration = linkage_angular_acceleration(
+            theta, omega, F, Ff, m, inertia, l1, l2, k
+        )
+        residual = (
+            d_omega2 * acceleration
+            + d_omega_theta * omega
+            - d_theta
+            - generalized_force
+        )
+        scale = abs(d_theta) + abs(generalized_force) + abs(d_omega_theta * omega)
+        assert abs(residual) <= 1e-5 * scale, (theta, omega, residual, scale)
 
 
 def test_failed_run_is_flagged_not_raised():

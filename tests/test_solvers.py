@@ -68,12 +68,67 @@ def test_unknown_linear_solver_names_the_field():
         Rodas5P(linear_solver="qr")
 
 
-def test_default_is_rosenbrock_and_counts_evaluations():
+def test_default_is_rosenbrock_and_kvaerno_has_no_count():
     config = fj.SolverConfig()
     assert isinstance(config.solver, Rodas5P)
-    assert int(config.rhs_evals(jnp.asarray(10))) == 80
     kv = fj.SolverConfig(solver=diffrax.Kvaerno5())
     assert int(kv.rhs_evals(jnp.asarray(10))) == -1
+
+
+class CountedLinkage(fj.AbstractSystem):
+    """The linkage with a host callback that counts the evaluations of its
+    vector field (the acceleration is computed once per evaluation)."""
+
+    linkage: fj.Linkage
+    counter: list = eqx.field(static=True)
+
+    @property
+    def friction(self):
+        return self.linkage.friction
+
+    def _count(self):
+        self.counter.append(1)
+
+    def acceleration(self, t, x, v, friction_force):
+        jax.debug.callback(self._count)
+        return self.linkage.acceleration(t, x, v, friction_force)
+
+    def input_force(self, t, x=None):
+        return self.linkage.input_force(t, x)
+
+    def initial_position(self):
+        return self.linkage.initial_position()
+
+    def jump_ts(self):
+        return self.linkage.jump_ts()
+
+    @property
+    def default_duration(self):
+        return self.linkage.default_duration
+
+    @property
+    def position_scale(self):
+        return self.linkage.position_scale
+
+
+def test_rosenbrock_reports_the_vector_field_evaluations_it_makes():
+    """`rhs_evals` against a count of the vector-field calls the solve makes
+    (the Jacobian's tangents aside), over accepted and rejected steps."""
+    counter = []
+    system = CountedLinkage(
+        fj.Linkage(
+            friction=fj.LuGre.from_damping_ratio(0.5),
+            forcing=fj.LinearRelease(0.1),
+        ),
+        counter,
+    )
+    traj = fj.simulate(system, 0.3, solver=fj.default_solver(1e-6))
+    jax.effects_barrier()
+    assert bool(traj.success)
+    assert int(traj.rejected_steps) > 0
+    assert len(counter) > 0
+    assert int(traj.rhs_evals) == len(counter)
+    assert int(traj.rhs_evals) == Rodas5P().evals_per_step * int(traj.steps)
 
 
 # --- accuracy against SciPy Radau rtol 1e-10 (the acceptance bounds) ---------
@@ -86,10 +141,11 @@ def linkage_refs():
     refs = {}
     for model, tr in (("lugre", 0.1), ("lugre", 1.0), ("coulomb", 0.1)):
         refs[(model, tr)] = cached(
-            f"linkage_{model}_tr{tr}_z0.5_d{LINKAGE_HORIZON}",
-            lambda model=model, tr=tr: linkage_reference(
-                tr, model, zeta=0.5, duration=LINKAGE_HORIZON
-            ),
+            linkage_reference,
+            release_time=tr,
+            model=model,
+            zeta=0.5,
+            duration=LINKAGE_HORIZON,
         )[1]
     return refs
 
@@ -112,12 +168,10 @@ def test_linkage_accuracy_against_radau(linkage_refs, rtol, bound):
         assert bool(traj.success)
         err = np.max(np.abs(np.asarray(traj.x) - ref[:, 0]))
         assert err <= bound, (model, tr, rtol, err)
-        # the Rosenbrock path reports its exact evaluation count
-        assert int(traj.rhs_evals) == 8 * int(traj.steps)
 
 
 def test_drag_dahl_accuracy_against_radau():
-    _, ref = cached("drag_dahl_20s", lambda: drag_reference("dahl"))
+    _, ref = cached(drag_reference, model="dahl")
     system = fj.DragSystem(friction=fj.Dahl())
     for rtol, bound in ((1e-8, 1e-6), (1e-6, 2e-5)):
         traj = fj.simulate(system, 20.0, solver=fj.default_solver(rtol))

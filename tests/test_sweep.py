@@ -12,30 +12,37 @@ from concurrent.futures import ProcessPoolExecutor
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import cached, linkage_reference
+from helpers import cached, linkage_reference, reference_path, save_reference
 
 import frictionjax as fj
-from frictionjax.metrics import METRIC_NAMES, trajectory_metrics
+from frictionjax.metrics import (
+    METRIC_NAMES,
+    settling_time,
+    trajectory_metrics,
+    zero_crossing_time,
+)
 from frictionjax.sweep import chapter_sweep, grid, sweep
 
 RELEASE_TIMES = (0.1, 0.5, 1.5)
 ZETAS = (0.2, 0.7)
 SOLVER = fj.default_solver(1e-6)
-TIME_METRICS = ("t_settle", "t_zc", "settle_after_zc")
 
 
 def _key(model, tr, zeta):
     return (model, round(tr, 9), None if model != "lugre" else round(zeta, 9))
 
 
-def _name(model, tr, zeta):
-    # Coulomb names match tests/test_simulate.py, so the two share references.
-    return f"linkage_{model}_{tr}" + (f"_zeta{zeta}" if model == "lugre" else "")
+def _reference_params(model, tr, zeta):
+    # Coulomb runs take the arguments of tests/test_simulate.py, so the two
+    # share references.
+    params = dict(release_time=tr, model=model)
+    if model == "lugre":
+        params["zeta"] = zeta
+    return params
 
 
-def _radau(case):
-    model, tr, zeta = case
-    return linkage_reference(tr, model, zeta=0.5 if zeta is None else zeta)
+def _radau(params):
+    return linkage_reference(**params)
 
 
 @pytest.fixture(scope="module")
@@ -45,26 +52,27 @@ def references():
     minute)."""
     cases = [("lugre", tr, z) for tr in RELEASE_TIMES for z in ZETAS]
     cases += [("coulomb", tr, None) for tr in RELEASE_TIMES]
+    params = {case: _reference_params(*case) for case in cases}
+    missing = [
+        c for c in cases if not reference_path(linkage_reference, **params[c]).exists()
+    ]
     computed = {}
-    missing = [c for c in cases if not _cached_exists(_name(*c))]
     if missing:
         # spawn, not fork: the test process already runs JAX threads.
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=2, mp_context=context) as pool:
-            for case, result in zip(missing, pool.map(_radau, missing)):
+            results = pool.map(_radau, [params[c] for c in missing])
+            for case, result in zip(missing, results):
                 computed[case] = result
     out = {}
     for case in cases:
-        ts, ys = cached(_name(*case), lambda case=case: computed[case])
+        if case in computed:
+            ts, ys = computed[case]
+            save_reference(linkage_reference, ts, ys, **params[case])
+        else:
+            ts, ys = cached(linkage_reference, **params[case])
         out[_key(*case)] = (ts, ys)
     return out
-
-
-def _cached_exists(name):
-    from pathlib import Path
-
-    folder = Path(__file__).resolve().parent.parent / ".pytest_cache" / "references"
-    return (folder / f"{name}.npz").exists()
 
 
 @pytest.fixture(scope="module")
@@ -88,26 +96,56 @@ def test_rows_cover_the_grid(sweep_rows):
     assert results["lugre"].compile_s > 0 and results["lugre"].run_s > 0
 
 
+#: The sweep's positions (rtol 1e-6) and Radau's agree to 2e-7 m over the 8 s
+#: (measured at tr = 0.1 s, the hardest case); this bounds them with a margin.
+POSITION_ERROR = 5e-7
+#: Measured: at most 1.5e-6.
+PERIOD_RTOL = 1e-4
+
+
+def _time_brackets(ts, x, band):
+    """(low, high) of t_settle, t_zc and settle_after_zc (s) over every
+    trajectory within POSITION_ERROR of `x`: the settling time with the band
+    narrowed and widened by the error of x - x_final, the zero crossing of x
+    shifted up and down by it."""
+    ts, x = jnp.asarray(ts), jnp.asarray(x)
+    settle = [
+        float(settling_time(ts, x, x[-1], band + s * 2 * POSITION_ERROR))
+        for s in (1, -1)
+    ]
+    crossing = [float(zero_crossing_time(ts, x + s * POSITION_ERROR)) for s in (1, -1)]
+    after = [max(settle[0] - crossing[1], 0.0), max(settle[1] - crossing[0], 0.0)]
+    return {"t_settle": settle, "t_zc": crossing, "settle_after_zc": after}
+
+
 def test_metrics_match_radau(sweep_rows, references):
+    """Each metric of the sweep within what its position error allows around
+    Radau's: a settling time one sample (1 ms) off only where Radau's
+    trajectory is within that error of the band there (one run: tr = 0.1 s,
+    zeta = 0.2, 0.2 um inside the band at 6.227 s); the zero crossing to the
+    error over the speed there (0.5 to 10 us; measured at most 0.1 us);
+    amplitude to the error (measured 6e-9 m), period to 1e-4. A 1 ms shift or
+    a 0.5 % bias fails."""
     rows, _ = sweep_rows
     for row in rows:
         ts, ys = references[_key(row["model"], row["release_time"], row["zeta"])]
-        ref = trajectory_metrics(jnp.asarray(ts), jnp.asarray(ys[:, 0]), -0.04)
+        x = ys[:, 0]
+        ref = trajectory_metrics(jnp.asarray(ts), jnp.asarray(x), -0.04)
         label = f"{row['model']} tr={row['release_time']} zeta={row['zeta']}"
-        for name in TIME_METRICS:
-            expected = float(getattr(ref, name))
-            if math.isnan(expected):
+        for name, (low, high) in _time_brackets(ts, x, float(ref.band)).items():
+            if math.isnan(float(getattr(ref, name))):
                 assert math.isnan(row[name]), (label, name)
-            else:
-                assert abs(row[name] - expected) <= 2e-3, (
-                    label,
-                    name,
-                    row[name],
-                    expected,
-                )
-        for name in ("period", "max_amplitude"):
-            expected = float(getattr(ref, name))
-            assert row[name] == pytest.approx(expected, rel=1e-2), (label, name)
+                continue
+            assert low - 1e-12 <= row[name] <= high + 1e-12, (
+                label,
+                name,
+                row[name],
+                low,
+                high,
+            )
+        amplitude = float(ref.max_amplitude)
+        assert abs(row["max_amplitude"] - amplitude) <= POSITION_ERROR, label
+        assert row["period"] == pytest.approx(float(ref.period), rel=PERIOD_RTOL), label
         # These runs all make a real excursion, so every metric is defined.
         assert not math.isnan(row["period"]) and not math.isnan(row["t_zc"])
 
