@@ -13,8 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from frictionjax.models import RELEASE_PROFILES, friction_parameters
-from frictionjax.models import SYSTEM_FIELDS as _REGISTERED_SYSTEM_FIELDS
+from frictionjax.models import RELEASE_PROFILES, SYSTEM_FIELDS, friction_parameters
 
 from .optax_stage import OPTAX_OPTIMIZERS
 from .optimistix_stage import OPTIMISTIX_SOLVERS
@@ -43,13 +42,6 @@ TABLE_26_2 = {
 
 #: Parameters that must be > 0 (fitted in log space); the others are >= 0.
 STRICTLY_POSITIVE = {"sigma0", "Fc", "Fs", "Vs"}
-
-#: `[experiment.known]` keys: short names (the chapter's tables, docs/systems.md)
-#: and the field names, as the registry gives them.
-SYSTEM_FIELDS = _REGISTERED_SYSTEM_FIELDS
-
-#: Linkage release profiles by TOML name (the registry's).
-PROFILES = tuple(RELEASE_PROFILES)
 
 #: The fewest samples an experiment may have.
 MIN_SAMPLES = 10
@@ -215,9 +207,10 @@ def _experiment(raw, index, base: Path, path: Path) -> Experiment:
         release_time = _number(
             raw["release_time"], where, "release_time", positive=True
         )
-        if profile not in PROFILES:
+        if profile not in RELEASE_PROFILES:
             raise DataError(
-                f"{where}: profile must be one of {PROFILES}, got {profile!r}"
+                f"{where}: profile must be one of {tuple(RELEASE_PROFILES)}, "
+                f"got {profile!r}"
             )
     else:
         if "release_time" in raw or "profile" in raw:

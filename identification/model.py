@@ -13,8 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from frictionjax import AbstractSystem, DragSystem, Linkage, SolverConfig
-from frictionjax.models import FRICTION_MODELS, make_forcing
+from frictionjax import AbstractSystem, SolverConfig
+from frictionjax.models import FRICTION_MODELS, SYSTEM_FIELDS, SYSTEMS, make_forcing
 
 from .experiments import MODEL_PARAMETERS, Experiment, Record
 
@@ -35,24 +35,18 @@ def build_system(experiment: Experiment, friction_values: dict) -> AbstractSyste
     friction = FRICTION_MODELS[experiment.model](
         **{name: jnp.asarray(friction_values[name], dtype=float) for name in names}
     )
-    known = {k: jnp.asarray(v, dtype=float) for k, v in experiment.known.items()}
+    cls = SYSTEMS[experiment.system]
+    fields = {
+        name: jnp.asarray(getattr(cls, name), dtype=float)
+        for name in SYSTEM_FIELDS[experiment.system].values()
+    }
+    fields.update({k: jnp.asarray(v, dtype=float) for k, v in experiment.known.items()})
     if experiment.system == "linkage":
         release = jnp.asarray(experiment.release_time, dtype=float)
-        forcing = make_forcing(experiment.profile, release)
-        defaults = {
-            name: jnp.asarray(getattr(Linkage, name), dtype=float)
-            for name in ("mass", "inertia", "pedal_arm", "cable_arm", "stiffness", "x0")
-        }
-        defaults.update(known)
-        return Linkage(friction=friction, forcing=forcing, **defaults)
-    defaults = {
-        name: jnp.asarray(getattr(DragSystem, name), dtype=float)
-        for name in ("mass", "stiffness", "x0")
-    }
-    defaults.update(known)
-    return DragSystem(
-        friction=friction, speed=jnp.asarray(experiment.speed, dtype=float), **defaults
-    )
+        fields["forcing"] = make_forcing(experiment.profile, release)
+    else:
+        fields["speed"] = jnp.asarray(experiment.speed, dtype=float)
+    return cls(friction=friction, **fields)
 
 
 def solve_at(

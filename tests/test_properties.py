@@ -90,6 +90,21 @@ def _tally(outcomes):
     return ", ".join(f"{n} {name}" for name, n in sorted(outcomes.items()))
 
 
+def _simulate_counted(system, outcomes: Counter):
+    """Simulate within the step budget and count the outcome; the trajectory
+    of a run that succeeded (finite states), or `None` for one flagged as
+    failed (every sample NaN, so nothing can pass for a result)."""
+    traj = fj.simulate(system, duration=DURATION, dt=DT, solver=SOLVER)
+    assert int(traj.steps) <= SOLVER.max_steps
+    if not bool(traj.success):
+        assert np.all(np.isnan(np.asarray(traj.x)))
+        outcomes["failed"] += 1
+        return None
+    outcomes["succeeded"] += 1
+    assert np.all(np.isfinite(np.asarray(traj.ys)))
+    return traj
+
+
 def test_linkage_lugre_is_finite_bounded_and_balanced():
     """Every example finishes within the step budget and keeps the bristle
     bound and the energy balance. None is expected to fail: the hardest takes
@@ -109,15 +124,9 @@ def test_linkage_lugre_is_finite_bounded_and_balanced():
         system = fj.Linkage(
             friction=friction, forcing=fj.LinearRelease(jnp.asarray(release_time))
         )
-        traj = fj.simulate(system, duration=DURATION, dt=DT, solver=SOLVER)
-        assert int(traj.steps) <= SOLVER.max_steps
-        if not bool(traj.success):
-            # Flagged: every sample is NaN, so nothing can pass for a result.
-            assert np.all(np.isnan(np.asarray(traj.x)))
-            outcomes["failed"] += 1
+        traj = _simulate_counted(system, outcomes)
+        if traj is None:
             return
-        outcomes["succeeded"] += 1
-        assert np.all(np.isfinite(np.asarray(traj.ys)))
         assert np.max(np.abs(np.asarray(traj.x))) < float(system.cable_arm)
         _check_bristle_bound(traj, friction)
         # Trapezoid quadrature on the sample grid limits how well the balance
@@ -147,14 +156,9 @@ def test_drag_lugre_is_finite_bounded_and_keeps_its_momentum_balance():
     def example(sigma0, Vs, zeta, speed):
         friction = _lugre(sigma0, Vs, zeta)
         system = fj.DragSystem(friction=friction, speed=jnp.asarray(speed))
-        traj = fj.simulate(system, duration=DURATION, dt=DT, solver=SOLVER)
-        assert int(traj.steps) <= SOLVER.max_steps
-        if not bool(traj.success):
-            assert np.all(np.isnan(np.asarray(traj.x)))
-            outcomes["failed"] += 1
+        traj = _simulate_counted(system, outcomes)
+        if traj is None:
             return
-        outcomes["succeeded"] += 1
-        assert np.all(np.isfinite(np.asarray(traj.ys)))
         _check_bristle_bound(traj, friction)
         # Measured: at most 2e-7 of Fs*t_end; a lost term or a wrong sign in the
         # equation of motion gives order one.

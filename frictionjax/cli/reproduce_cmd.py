@@ -11,13 +11,17 @@ import argparse
 import os
 import time
 
-from .common import prepare_out_dir, save_figure_atomic, write_text_atomic
+from .common import (
+    enable_compilation_cache,
+    prepare_out_dir,
+    save_figure_atomic,
+    write_text_atomic,
+)
 from .sweep_options import (
     DEFAULT_RELEASE_TIMES,
     DEFAULT_ZETAS,
     add_sweep_options,
     describe_solver,
-    enable_cache,
     ensure_devices,
     is_writer,
     parse_grid,
@@ -70,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     os.environ.setdefault("MPLBACKEND", "Agg")
     start_distributed(args)
-    enable_cache()
+    enable_compilation_cache()
     args.release_times, args.zetas = DEFAULT_RELEASE_TIMES, DEFAULT_ZETAS
     release_times, zetas = parse_grid(args)
     solver = solver_from(args)

@@ -9,13 +9,12 @@ import argparse
 import os
 import sys
 
-from .common import prepare_out_dir
+from .common import enable_compilation_cache, prepare_out_dir
 from .sweep_options import (
     DEFAULT_RELEASE_TIMES,
     DEFAULT_ZETAS,
     add_sweep_options,
     describe_solver,
-    enable_cache,
     ensure_devices,
     is_writer,
     parse_grid,
@@ -69,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
 
     os.environ.setdefault("MPLBACKEND", "Agg")
     start_distributed(args)
-    enable_cache()
+    enable_compilation_cache()
     release_times, zetas = parse_grid(args)
     models = parse_models(args.models)
     solver = solver_from(args)

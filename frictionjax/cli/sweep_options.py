@@ -76,13 +76,6 @@ def add_sweep_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def enable_cache() -> None:
-    """Turn on the persistent compilation cache (see `common`)."""
-    from .common import enable_compilation_cache
-
-    enable_compilation_cache()
-
-
 def _option_argv(args) -> list[str]:
     argv = []
     for flag in (

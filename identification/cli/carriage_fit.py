@@ -12,12 +12,13 @@ from frictionjax.cli.common import (
 )
 
 
-def run_fit(args: argparse.Namespace) -> int:
+def run_fit(args: argparse.Namespace, params: tuple[str, ...] | None) -> int:
     """Fit `args.experiments` and write `fit.json` and `fit.png` in `args.out`.
 
-    `args` carries `experiments` (path), `params` (comma list or `None`),
-    `max_iterations` and `out`. Returns the exit status (0, or 1 if the fit
-    did not converge, in which case `fit.unconverged.json` is written).
+    `params` are the names to fit (`None`: the model's); `args` carries
+    `experiments` (path), `optimizer`, `max_iterations` and `out`. Returns
+    the exit status (0, or 1 if the fit did not converge, in which case
+    `fit.unconverged.json` is written).
     """
     from identification.emps.closed_loop import simulate_record
     from identification.emps.data import load_emps
@@ -37,9 +38,6 @@ def run_fit(args: argparse.Namespace) -> int:
         args.max_iterations = 40
     if args.max_iterations < 1:
         raise UserError(f"--max-iterations must be >= 1, got {args.max_iterations}")
-    params = None
-    if args.params is not None:
-        params = tuple(p.strip() for p in args.params.split(",") if p.strip())
     experiment = load_carriage_experiment(args.experiments)
     out = prepare_out_dir(args.out)
     if params is not None:

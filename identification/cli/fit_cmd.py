@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     if is_carriage_file(args.experiments):  # system = "carriage": closed-loop fit
         from .carriage_fit import run_fit
 
-        return run_fit(args)
+        return run_fit(args, _params(args.params))
     from identification import DataError, load_experiments
     from identification.experiments import OPTIMIZER_NAMES
     from identification.fit import DEFAULT_STAGES, FitFailed
