@@ -24,6 +24,11 @@ from .records import DataError, read_columns
 #: transformation.
 OPTIMIZER_NAMES = ("lm", *OPTIMISTIX_SOLVERS, *OPTAX_OPTIMIZERS)
 
+#: What `[fit] strategy` and `--strategy` accept (`identification.fit.fit`):
+#: the continuation in record length, multiple shooting, or the continuation
+#: switching to multiple shooting where its residuals decorrelate.
+STRATEGIES = ("auto", "continuation", "multiple-shooting")
+
 #: Friction laws (registry names, `frictionjax.models`) that can be identified.
 IDENTIFIABLE_MODELS = ("lugre", "dahl")
 
@@ -103,6 +108,9 @@ class ExperimentFile:
         seed: the `[synth]` seed (0 if absent).
         fit_params: `[fit] params` (default sigma0, sigma1, Fs, Vs).
         optimizer: `[fit] optimizer`, one of `OPTIMIZER_NAMES` (default "lm").
+        strategy: `[fit] strategy`, one of `STRATEGIES` (default "auto").
+        window_samples: `[fit] window_samples`, samples per multiple-shooting
+            window (default 200).
         solver: `[solver]` options (rtol, atol, max_steps) as given.
     """
 
@@ -114,6 +122,8 @@ class ExperimentFile:
     fit_params: tuple
     solver: dict
     optimizer: str = "lm"
+    strategy: str = "auto"
+    window_samples: int = 200
 
 
 def _where(path, table):
@@ -303,7 +313,27 @@ def load_experiments(path: str | Path) -> ExperimentFile:
     fit = raw.get("fit", {})
     if not isinstance(fit, dict):
         raise DataError(f"{path}: [fit] must be a table")
-    _check_keys(fit, {"params", "optimizer"}, _where(path, "[fit]"))
+    _check_keys(
+        fit,
+        {"params", "optimizer", "strategy", "window_samples"},
+        _where(path, "[fit]"),
+    )
+    strategy = fit.get("strategy", "auto")
+    if strategy not in STRATEGIES:
+        raise DataError(
+            f"{path}: [fit]: strategy must be one of {list(STRATEGIES)}, "
+            f"got {strategy!r}"
+        )
+    window_samples = fit.get("window_samples", 200)
+    if (
+        isinstance(window_samples, bool)
+        or not isinstance(window_samples, int)
+        or window_samples < 2
+    ):
+        raise DataError(
+            f"{path}: [fit]: window_samples must be an integer >= 2, "
+            f"got {window_samples!r}"
+        )
     optimizer = fit.get("optimizer", "lm")
     if optimizer not in OPTIMIZER_NAMES:
         raise DataError(
@@ -343,6 +373,8 @@ def load_experiments(path: str | Path) -> ExperimentFile:
         fit_params=fit_params,
         solver=dict(solver),
         optimizer=optimizer,
+        strategy=strategy,
+        window_samples=window_samples,
     )
 
 

@@ -41,9 +41,10 @@ from jaxtyping import Array, Float
 
 from frictionjax import SolverConfig
 
-from .experiments import OPTIMIZER_NAMES
+from .experiments import OPTIMIZER_NAMES, STRATEGIES
 from .levenberg_marquardt import StartFailed, levenberg_marquardt
 from .model import batch_residuals
+from .multiple_shooting import DEFAULT_WINDOW_SAMPLES, multiple_shooting
 from .optax_stage import (
     PRECONDITIONED,
     named_optimizer,
@@ -126,13 +127,27 @@ def normal_equations(problem: Problem, theta: Float[Array, " p"], t_end=None):
 
 @dataclass
 class StageLog:
-    """What one continuation stage did."""
+    """What one stage of a fit did.
+
+    Attributes:
+        t_end: window end, s (the whole records for multiple shooting).
+        iterations: linearisations.
+        loss: `0.5*sum(r^2)` at its end (for multiple shooting, over the
+            windows' data and continuity residuals).
+        converged: it met its convergence test.
+        params: the fitted values at its end, SI.
+        kind: `"output error"` (a continuation stage), `"window states"` or
+            `"multiple shooting"` (with the window count), or
+            `"output error, windows joined"` (the stage after multiple
+            shooting).
+    """
 
     t_end: float
     iterations: int
     loss: float
     converged: bool
     params: dict
+    kind: str = "output error"
 
 
 @dataclass
@@ -161,7 +176,13 @@ class FitResult:
             `loss` (one simulation), `_value_and_grad` and `_update` (one
             reverse pass each; `_update` also runs an optax line search,
             whose extra reverse passes are in `linesearch_steps`), `_solve`
-            (one optimistix solve).
+            (one optimistix solve), `shooting_normal_equations` and
+            `shooting_loss` (one simulation of every multiple-shooting
+            window, with or without its tangents).
+        strategy: `"continuation"` or `"multiple-shooting"`: which gave the
+            result.
+        strategy_reason: why that strategy ran (requested, or what `auto`
+            saw).
     """
 
     names: tuple
@@ -180,6 +201,8 @@ class FitResult:
     hessian: np.ndarray | None = None
     residuals: np.ndarray | None = None
     calls: dict = field(default_factory=dict)
+    strategy: str = "continuation"
+    strategy_reason: str = ""
 
 
 class FitFailed(RuntimeError):
@@ -283,6 +306,96 @@ class _Clock:
         return out
 
 
+#: The plain fit's residuals count as decorrelated (`decorrelation`) where
+#: their reduced chi-square exceeds this...
+DECORRELATED_CHI2 = 4.0
+#: ...and their lag-1 autocorrelation this.
+DECORRELATED_AUTOCORRELATION = 0.5
+
+
+def decorrelation(
+    problem: Problem, residuals: np.ndarray, t_end: float
+) -> tuple[float, float]:
+    """Reduced chi-square and lag-1 autocorrelation of the weighted
+    `residuals` of `problem` (flattened batch by batch) over the samples up
+    to `t_end` (s).
+
+    Where the model's slips have drifted out of phase with the data's, the
+    residuals are the difference of two staircases: far above the noise
+    (chi-square) and smooth from sample to sample (autocorrelation near 1).
+    White noise gives about 1 and 0.
+    """
+    offset, square, lagged, count = 0, 0.0, 0.0, 0
+    for batch in problem.batches:
+        r = np.asarray(residuals[offset : offset + batch.size]).reshape(batch.x.shape)
+        offset += batch.size
+        active = np.asarray(batch.ts) <= t_end
+        r = np.where(active, r, 0.0)
+        square += float(np.sum(r * r))
+        lagged += float(np.sum(r[:, 1:] * r[:, :-1]))
+        count += int(np.sum(active))
+    chi2 = square / max(count - len(problem.names), 1)
+    return chi2, lagged / max(square, 1e-300)
+
+
+def _stage(
+    problem,
+    optimizer,
+    transformation,
+    precondition,
+    theta,
+    t_end,
+    last,
+    tolerances,
+    max_iterations,
+    clock,
+    bar,
+    history,
+):
+    """One output-error stage of `fit` windowed at `t_end` (s), by the chosen
+    optimizer; returns the stage runner's outcome tuple."""
+    loss_rtol, param_atol, decrement_tol = tolerances
+    if optimizer in OPTIMISTIX_SOLVERS:
+        return optimistix_stage(
+            problem,
+            optimizer,
+            theta,
+            t_end,
+            max_iterations,
+            1e-8 if last else 1e-4,
+            decrement_tol if last else 1.0,
+            lambda th, t=t_end: checked_normal_equations(problem, th, t, clock),
+            clock,
+            bar,
+        )
+    if transformation is None:
+        return _levenberg_marquardt_stage(
+            problem,
+            theta,
+            t_end,
+            max_iterations,
+            loss_rtol if last else 1e-4,
+            param_atol if last else 1e-3,
+            decrement_tol if last else 1.0,
+            bar,
+            history,
+            clock,
+        )
+    return optax_stage(
+        problem,
+        transformation,
+        theta,
+        t_end,
+        max_iterations,
+        decrement_tol if last else 1.0,
+        lambda th, t=t_end: checked_normal_equations(problem, th, t, clock),
+        clock,
+        bar,
+        history,
+        precondition=precondition,
+    )
+
+
 def fit(
     problem: Problem,
     initial: dict,
@@ -293,8 +406,12 @@ def fit(
     decrement_tol: float = 1e-2,
     progress: bool = True,
     optimizer: str | optax.GradientTransformation = "lm",
+    strategy: str = "auto",
+    window_samples: int = DEFAULT_WINDOW_SAMPLES,
+    noise_known: bool = True,
 ) -> FitResult:
-    """Fit `problem.names` with a continuation in record length.
+    """Fit `problem.names` with a continuation in record length, or by
+    multiple shooting where that fails.
 
     Args:
         problem: batches, fitted names, solver.
@@ -322,81 +439,135 @@ def fit(
             use loose tolerances (1e-4, 1e-3, 1 standard error): they only
             need to bring the next stage near its minimum.
         progress: show a tqdm progress bar (one tick per iteration).
+        strategy: `"continuation"`: the stages above; `"multiple-shooting"`:
+            multiple shooting on windows of `window_samples` samples
+            (`identification.multiple_shooting`, always by
+            Levenberg-Marquardt), then one output-error stage on the full
+            records by `optimizer`; `"auto"` (default): the continuation,
+            switching to multiple shooting from `initial` where a stage's
+            residuals are decorrelated (`decorrelation`: reduced chi-square
+            above `DECORRELATED_CHI2` with lag-1 autocorrelation above
+            `DECORRELATED_AUTOCORRELATION`; the chi-square test needs
+            `noise_known`) or where the last stage does not converge.
+        window_samples: samples per multiple-shooting window.
+        noise_known: the residuals are weighted by the true noise levels, so
+            a reduced chi-square far above 1 means a misfit.
 
     Returns:
-        A `FitResult`; `converged` says whether the final stage met the test.
+        A `FitResult`; `converged` says whether the final stage met the test;
+        `strategy` says which strategy gave it, and why.
 
     Raises:
         FitFailed: the simulation fails at the starting parameters.
+        ValueError: an unknown `strategy` or optimizer.
     """
     from tqdm.auto import tqdm
 
+    if strategy not in STRATEGIES:
+        raise ValueError(
+            f"strategy must be one of {list(STRATEGIES)}, got {strategy!r}"
+        )
     transformation = _optax_transformation(optimizer)
     precondition = isinstance(optimizer, str) and optimizer in PRECONDITIONED
     names = problem.names
-    theta = np.log(np.asarray([initial[n] for n in names], dtype=float))
+    start = np.log(np.asarray([initial[n] for n in names], dtype=float))
+    theta = start
     longest = max(float(np.max(b.ts)) for b in problem.batches)
+    tolerances = (loss_rtol, param_atol, decrement_tol)
     clock = _Clock()
     history: list = []
     logs = []
-    total_iterations = total_evaluations = 0
+    totals = [0, 0]
     bar = tqdm(total=None, desc="fit", unit="it", disable=not progress, leave=False)
-    converged, message = False, ""
+    converged, message, state = False, "", {}
+    reason = f"{strategy} (requested)"
+
+    def output_error(theta, fraction, kind):
+        last = fraction >= 1.0
+        t_end = longest if last else fraction * longest
+        outcome = _stage(
+            problem,
+            optimizer,
+            transformation,
+            precondition,
+            theta,
+            t_end,
+            last,
+            tolerances,
+            max_iterations,
+            clock,
+            bar,
+            history,
+        )
+        theta, value, iterations, evaluations, state, converged, message = outcome
+        totals[0] += iterations
+        totals[1] += evaluations
+        logs.append(
+            StageLog(
+                t_end=t_end,
+                iterations=iterations,
+                loss=value,
+                converged=converged,
+                params=dict(zip(names, np.exp(theta).tolist())),
+                kind=kind,
+            )
+        )
+        return theta, state, converged, message, t_end
+
     try:
-        for fraction in stages:
-            last = fraction >= 1.0
-            t_end = longest if last else fraction * longest
-            if optimizer in OPTIMISTIX_SOLVERS:
-                outcome = optimistix_stage(
-                    problem,
-                    optimizer,
-                    theta,
-                    t_end,
-                    max_iterations,
-                    1e-8 if last else 1e-4,
-                    decrement_tol if last else 1.0,
-                    lambda th, t=t_end: checked_normal_equations(problem, th, t, clock),
-                    clock,
-                    bar,
+        chosen = strategy
+        if strategy in ("auto", "continuation"):
+            for fraction in stages:
+                theta, state, converged, message, t_end = output_error(
+                    theta, fraction, "output error"
                 )
-            elif transformation is None:
-                outcome = _levenberg_marquardt_stage(
-                    problem,
-                    theta,
-                    t_end,
-                    max_iterations,
-                    loss_rtol if last else 1e-4,
-                    param_atol if last else 1e-3,
-                    decrement_tol if last else 1.0,
-                    bar,
-                    history,
-                    clock,
-                )
+                if strategy != "auto":
+                    continue
+                chi2, rho = decorrelation(problem, state["residuals"], t_end)
+                if (
+                    noise_known
+                    and chi2 > DECORRELATED_CHI2
+                    and rho > DECORRELATED_AUTOCORRELATION
+                ):
+                    chosen = "multiple-shooting"
+                    reason = (
+                        f"auto: the residuals of the stage to {t_end:.4g} s are "
+                        f"decorrelated (reduced chi-square {chi2:.3g}, lag-1 "
+                        f"autocorrelation {rho:.3f})"
+                    )
+                    break
             else:
-                outcome = optax_stage(
-                    problem,
-                    transformation,
-                    theta,
-                    t_end,
-                    max_iterations,
-                    decrement_tol if last else 1.0,
-                    lambda th, t=t_end: checked_normal_equations(problem, th, t, clock),
-                    clock,
-                    bar,
-                    history,
-                    precondition=precondition,
+                if strategy == "auto" and not converged:
+                    chosen = "multiple-shooting"
+                    reason = f"auto: the continuation did not converge ({message})"
+                elif strategy == "auto":
+                    reason = "auto: the continuation converged"
+        if chosen == "multiple-shooting":
+            theta, phases = multiple_shooting(
+                problem,
+                start,
+                clock,
+                progress=bar,
+                history=history,
+                window_samples=window_samples,
+                max_iterations=max_iterations,
+            )
+            for phase in phases:
+                totals[0] += phase["iterations"]
+                totals[1] += phase["loss_evaluations"]
+                logs.append(
+                    StageLog(
+                        t_end=longest,
+                        iterations=phase["iterations"],
+                        loss=phase["loss"],
+                        converged=phase["converged"],
+                        params=dict(zip(names, np.exp(phase["theta"]).tolist())),
+                        kind=f"{phase['label']} ({phase['windows']} windows of "
+                        f"{window_samples} samples)",
+                    )
                 )
-            theta, value, iterations, evaluations, state, converged, message = outcome
-            total_iterations += iterations
-            total_evaluations += evaluations
-            logs.append(
-                StageLog(
-                    t_end=t_end,
-                    iterations=iterations,
-                    loss=value,
-                    converged=converged,
-                    params=dict(zip(names, np.exp(theta).tolist())),
-                )
+            theta, state, converged, message, _ = output_error(
+                theta, 1.0, "output error, windows joined"
             )
     except StartFailed as error:
         # Every stage runner raises it where the model fails at its start.
@@ -409,8 +580,8 @@ def fit(
         params=dict(zip(names, np.exp(theta).tolist())),
         initial={n: float(initial[n]) for n in names},
         loss=logs[-1].loss,
-        iterations=total_iterations,
-        loss_evaluations=total_evaluations,
+        iterations=totals[0],
+        loss_evaluations=totals[1],
         converged=converged,
         wall_s=clock.run_s,
         compile_s=clock.compile_s,
@@ -420,4 +591,6 @@ def fit(
         hessian=state["hessian"],
         residuals=state["residuals"],
         calls=dict(clock.calls),
+        strategy=chosen,
+        strategy_reason=reason,
     )

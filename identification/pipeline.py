@@ -93,6 +93,8 @@ class FitReport:
             "noise_scale": u.noise_scale,
             "known": self.known,
             "optimizer": self.optimizer,
+            "strategy": r.strategy,
+            "strategy_reason": r.strategy_reason,
             "loss_evaluations": r.loss_evaluations,
             "samples": self.n_residuals,
             "reduced_chi2": 2.0 * r.loss / max(self.n_residuals - len(r.names), 1),
@@ -103,6 +105,7 @@ class FitReport:
                     "loss": s.loss,
                     "converged": s.converged,
                     "params": s.params,
+                    "kind": s.kind,
                 }
                 for s in r.stages
             ],
@@ -123,6 +126,8 @@ def fit_experiments(
     progress: bool = True,
     max_iterations: int = 50,
     optimizer=None,
+    strategy: str | None = None,
+    window_samples: int | None = None,
 ) -> FitReport:
     """Read the records of `spec`, fit `params` jointly, and summarise.
 
@@ -137,6 +142,10 @@ def fit_experiments(
         max_iterations: the most iterations per stage.
         optimizer: "lm", "lbfgs", "adam" or an optax transformation (see
             `fit`); default `[fit] optimizer` of the file, else "lm".
+        strategy: "auto", "continuation" or "multiple-shooting" (see `fit`);
+            default `[fit] strategy`, else "auto".
+        window_samples: samples per multiple-shooting window; default
+            `[fit] window_samples`, else 200.
 
     Raises:
         DataError: a bad record or parameter name.
@@ -152,6 +161,7 @@ def fit_experiments(
     records = [read_record(e.data) for e in spec.experiments]
     batches = make_batches(spec.experiments, records, spec.initial)
     problem = Problem(batches=batches, names=names, solver=solver)
+    noise_given = all(e.noise_sd_given for e in spec.experiments)
     result = fit(
         problem,
         spec.initial,
@@ -159,10 +169,14 @@ def fit_experiments(
         progress=progress,
         max_iterations=max_iterations,
         optimizer=spec.optimizer if optimizer is None else optimizer,
+        strategy=spec.strategy if strategy is None else strategy,
+        window_samples=(
+            spec.window_samples if window_samples is None else window_samples
+        ),
+        noise_known=noise_given,
     )
     chosen = spec.optimizer if optimizer is None else optimizer
     optimizer_name = chosen if isinstance(chosen, str) else type(chosen).__name__
-    noise_given = all(e.noise_sd_given for e in spec.experiments)
     n = problem.size
     noise_scale = 1.0 if noise_given else 2.0 * result.loss / max(n - len(names), 1)
     uncertainty = gauss_newton_uncertainty(

@@ -198,6 +198,24 @@ CASES = [
         ('[fit]\noptimizer = "sgd"\n' + EXPERIMENT, GOOD_CSV),
     ),
     (
+        "fit-unknown-strategy",
+        ["fit", "{toml}", "--strategy", "shooting"],
+        "--strategy",
+        (EXPERIMENT, GOOD_CSV),
+    ),
+    (
+        "fit-unknown-toml-strategy",
+        ["fit", "{toml}"],
+        "strategy",
+        ('[fit]\nstrategy = "global"\n' + EXPERIMENT, GOOD_CSV),
+    ),
+    (
+        "fit-short-windows",
+        ["fit", "{toml}", "--window-samples", "1"],
+        "--window-samples",
+        (EXPERIMENT, GOOD_CSV),
+    ),
+    (
         "fit-unknown-option",
         ["fit", "{toml}", "--lr", "1"],
         "--lr",

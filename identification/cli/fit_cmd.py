@@ -64,6 +64,22 @@ def add_parser(subparsers) -> None:
         "default: [fit] optimizer, else lm",
     )
     parser.add_argument(
+        "--strategy",
+        default=None,
+        help="continuation (the record-length stages), multiple-shooting "
+        "(windows with fitted start states, then the full records), or auto: "
+        "the continuation, switching to multiple shooting where its residuals "
+        "decorrelate (stick-slip records without releases); "
+        "default: [fit] strategy, else auto",
+    )
+    parser.add_argument(
+        "--window-samples",
+        type=int,
+        default=None,
+        help="samples per multiple-shooting window (default: [fit] "
+        "window_samples, else 200)",
+    )
+    parser.add_argument(
         "--out", default="results", help="output directory (default results/)"
     )
     parser.add_argument(
@@ -105,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
 
         return run_fit(args, _params(args.params))
     from identification import DataError, load_experiments
-    from identification.experiments import OPTIMIZER_NAMES
+    from identification.experiments import OPTIMIZER_NAMES, STRATEGIES
     from identification.fit import DEFAULT_STAGES, FitFailed
     from identification.pipeline import fit_experiments, solver_from
     from identification.plots import fit_figure
@@ -116,6 +132,12 @@ def run(args: argparse.Namespace) -> int:
             f"--optimizer must be one of {','.join(OPTIMIZER_NAMES)}, "
             f"got {args.optimizer!r}"
         )
+    if args.strategy is not None and args.strategy not in STRATEGIES:
+        raise UserError(
+            f"--strategy must be one of {','.join(STRATEGIES)}, got {args.strategy!r}"
+        )
+    if args.window_samples is not None and args.window_samples < 2:
+        raise UserError(f"--window-samples must be >= 2, got {args.window_samples}")
     if args.max_iterations is not None and args.max_iterations < 1:
         raise UserError(f"--max-iterations must be >= 1, got {args.max_iterations}")
     if args.rtol is not None and not 0 < args.rtol < 1:
@@ -137,6 +159,8 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             max_iterations=max_iterations,
             optimizer=optimizer,
+            strategy=args.strategy,
+            window_samples=args.window_samples,
         )
     except DataError as error:
         raise UserError(str(error))
@@ -163,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
         f"{r.wall_s:.1f} s "
         f"(+ {r.compile_s:.1f} s compile), converged: {converged}"
     )
+    print(f"strategy: {r.strategy} ({r.strategy_reason})")
     print(f"wrote {out / name} and {out / figure_name}")
     if not converged:
         print(

@@ -1,0 +1,505 @@
+"""Multiple shooting: output error on records cut into windows (Bock's method).
+
+Output error over a whole stick-slip record is a plateau with a narrow basin:
+once the model's slips come a little early or late, its staircase and the
+data's no longer overlap and the residuals stop telling which way to go. In
+multiple shooting each record is cut into windows of a few hundred samples;
+window `w` starts from its own state `Y_w = [x, v, *z]`, fitted together with
+the friction parameters, so no window can drift far from the data. What ties
+the windows into one trajectory are continuity residuals: the state window `w`
+reaches at its last sample minus `Y_(w+1)`, divided by a small scale, weighted
+like the data (H. G. Bock, "Recent advances in parameter identification
+techniques for ODE", in Numerical Treatment of Inverse Problems, Birkhauser,
+1983; the remedy the system-identification literature gives for oscillatory
+records).
+
+The starting window states come from the record itself, not from a
+simulation: position, velocity and acceleration from a local quadratic fit
+(`numpy.polyfit`) around each window's first sample, the friction force from
+the equation of motion, and the friction state from that force
+(`quasi_static_state`). Every window of a batch is simulated in one `vmap`;
+its forward-mode Jacobian has `p + state_size` tangents (the friction
+parameters and its own start), and the Gauss-Newton matrix is assembled from
+these blocks without ever forming the full Jacobian. The project's
+Levenberg-Marquardt (`levenberg_marquardt`) minimises the sum; the fit then
+joins the windows by refining the result by plain output error on the full
+records (`identification.fit.fit`, `strategy="multiple-shooting"`).
+"""
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from frictionjax import AbstractSystem, SolverConfig
+
+from .model import with_friction
+
+#: Default window length, in samples of each record (`[fit] window_samples`).
+DEFAULT_WINDOW_SAMPLES = 200
+
+#: Half-width (samples) of the local quadratic fit that estimates the state
+#: at each window start from the record.
+STATE_FIT_HALF_WIDTH = 10
+
+#: Continuity residuals are `defect / (CONTINUITY_SCALE * sigma_state)`, with
+#: `sigma_state` the noise level carried over to each state. Measured on the
+#: stick-slip example: 1 converged with windows of 100, 200 and 400 samples;
+#: 0.1 (stiffer continuity) crawled at 200 and stalled at 100.
+CONTINUITY_SCALE = 1.0
+
+
+class ShootingBatch(eqx.Module):
+    """The windows of one `ExperimentBatch`, stacked along a leading axis.
+
+    Attributes:
+        systems: the system of each window's record (array leaves with a
+            leading window axis).
+        ts: sample times of each window, s, shape (windows, n + 1): the
+            window's samples and then the next window's first sample
+            (padded by repeating the record's last time).
+        x: measured positions at `ts`, m.
+        data_weight: 1/noise_sd (1/m) where a sample is a residual of this
+            window, else 0 (padding, and the sample that starts the next
+            window).
+        continuity_weight: 1/scale of each state's continuity defect, shape
+            (windows, state); zero for the last window of a record.
+        state_unit: the unit each fitted window state is measured in,
+            shape (windows, state): `Y_w = state_unit * s_w`.
+        start: the starting `s_w` (from the record), shape (windows, state).
+    """
+
+    systems: AbstractSystem
+    ts: Float[Array, "windows n"]
+    x: Float[Array, "windows n"]
+    data_weight: Float[Array, "windows n"]
+    continuity_weight: Float[Array, "windows state"]
+    state_unit: Float[Array, "windows state"]
+    start: Float[Array, "windows state"]
+
+    @property
+    def windows(self) -> int:
+        """Number of windows."""
+        return int(self.ts.shape[0])
+
+    @property
+    def state_size(self) -> int:
+        """Size of each window's state."""
+        return int(self.start.shape[1])
+
+
+def local_derivatives(t: np.ndarray, x: np.ndarray, index: int, half_width: int):
+    """Position (m), velocity (m/s) and acceleration (m/s^2) at `t[index]`
+    from a least-squares quadratic through the samples within `half_width`
+    of it (fewer at the ends of the record)."""
+    lo, hi = max(index - half_width, 0), min(index + half_width + 1, t.size)
+    tau = t[lo:hi] - t[index]
+    c2, c1, c0 = np.polyfit(tau, x[lo:hi], 2)
+    return c0, c1, 2.0 * c2
+
+
+def quasi_static_state(friction, v, force) -> Float[Array, " state"]:
+    """The friction state that gives `force` (N) at velocity `v` (m/s) with
+    its rate neglected: for bristle models (a `sigma0` field, LuGre, Dahl and
+    their kin) `z = (force - sigma2*v)/sigma0`, clipped to the bristle bound
+    (`state_scale`); for other laws the relaxed state."""
+    if friction.state_size == 0 or not hasattr(friction, "sigma0"):
+        return friction.initial_state()
+    viscous = getattr(friction, "sigma2", 0.0) * v
+    bound = friction.state_scale()
+    z = (force - viscous) / friction.sigma0
+    return jnp.clip(jnp.full((friction.state_size,), z), -bound, bound)
+
+
+def _state_from_record(system: AbstractSystem, t, x, index, half_width):
+    """`[x, v, *z]` at `t[index]` estimated from the record (see the module
+    docstring)."""
+    position, velocity, acceleration = local_derivatives(t, x, index, half_width)
+    time = t[index]
+    # The equation of motion is affine in the friction force: a = a0 + a1*Ff.
+    a0 = system.acceleration(time, position, velocity, 0.0)
+    a1 = system.acceleration(time, position, velocity, 1.0) - a0
+    force = (acceleration - a0) / a1
+    vrel = system.relative_velocity(time, velocity)
+    z = quasi_static_state(system.friction, vrel, force)
+    return np.concatenate([[position, velocity], np.asarray(z)])
+
+
+def shooting_batch(batch, window_samples: int = DEFAULT_WINDOW_SAMPLES):
+    """Cut every record of an `ExperimentBatch` into windows.
+
+    Args:
+        batch: an `identification.model.ExperimentBatch`, its systems at the
+            starting friction parameters (used for the starting states).
+        window_samples: samples per window (the last window of a record
+            takes the remainder, at least one interval).
+
+    Returns:
+        A `ShootingBatch`.
+    """
+    ts, xs = np.asarray(batch.ts), np.asarray(batch.x)
+    weights = np.asarray(batch.weight)
+    count, size = ts.shape
+    n = max(1, min(int(window_samples), size - 1))
+    starts = np.arange(0, size - 1, n)
+    rows = {k: [] for k in ("record", "ts", "x", "dw", "cw", "unit", "start")}
+    for r in range(count):
+        system = jax.tree.map(lambda a: a[r], batch.systems)
+        scale = np.asarray(system.state_scale()) / system.position_scale
+        sigma = np.concatenate(
+            [[1.0, 1.0 / (n * np.median(np.diff(ts[r])))], scale[2:]]
+        )
+        sigma = sigma / weights[r]  # noise carried over to each state
+        for k, first in enumerate(starts):
+            last = min(first + n, size - 1)
+            index = np.minimum(np.arange(first, first + n + 1), size - 1)
+            final = k == starts.size - 1
+            dw = np.where(np.arange(n + 1) < last - first + final, weights[r], 0.0)
+            state = _state_from_record(
+                system, ts[r], xs[r], first, STATE_FIT_HALF_WIDTH
+            )
+            rows["record"].append(r)
+            rows["ts"].append(ts[r][index])
+            rows["x"].append(xs[r][index])
+            rows["dw"].append(dw)
+            rows["cw"].append(
+                np.zeros_like(sigma) if final else 1.0 / (CONTINUITY_SCALE * sigma)
+            )
+            rows["unit"].append(sigma)
+            rows["start"].append(state / sigma)
+    record = np.asarray(rows["record"])
+    return ShootingBatch(
+        systems=jax.tree.map(lambda a: a[record], batch.systems),
+        ts=jnp.asarray(np.stack(rows["ts"])),
+        x=jnp.asarray(np.stack(rows["x"])),
+        data_weight=jnp.asarray(np.stack(rows["dw"])),
+        continuity_weight=jnp.asarray(np.stack(rows["cw"])),
+        state_unit=jnp.asarray(np.stack(rows["unit"])),
+        start=jnp.asarray(np.stack(rows["start"])),
+    )
+
+
+def _solve_window(system, y0, ts, solver: SolverConfig, adjoint):
+    """States (n + 1, state) of `system` at `ts` from `y0` at `ts[0]`, and
+    whether the solve succeeded."""
+    atol = solver.atol * system.state_scale() / system.position_scale
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(system.vector_field),
+        solver.solver,
+        t0=ts[0],
+        t1=ts[-1],
+        dt0=solver.first_step,
+        y0=y0,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=solver.step_size_controller(atol, system.jump_ts()),
+        max_steps=solver.max_steps,
+        adjoint=adjoint,
+        throw=False,
+    )
+    return sol.ys, sol.result == diffrax.RESULTS.successful
+
+
+class ShootingProblem(eqx.Module):
+    """Multiple-shooting least squares over the windows of every batch.
+
+    The unknowns are `u = [log(params), s_1, ..., s_W]`: the fitted friction
+    parameters in log space, then each window's start state in its
+    `state_unit`.
+
+    Attributes:
+        batches: `ShootingBatch`es.
+        names: the fitted friction parameters (static).
+        solver: the integrator.
+    """
+
+    batches: list
+    names: tuple = eqx.field(static=True)
+    solver: SolverConfig
+
+    @property
+    def size(self) -> int:
+        """Number of unknowns."""
+        return len(self.names) + sum(b.windows * b.state_size for b in self.batches)
+
+    def start(self, theta: np.ndarray) -> np.ndarray:
+        """The starting unknowns: `theta = log(params)` and the window
+        states estimated from the records."""
+        states = [np.asarray(b.start).reshape(-1) for b in self.batches]
+        return np.concatenate([np.asarray(theta, dtype=float), *states])
+
+    def split(self, u):
+        """`(theta, [s of each batch, shape (windows, state)])`."""
+        p = len(self.names)
+        theta, parts, offset = u[:p], [], p
+        for b in self.batches:
+            count = b.windows * b.state_size
+            parts.append(u[offset : offset + count].reshape(b.windows, b.state_size))
+            offset += count
+        return theta, parts
+
+    def _window_outputs(self, batch, theta, s, adjoint):
+        """Per window: data residuals (n + 1), weighted end state (state),
+        success flag."""
+
+        def one(system, s_w, unit, ts, x, dw, cw):
+            system = with_friction(system, self.names, jnp.exp(theta))
+            ys, ok = _solve_window(system, s_w * unit, ts, self.solver, adjoint)
+            return (ys[:, 0] - x) * dw, ys[-1] * cw, ok
+
+        return jax.vmap(one)(
+            batch.systems,
+            s,
+            batch.state_unit,
+            batch.ts,
+            batch.x,
+            batch.data_weight,
+            batch.continuity_weight,
+        )
+
+    def residuals(self, u, adjoint=None):
+        """All residuals (data, then continuity, batch by batch) and whether
+        every window's simulation succeeded."""
+        if adjoint is None:
+            adjoint = diffrax.RecursiveCheckpointAdjoint()
+        theta, states = self.split(u)
+        parts, oks = [], []
+        for batch, s in zip(self.batches, states):
+            data, end, ok = self._window_outputs(batch, theta, s, adjoint)
+            parts += [data.reshape(-1), _continuity(batch, s, end).reshape(-1)]
+            oks.append(jnp.all(ok))
+        return jnp.concatenate(parts), jnp.all(jnp.stack(oks))
+
+    def normal_equations(self, u):
+        """Loss `0.5*sum(r^2)`, gradient, Gauss-Newton matrix (in `u`),
+        success flag and residuals, from per-window forward-mode Jacobians.
+
+        Window `w`'s data residuals depend on the parameters and `s_w` only;
+        its continuity defect on those and `s_(w+1)` (through
+        `-diag(cw_w*unit_(w+1))`), so `J^T J` is assembled block by block.
+        """
+        theta, states = self.split(u)
+        p = len(self.names)
+        params = jnp.arange(p)
+        hessian = jnp.zeros((u.shape[0], u.shape[0]))
+        gradient = jnp.zeros(u.shape[0])
+        parts, oks = [], []
+        offset = p
+        for batch, s in zip(self.batches, states):
+            jac_data, jac_end, data, end, ok = _window_jacobians(self, batch, theta, s)
+            cont = _continuity(batch, s, end)
+            following = jnp.roll(batch.state_unit, -1, axis=0) * batch.continuity_weight
+            dp, ds = jac_data[..., :p], jac_data[..., p:]
+            ep, es = jac_end[..., :p], jac_end[..., p:]
+            size = batch.state_size
+            w = jnp.arange(batch.windows)
+            own = offset + w[:, None] * size + jnp.arange(size)[None, :]
+            # Window w+1's columns; the last window of the batch has cw = 0,
+            # so pointing it at its own columns adds zeros.
+            nxt = jnp.where(w[:, None] < batch.windows - 1, own + size, own)
+            h_pp = jnp.einsum("wni,wnj->ij", dp, dp) + jnp.einsum("wki,wkj->ij", ep, ep)
+            h_ps = jnp.einsum("wni,wnj->wij", dp, ds) + jnp.einsum(
+                "wki,wkj->wij", ep, es
+            )
+            h_ss = jnp.einsum("wni,wnj->wij", ds, ds) + jnp.einsum(
+                "wki,wkj->wij", es, es
+            )
+            h_pn = jnp.einsum("wki,wk->wik", ep, -following)
+            h_sn = jnp.einsum("wkj,wk->wjk", es, -following)
+            hessian = hessian.at[:p, :p].add(h_pp)
+            for rows, cols, block in ((own, own, h_ss), (own, nxt, h_sn)):
+                hessian = hessian.at[rows[:, :, None], cols[:, None, :]].add(block)
+                if block is h_sn:
+                    hessian = hessian.at[cols[:, :, None], rows[:, None, :]].add(
+                        jnp.swapaxes(block, 1, 2)
+                    )
+            for cols, block in ((own, h_ps), (nxt, h_pn)):
+                hessian = hessian.at[params[None, :, None], cols[:, None, :]].add(block)
+                hessian = hessian.at[cols[:, :, None], params[None, None, :]].add(
+                    jnp.swapaxes(block, 1, 2)
+                )
+            hessian = hessian.at[nxt, nxt].add(jnp.square(following))
+            gradient = gradient.at[:p].add(
+                jnp.einsum("wni,wn->i", dp, data) + jnp.einsum("wki,wk->i", ep, cont)
+            )
+            gradient = gradient.at[own].add(
+                jnp.einsum("wni,wn->wi", ds, data) + jnp.einsum("wki,wk->wi", es, cont)
+            )
+            gradient = gradient.at[nxt].add(-following * cont)
+            parts += [data.reshape(-1), cont.reshape(-1)]
+            oks.append(jnp.all(ok))
+            offset += batch.windows * size
+        r = jnp.concatenate(parts)
+        loss = 0.5 * jnp.sum(jnp.square(r))
+        return loss, gradient, hessian, jnp.all(jnp.stack(oks)), r
+
+
+def _continuity(batch: ShootingBatch, s, end):
+    """Weighted continuity defects `cw*(end_w - Y_(w+1))`, shape (windows,
+    state); `end` is already weighted by `cw`."""
+    following = jnp.roll(s * batch.state_unit, -1, axis=0)
+    return end - following * batch.continuity_weight
+
+
+def _window_jacobians(problem: ShootingProblem, batch: ShootingBatch, theta, s):
+    """Per window, the Jacobians of its data residuals (windows, n + 1,
+    p + state) and weighted end state (windows, state, p + state) with
+    respect to `[theta, s_w]`, by forward mode through the solver; and the
+    values themselves and the success flags."""
+    p = theta.shape[0]
+    names, solver = problem.names, problem.solver
+
+    def one(system, s_w, unit, ts, x, dw, cw):
+        def f(z):
+            sys = with_friction(system, names, jnp.exp(z[:p]))
+            ys, ok = _solve_window(sys, z[p:] * unit, ts, solver, diffrax.ForwardMode())
+            out = ((ys[:, 0] - x) * dw, ys[-1] * cw)
+            return out, (out, ok)
+
+        z = jnp.concatenate([theta, s_w])
+        (j_data, j_end), ((data, end), ok) = jax.jacfwd(f, has_aux=True)(z)
+        return j_data, j_end, data, end, ok
+
+    return jax.vmap(one)(
+        batch.systems,
+        s,
+        batch.state_unit,
+        batch.ts,
+        batch.x,
+        batch.data_weight,
+        batch.continuity_weight,
+    )
+
+
+@eqx.filter_jit
+def shooting_loss(problem: ShootingProblem, u):
+    """`0.5*sum(r^2)` of every window's residuals, and the success flag."""
+    r, ok = problem.residuals(u)
+    return 0.5 * jnp.sum(jnp.square(r)), ok
+
+
+@eqx.filter_jit
+def shooting_normal_equations(problem: ShootingProblem, u):
+    """`ShootingProblem.normal_equations`, compiled."""
+    return problem.normal_equations(u)
+
+
+def _checked(out):
+    """NumPy copies of `(loss, gradient, hessian, ok, r)`, `ok` False where
+    anything is not finite."""
+    value, gradient, hessian, ok, r = out
+    value, gradient, hessian = float(value), np.asarray(gradient), np.asarray(hessian)
+    ok = bool(ok) and all(np.all(np.isfinite(a)) for a in (value, gradient, hessian))
+    return value, gradient, hessian, ok, np.asarray(r)
+
+
+def multiple_shooting(
+    problem,
+    theta: np.ndarray,
+    clock,
+    progress=None,
+    history: list | None = None,
+    window_samples: int = DEFAULT_WINDOW_SAMPLES,
+    max_iterations: int = 50,
+) -> tuple[np.ndarray, list]:
+    """Fit `problem` (an `identification.fit.Problem`) by multiple shooting,
+    from `theta = log(params)`.
+
+    Two phases of Levenberg-Marquardt on the windows: first the window
+    states alone with the parameters held (so that the windows start
+    consistent with the data before the parameters move; without it the
+    first joint step, driven by the defects of states estimated from noisy
+    records, threw sigma1 twenty decades down in a measured run), then
+    parameters and states together, to a loose tolerance (relative loss
+    change 1e-3): the output-error fit that follows finishes the job.
+
+    Args:
+        problem: batches, fitted names, solver.
+        theta: start, log(params).
+        clock: the fit's compile/run timer (`timed(fn, *args)`).
+        progress: a tqdm bar, ticked once per linearisation.
+        history: accepted losses of the joint phase are appended here.
+        window_samples: samples per window.
+        max_iterations: the most linearisations per phase.
+
+    Returns:
+        `(theta, phases)`: the fitted log(params) and, per phase, a dict of
+        `label, iterations, loss_evaluations, loss, converged, message,
+        theta, windows`.
+
+    Raises:
+        StartFailed: a window cannot be simulated at the start.
+    """
+    from .levenberg_marquardt import levenberg_marquardt
+
+    shooting = ShootingProblem(
+        batches=[shooting_batch(b, window_samples) for b in problem.batches],
+        names=problem.names,
+        solver=problem.solver,
+    )
+    p = len(problem.names)
+    u = shooting.start(theta)
+    windows = sum(b.windows for b in shooting.batches)
+
+    def linearized(u):
+        out = _checked(clock.timed(shooting_normal_equations, shooting, jnp.asarray(u)))
+        if progress is not None:
+            progress.update(1)
+            progress.set_postfix(loss=f"{out[0]:.6g}", windows=windows)
+        return out
+
+    def trial(u):
+        value, ok = clock.timed(shooting_loss, shooting, jnp.asarray(u))
+        return float(value), bool(ok)
+
+    held = u[:p]
+
+    def states_only(s):
+        value, gradient, hessian, ok, r = linearized(np.concatenate([held, s]))
+        return value, gradient[p:], hessian[p:, p:], ok, r
+
+    phases = []
+    for label, run in (
+        (
+            "window states",
+            lambda: levenberg_marquardt(
+                states_only,
+                lambda s: trial(np.concatenate([held, s])),
+                u[p:],
+                max_iterations,
+                1e-4,
+                np.inf,
+                1.0,
+                [],
+            ),
+        ),
+        (
+            "multiple shooting",
+            lambda: levenberg_marquardt(
+                linearized,
+                trial,
+                u,
+                max_iterations,
+                1e-3,
+                np.inf,
+                1.0,
+                [] if history is None else history,
+            ),
+        ),
+    ):
+        solution, value, iterations, evaluations, _, converged, message = run()
+        u = np.concatenate([held, solution]) if solution.size != u.size else solution
+        phases.append(
+            dict(
+                label=label,
+                iterations=iterations,
+                loss_evaluations=evaluations,
+                loss=value,
+                converged=converged,
+                message=message,
+                theta=u[:p].copy(),
+                windows=windows,
+            )
+        )
+    return u[:p], phases
