@@ -118,7 +118,11 @@ def test_multiple_shooting_recovers_truth_from_table_defaults(shooting_fit):
     n = report.n_residuals
     assert abs(2 * result.loss / n - 1.0) < 5 * np.sqrt(2.0 / n)
     kinds = [s.kind.split(" (")[0] for s in result.stages]
-    assert kinds == ["window states", "multiple shooting", "output error, windows joined"]
+    assert kinds == [
+        "window states",
+        "multiple shooting",
+        "output error, windows joined",
+    ]
     content = report.to_json()
     assert content["strategy"] == "multiple-shooting"
     assert content["stages"][-1]["kind"] == "output error, windows joined"
