@@ -26,6 +26,12 @@ record length (`stages`): it first fits only the first part of every record,
 where the phases have not had time to drift apart, and lengthens the window
 stage by stage, warm-starting each from the last. The window end is a traced
 value, so every stage reuses one compiled residual and Jacobian.
+
+Where no early part of the records pins the parameters (stick-slip records
+alone, whose first seconds are all sticking), the continuation decorrelates
+too; `strategy="auto"` sees it in a stage's residuals (`decorrelation`) and
+fits by multiple shooting instead (`multiple_shooting.py`), joining the
+windows by a last output-error stage on the full records.
 """
 
 import time
@@ -551,6 +557,7 @@ def fit(
                 history=history,
                 window_samples=window_samples,
                 max_iterations=max_iterations,
+                noise_known=noise_known,
             )
             for phase in phases:
                 totals[0] += phase["iterations"]
@@ -563,7 +570,7 @@ def fit(
                         converged=phase["converged"],
                         params=dict(zip(names, np.exp(phase["theta"]).tolist())),
                         kind=f"{phase['label']} ({phase['windows']} windows of "
-                        f"{window_samples} samples)",
+                        f"{phase['window_samples']} samples)",
                     )
                 )
             theta, state, converged, message, _ = output_error(

@@ -394,6 +394,26 @@ def _checked(out):
     return value, gradient, hessian, ok, np.asarray(r)
 
 
+def data_chi2(shooting: ShootingProblem, residuals: np.ndarray) -> float:
+    """Reduced chi-square of the data residuals alone (continuity left out)
+    in the flattened `residuals` of `shooting` (data, then continuity, batch
+    by batch)."""
+    offset, square, count = 0, 0.0, 0
+    for batch in shooting.batches:
+        size = int(np.prod(batch.x.shape))
+        square += float(np.sum(np.square(residuals[offset : offset + size])))
+        count += int(np.count_nonzero(np.asarray(batch.data_weight)))
+        offset += size + batch.windows * batch.state_size
+    return square / max(count - len(shooting.names), 1)
+
+
+#: Multiple shooting halves its windows (from the same start) while the
+#: joint phase ends with a data chi-square above this (windows long enough to
+#: decorrelate within themselves), down to `MIN_WINDOW_SAMPLES`.
+WINDOW_CHI2 = 4.0
+MIN_WINDOW_SAMPLES = 25
+
+
 def multiple_shooting(
     problem,
     theta: np.ndarray,
@@ -402,6 +422,7 @@ def multiple_shooting(
     history: list | None = None,
     window_samples: int = DEFAULT_WINDOW_SAMPLES,
     max_iterations: int = 50,
+    noise_known: bool = True,
 ) -> tuple[np.ndarray, list]:
     """Fit `problem` (an `identification.fit.Problem`) by multiple shooting,
     from `theta = log(params)`.
@@ -412,7 +433,11 @@ def multiple_shooting(
     first joint step, driven by the defects of states estimated from noisy
     records, threw sigma1 twenty decades down in a measured run), then
     parameters and states together, to a loose tolerance (relative loss
-    change 1e-3): the output-error fit that follows finishes the job.
+    change 1e-3): the output-error fit that follows finishes the job. Where
+    the joint phase ends far above the noise (data chi-square above
+    `WINDOW_CHI2`, judged only if `noise_known`), the windows were long
+    enough to decorrelate: both phases run again from `theta` with windows
+    half as long.
 
     Args:
         problem: batches, fitted names, solver.
@@ -420,21 +445,38 @@ def multiple_shooting(
         clock: the fit's compile/run timer (`timed(fn, *args)`).
         progress: a tqdm bar, ticked once per linearisation.
         history: accepted losses of the joint phase are appended here.
-        window_samples: samples per window.
+        window_samples: samples per window (to start with).
         max_iterations: the most linearisations per phase.
+        noise_known: the residuals are weighted by the true noise levels.
 
     Returns:
         `(theta, phases)`: the fitted log(params) and, per phase, a dict of
         `label, iterations, loss_evaluations, loss, converged, message,
-        theta, windows`.
+        theta, windows, window_samples, data_chi2`.
 
     Raises:
         StartFailed: a window cannot be simulated at the start.
     """
+    phases: list = []
+    window = int(window_samples)
+    while True:
+        fitted = _shoot(
+            problem, theta, clock, progress, history, window, max_iterations, phases
+        )
+        chi2 = phases[-1]["data_chi2"]
+        shorter = window // 2
+        if not noise_known or chi2 <= WINDOW_CHI2 or shorter < MIN_WINDOW_SAMPLES:
+            return fitted, phases
+        window = shorter
+
+
+def _shoot(problem, theta, clock, progress, history, window, max_iterations, phases):
+    """Both phases of `multiple_shooting` at one window length; appends their
+    logs to `phases` and returns the fitted log(params)."""
     from .levenberg_marquardt import levenberg_marquardt
 
     shooting = ShootingProblem(
-        batches=[shooting_batch(b, window_samples) for b in problem.batches],
+        batches=[shooting_batch(b, window) for b in problem.batches],
         names=problem.names,
         solver=problem.solver,
     )
@@ -459,37 +501,8 @@ def multiple_shooting(
         value, gradient, hessian, ok, r = linearized(np.concatenate([held, s]))
         return value, gradient[p:], hessian[p:, p:], ok, r
 
-    phases = []
-    for label, run in (
-        (
-            "window states",
-            lambda: levenberg_marquardt(
-                states_only,
-                lambda s: trial(np.concatenate([held, s])),
-                u[p:],
-                max_iterations,
-                1e-4,
-                np.inf,
-                1.0,
-                [],
-            ),
-        ),
-        (
-            "multiple shooting",
-            lambda: levenberg_marquardt(
-                linearized,
-                trial,
-                u,
-                max_iterations,
-                1e-3,
-                np.inf,
-                1.0,
-                [] if history is None else history,
-            ),
-        ),
-    ):
-        solution, value, iterations, evaluations, _, converged, message = run()
-        u = np.concatenate([held, solution]) if solution.size != u.size else solution
+    def log(label, outcome, u):
+        _, value, iterations, evaluations, state, converged, message = outcome
         phases.append(
             dict(
                 label=label,
@@ -500,6 +513,33 @@ def multiple_shooting(
                 message=message,
                 theta=u[:p].copy(),
                 windows=windows,
+                window_samples=window,
+                data_chi2=data_chi2(shooting, state["residuals"]),
             )
         )
-    return u[:p], phases
+
+    outcome = levenberg_marquardt(
+        states_only,
+        lambda s: trial(np.concatenate([held, s])),
+        u[p:],
+        max_iterations,
+        1e-4,
+        np.inf,
+        1.0,
+        [],
+    )
+    u = np.concatenate([held, outcome[0]])
+    log("window states", outcome, u)
+    outcome = levenberg_marquardt(
+        linearized,
+        trial,
+        u,
+        max_iterations,
+        1e-3,
+        np.inf,
+        1.0,
+        [] if history is None else history,
+    )
+    u = outcome[0]
+    log("multiple shooting", outcome, u)
+    return u[:p]

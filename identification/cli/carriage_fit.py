@@ -34,6 +34,13 @@ def run_fit(args: argparse.Namespace, params: tuple[str, ...] | None) -> int:
             f"--optimizer: the carriage fit runs Levenberg-Marquardt only, "
             f"got {args.optimizer!r}"
         )
+    if args.strategy is not None or args.window_samples is not None:
+        # The closed loop's inverse-model start (IDIM) plays the part that
+        # multiple shooting plays for open-loop stick-slip records.
+        raise UserError(
+            "--strategy/--window-samples: the carriage fit starts from the "
+            "inverse-model estimate and has no strategy to choose"
+        )
     if args.max_iterations is None:
         args.max_iterations = 40
     if args.max_iterations < 1:
