@@ -48,7 +48,7 @@ from jaxtyping import Array, Float
 from frictionjax import SolverConfig
 
 from .experiments import OPTIMIZER_NAMES, STRATEGIES
-from .levenberg_marquardt import StartFailed, levenberg_marquardt
+from .levenberg_marquardt import MAX_LOG_STEP, StartFailed, levenberg_marquardt
 from .model import batch_residuals
 from .multiple_shooting import DEFAULT_WINDOW_SAMPLES, multiple_shooting
 from .optax_stage import (
@@ -239,10 +239,12 @@ def _levenberg_marquardt_stage(
     progress,
     history,
     clock,
+    stop=None,
 ):
     """One stage of Levenberg-Marquardt on `problem` windowed at `t_end`;
     returns (theta, loss, iterations, loss evaluations, {"hessian",
-    "residuals"} at theta, converged, message)."""
+    "residuals"} at theta, converged, message). `stop` may end it early
+    (`levenberg_marquardt`)."""
     t_arg = jnp.asarray(t_end, dtype=float)
 
     def linearized(th):
@@ -265,6 +267,8 @@ def _levenberg_marquardt_stage(
         param_atol,
         decrement_tol,
         history,
+        stop,
+        MAX_LOG_STEP,
     )
 
 
@@ -312,6 +316,13 @@ class _Clock:
         return out
 
 
+#: `auto` also leaves the continuation where a stage moves a parameter by more
+#: than this factor from its start (on stick-slip records alone the first
+#: window is all sticking, and its fit ran sigma1 down twelve decades, each
+#: step slower than the last as Vs fell). The joint and linkage-only examples
+#: move no parameter by more than a factor 1.4.
+RUNAWAY_FACTOR = 10.0
+
 #: The plain fit's residuals count as decorrelated (`decorrelation`) where
 #: their reduced chi-square exceeds this...
 DECORRELATED_CHI2 = 4.0
@@ -357,9 +368,11 @@ def _stage(
     clock,
     bar,
     history,
+    stop=None,
 ):
     """One output-error stage of `fit` windowed at `t_end` (s), by the chosen
-    optimizer; returns the stage runner's outcome tuple."""
+    optimizer; returns the stage runner's outcome tuple. `stop` (see
+    `levenberg_marquardt`) is heeded by Levenberg-Marquardt only."""
     loss_rtol, param_atol, decrement_tol = tolerances
     if optimizer in OPTIMISTIX_SOLVERS:
         return optimistix_stage(
@@ -386,6 +399,7 @@ def _stage(
             bar,
             history,
             clock,
+            stop,
         )
     return optax_stage(
         problem,
@@ -454,7 +468,9 @@ def fit(
             residuals are decorrelated (`decorrelation`: reduced chi-square
             above `DECORRELATED_CHI2` with lag-1 autocorrelation above
             `DECORRELATED_AUTOCORRELATION`; the chi-square test needs
-            `noise_known`) or where the last stage does not converge.
+            `noise_known`), where a stage moves a parameter by more than
+            `RUNAWAY_FACTOR` from `initial`, where a stage cannot start from
+            the last one's result, or where the last stage does not converge.
         window_samples: samples per multiple-shooting window.
         noise_known: the residuals are weighted by the true noise levels, so
             a reduced chi-square far above 1 means a misfit.
@@ -488,7 +504,18 @@ def fit(
     converged, message, state = False, "", {}
     reason = f"{strategy} (requested)"
 
-    def output_error(theta, fraction, kind):
+    def runaway(theta):
+        """What moved by more than `RUNAWAY_FACTOR` from the start, if any."""
+        away = np.abs(np.asarray(theta) - start) > np.log(RUNAWAY_FACTOR)
+        if not np.any(away):
+            return None
+        return "moved " + ", ".join(
+            f"{n} {initial[n]:.4g} -> {np.exp(t):.4g}"
+            for n, t, a in zip(names, theta, away)
+            if a
+        )
+
+    def output_error(theta, fraction, kind, stop=None):
         last = fraction >= 1.0
         t_end = longest if last else fraction * longest
         outcome = _stage(
@@ -504,6 +531,7 @@ def fit(
             clock,
             bar,
             history,
+            stop,
         )
         theta, value, iterations, evaluations, state, converged, message = outcome
         totals[0] += iterations
@@ -523,12 +551,41 @@ def fit(
     try:
         chosen = strategy
         if strategy in ("auto", "continuation"):
-            for fraction in stages:
-                theta, state, converged, message, t_end = output_error(
-                    theta, fraction, "output error"
-                )
+            for index, fraction in enumerate(stages):
+                try:
+                    theta, state, converged, message, t_end = output_error(
+                        theta,
+                        fraction,
+                        "output error",
+                        stop=runaway if strategy == "auto" else None,
+                    )
+                except StartFailed:
+                    if index == 0:
+                        raise
+                    # The last stage's result cannot be linearised over the
+                    # longer window: the continuation has failed, not the
+                    # model at the user's start.
+                    converged = False
+                    message = (
+                        "the simulation or its sensitivities failed at the start "
+                        f"of the stage to {min(fraction, 1.0) * longest:.4g} s "
+                        "(the previous stage's result)"
+                    )
+                    if strategy == "auto":
+                        chosen = "multiple-shooting"
+                        reason = f"auto: {message}"
+                    break
                 if strategy != "auto":
                     continue
+                moved = runaway(theta)
+                if moved:
+                    chosen = "multiple-shooting"
+                    reason = (
+                        f"auto: the stage to {t_end:.4g} s {moved} (more than a "
+                        f"factor {RUNAWAY_FACTOR:g}): its window does not "
+                        "determine them"
+                    )
+                    break
                 chi2, rho = decorrelation(problem, state["residuals"], t_end)
                 if (
                     noise_known
@@ -581,12 +638,15 @@ def fit(
         raise FitFailed(str(error)) from None
     finally:
         bar.close()
+    final_loss = logs[-1].loss
+    if logs[-1].t_end < longest:  # a continuation that stopped short
+        final_loss = float(clock.timed(loss, problem, jnp.asarray(theta))[0])
     return FitResult(
         names=names,
         theta=theta,
         params=dict(zip(names, np.exp(theta).tolist())),
         initial={n: float(initial[n]) for n in names},
-        loss=logs[-1].loss,
+        loss=final_loss,
         iterations=totals[0],
         loss_evaluations=totals[1],
         converged=converged,

@@ -22,6 +22,10 @@ import numpy as np
 
 from .uncertainty import newton_decrement
 
+#: The largest change of any log(param) in one trial of the output-error fits
+#: (a factor e^2, about 7.4): `max_step` of `levenberg_marquardt`.
+MAX_LOG_STEP = 2.0
+
 
 class StartFailed(RuntimeError):
     """The model cannot be evaluated at the starting parameters."""
@@ -36,6 +40,8 @@ def levenberg_marquardt(
     param_atol: float,
     decrement_tol: float | None,
     history: list,
+    stop: Callable | None = None,
+    max_step=None,
 ):
     """Minimise `0.5*sum(r^2)` from `theta`.
 
@@ -53,6 +59,14 @@ def levenberg_marquardt(
             residuals are weighted by 1/noise); `None` skips that test, and a
             loss that no damping can lower then counts as converged.
         history: the loss after each accepted step is appended.
+        stop: `theta -> reason or None`, asked after every accepted step; a
+            reason ends the run there, unconverged, with that message.
+        max_step: the largest change of each component of `theta` one trial
+            may make (a number or an array like `theta`); a longer step is
+            damped further before anything is simulated. Far outside the
+            region where the linearisation holds, trial simulations can be
+            very slow (the first iteration of a stick-slip fit spent 36 s on
+            13 rejected trials that moved Vs by decades).
 
     Returns:
         `(theta, loss, iterations, trial evaluations, {"hessian", "residuals"}
@@ -89,7 +103,9 @@ def levenberg_marquardt(
             except np.linalg.LinAlgError:
                 damping *= 10.0
                 continue
-            if not np.all(np.isfinite(step)):
+            if not np.all(np.isfinite(step)) or (
+                max_step is not None and np.any(np.abs(step) > max_step)
+            ):
                 damping *= 10.0
                 continue
             trial_value, trial_ok = trial_loss(theta + step)
@@ -118,5 +134,8 @@ def levenberg_marquardt(
         state["hessian"], state["residuals"] = hessian, r
         iterations += 1
         history.append(value)
+        reason = None if stop is None else stop(theta)
+        if reason:
+            return done(False, reason)
         if change < loss_rtol and np.max(np.abs(step)) < param_atol:
             return done(True, "relative change of loss and parameters below tolerance")

@@ -434,10 +434,10 @@ def multiple_shooting(
     records, threw sigma1 twenty decades down in a measured run), then
     parameters and states together, to a loose tolerance (relative loss
     change 1e-3): the output-error fit that follows finishes the job. Where
-    the joint phase ends far above the noise (data chi-square above
-    `WINDOW_CHI2`, judged only if `noise_known`), the windows were long
-    enough to decorrelate: both phases run again from `theta` with windows
-    half as long.
+    the joint phase stalls far above the noise (converged with a data
+    chi-square above `WINDOW_CHI2`, judged only if `noise_known`), the
+    windows were long enough to decorrelate: both phases run again from
+    `theta` with windows half as long.
 
     Args:
         problem: batches, fitted names, solver.
@@ -463,9 +463,10 @@ def multiple_shooting(
         fitted = _shoot(
             problem, theta, clock, progress, history, window, max_iterations, phases
         )
-        chi2 = phases[-1]["data_chi2"]
+        joint = phases[-1]
         shorter = window // 2
-        if not noise_known or chi2 <= WINDOW_CHI2 or shorter < MIN_WINDOW_SAMPLES:
+        stalled = joint["converged"] and joint["data_chi2"] > WINDOW_CHI2
+        if not (noise_known and stalled and shorter >= MIN_WINDOW_SAMPLES):
             return fitted, phases
         window = shorter
 
@@ -530,6 +531,9 @@ def _shoot(problem, theta, clock, progress, history, window, max_iterations, pha
     )
     u = np.concatenate([held, outcome[0]])
     log("window states", outcome, u)
+    # No bound on the steps here (unlike output error): a window's trial
+    # simulation is short at any parameters, and bounding the early steps
+    # (sigma1 moved by a factor 8 in one) made the joint phase crawl.
     outcome = levenberg_marquardt(
         linearized,
         trial,
