@@ -17,6 +17,7 @@ itself reports. Writes a markdown table to stdout and JSON to `--json`.
 import argparse
 import dataclasses
 import json
+import math
 import subprocess
 import sys
 import time
@@ -86,7 +87,7 @@ def run_row(name: str) -> dict:
         "params": r.params,
         "stderr": se,
         "error_in_stderr": {
-            n: (r.params[n] - spec.truth[n]) / se[n] if se[n] > 0 else None
+            n: (r.params[n] - spec.truth[n]) / se[n] if 0 < se[n] < math.inf else None
             for n in r.names
         },
         "stages": [(s.kind, s.iterations, s.loss) for s in r.stages],
