@@ -248,15 +248,7 @@ class ShootingProblem(eqx.Module):
             ys, ok = _solve_window(system, s_w * unit, ts, self.solver, adjoint)
             return (ys[:, 0] - x) * dw, ys[-1] * cw, ok
 
-        return jax.vmap(one)(
-            batch.systems,
-            s,
-            batch.state_unit,
-            batch.ts,
-            batch.x,
-            batch.data_weight,
-            batch.continuity_weight,
-        )
+        return jax.vmap(one)(*_per_window(batch, s))
 
     def residuals(self, u, adjoint=None):
         """All residuals (data, then continuity, batch by batch) and whether
@@ -335,6 +327,21 @@ class ShootingProblem(eqx.Module):
         return loss, gradient, hessian, jnp.all(jnp.stack(oks)), r
 
 
+def _per_window(batch: ShootingBatch, s):
+    """What a window's simulation takes, each with a leading window axis:
+    system, start `s_w`, state unit, sample times, data, data weight and
+    continuity weight."""
+    return (
+        batch.systems,
+        s,
+        batch.state_unit,
+        batch.ts,
+        batch.x,
+        batch.data_weight,
+        batch.continuity_weight,
+    )
+
+
 def _continuity(batch: ShootingBatch, s, end):
     """Weighted continuity defects `cw*(end_w - Y_(w+1))`, shape (windows,
     state); `end` is already weighted by `cw`."""
@@ -361,15 +368,7 @@ def _window_jacobians(problem: ShootingProblem, batch: ShootingBatch, theta, s):
         (j_data, j_end), ((data, end), ok) = jax.jacfwd(f, has_aux=True)(z)
         return j_data, j_end, data, end, ok
 
-    return jax.vmap(one)(
-        batch.systems,
-        s,
-        batch.state_unit,
-        batch.ts,
-        batch.x,
-        batch.data_weight,
-        batch.continuity_weight,
-    )
+    return jax.vmap(one)(*_per_window(batch, s))
 
 
 @eqx.filter_jit

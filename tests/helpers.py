@@ -265,6 +265,17 @@ def _radau_in_pieces(rhs, y0, duration, dt, rtol, atol, kinks):
     return ts, ys
 
 
+def write_records(spec, records) -> None:
+    """Write `records` (`{name: Record}`) to the CSV files the experiments of
+    `spec` name."""
+    from identification import record_csv
+
+    for experiment in spec.experiments:
+        experiment.data.parent.mkdir(parents=True, exist_ok=True)
+        record = records[experiment.name]
+        experiment.data.write_text(record_csv(record.t, record.x))
+
+
 # --- Reference cache ----------------------------------------------------------
 
 #: Everything a reference's numbers depend on besides its arguments.

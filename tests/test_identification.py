@@ -8,7 +8,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import cached, drag_reference, finite_difference_grad, linkage_reference
+from helpers import (
+    cached,
+    drag_reference,
+    finite_difference_grad,
+    linkage_reference,
+    write_records,
+)
 
 import frictionjax as fj
 from identification import (
@@ -62,13 +68,6 @@ def short_example_toml() -> str:
             f"k = {DRAG_STIFFNESS}",
         ]
     return "\n".join(text) + "\n"
-
-
-def write_records(spec, records):
-    for experiment in spec.experiments:
-        experiment.data.parent.mkdir(parents=True, exist_ok=True)
-        record = records[experiment.name]
-        experiment.data.write_text(record_csv(record.t, record.x))
 
 
 @pytest.fixture(scope="module")

@@ -11,14 +11,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import cached, drag_reference
+from helpers import cached, drag_reference, write_records
 
 from identification import (
     Record,
     load_experiments,
     make_batches,
     read_record,
-    record_csv,
     synthesize,
 )
 from identification.experiments import DataError
@@ -57,19 +56,12 @@ def stick_slip_toml(extra: str = "") -> str:
     return "\n".join(text) + "\n"
 
 
-def write(spec, records):
-    for experiment in spec.experiments:
-        experiment.data.parent.mkdir(parents=True, exist_ok=True)
-        record = records[experiment.name]
-        experiment.data.write_text(record_csv(record.t, record.x))
-
-
 @pytest.fixture(scope="module")
 def synthetic(tmp_path_factory):
     path = tmp_path_factory.mktemp("stick_slip") / "EXPERIMENTS.toml"
     path.write_text(stick_slip_toml())
     spec = load_experiments(path)
-    write(spec, synthesize(spec.experiments, spec.truth, seed=spec.seed))
+    write_records(spec, synthesize(spec.experiments, spec.truth, seed=spec.seed))
     return spec
 
 
@@ -90,7 +82,7 @@ def radau(tmp_path_factory):
             **TRUTH,
         )
         records[e.name] = Record(t=ts, x=ys[:, 0] + rng.normal(0, NOISE, ts.size))
-    write(spec, records)
+    write_records(spec, records)
     return spec
 
 
