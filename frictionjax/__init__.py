@@ -33,6 +33,8 @@ _EXPORTS = {
     "CoulombSigmoid": ".friction",
     "CoulombViscous": ".friction",
     "Dahl": ".friction",
+    "ElastoPlastic": ".friction",
+    "GMS": ".friction",
     "LuGre": ".friction",
     "Stribeck": ".friction",
     "Viscous": ".friction",
@@ -99,11 +101,13 @@ if TYPE_CHECKING:
     from .forcing import LinearRelease as LinearRelease
     from .forcing import SmoothRelease as SmoothRelease
     from .forcing import TabulatedForce as TabulatedForce
+    from .friction import GMS as GMS
     from .friction import AbstractFriction as AbstractFriction
     from .friction import AsymmetricCoulombViscous as AsymmetricCoulombViscous
     from .friction import CoulombSigmoid as CoulombSigmoid
     from .friction import CoulombViscous as CoulombViscous
     from .friction import Dahl as Dahl
+    from .friction import ElastoPlastic as ElastoPlastic
     from .friction import LuGre as LuGre
     from .friction import Stribeck as Stribeck
     from .friction import Viscous as Viscous

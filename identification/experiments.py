@@ -13,7 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from frictionjax.models import RELEASE_PROFILES, SYSTEM_FIELDS, friction_parameters
+from frictionjax.models import (
+    RELEASE_PROFILES,
+    SYSTEM_FIELDS,
+    default_parameters,
+    friction_parameters,
+)
 
 from .optax_stage import OPTAX_OPTIMIZERS
 from .optimistix_stage import OPTIMISTIX_SOLVERS
@@ -25,7 +30,7 @@ from .records import DataError, read_columns
 OPTIMIZER_NAMES = ("lm", *OPTIMISTIX_SOLVERS, *OPTAX_OPTIMIZERS)
 
 #: Friction laws (registry names, `frictionjax.models`) that can be identified.
-IDENTIFIABLE_MODELS = ("lugre", "dahl")
+IDENTIFIABLE_MODELS = ("lugre", "dahl", "elastoplastic", "gms")
 
 #: Friction parameters of each identifiable law, in the order they are reported.
 MODEL_PARAMETERS = {name: friction_parameters(name) for name in IDENTIFIABLE_MODELS}
@@ -38,10 +43,31 @@ TABLE_26_2 = {
     "Fc": 0.1 * 9.81,
     "Fs": 1.5 * 0.1 * 9.81,
     "Vs": 0.01,
+    "delta": 2.0,
 }
 
+#: The default of every parameter an `[initial]` or `[truth]` table may set:
+#: Table 26.2's, then the class defaults of the other identifiable laws'
+#: parameters (`frictionjax.models.default_parameters`). One namespace for
+#: all models: a name two laws share (`Fc`, `sigma0`, ...) has one value.
+INITIAL_VALUES = {
+    name: value
+    for model in IDENTIFIABLE_MODELS
+    for name, value in default_parameters(model).items()
+} | TABLE_26_2
+
 #: Parameters that must be > 0 (fitted in log space); the others are >= 0.
-STRICTLY_POSITIVE = {"sigma0", "Fc", "Fs", "Vs"}
+STRICTLY_POSITIVE = {"sigma0", "Fc", "Fs", "Vs", "delta", "z_ba_ratio", "stick_ratio"}
+STRICTLY_POSITIVE |= {
+    name
+    for name in INITIAL_VALUES
+    if name.rpartition("_")[0] in ("k", "alpha") and name.rpartition("_")[2].isdigit()
+}
+
+#: Parameters that must also be < 1 (fractions): the elasto-plastic law's
+#: breakaway ratio and the GMS stick ratio. A fit moves them in log space,
+#: which keeps them > 0 only; leave them fixed or check the fitted value.
+BELOW_ONE = {"z_ba_ratio", "stick_ratio"}
 
 #: The fewest samples an experiment may have.
 MIN_SAMPLES = 10
@@ -62,7 +88,7 @@ class Experiment:
     Attributes:
         name: unique label.
         system: "linkage" or "drag".
-        model: friction model name ("lugre", "dahl").
+        model: friction model name, one of `IDENTIFIABLE_MODELS`.
         data: path of the CSV record (absolute).
         release_time: linkage pedal release time, s (linkage only).
         profile: linkage release profile ("linear", "smooth", "exponential").
@@ -96,8 +122,8 @@ class ExperimentFile:
     Attributes:
         path: the TOML file.
         experiments: the experiments in file order.
-        initial: starting values of every friction parameter (Table 26.2 where
-            the `[initial]` table does not say).
+        initial: starting values of every friction parameter (`INITIAL_VALUES`,
+            Table 26.2's first, where the `[initial]` table does not say).
         truth: the `[truth]` table for `synth` (`None` if absent), completed
             from `initial`.
         seed: the `[synth]` seed (0 if absent).
@@ -138,8 +164,8 @@ def _parameter_table(table, where) -> dict:
         raise DataError(f"{where} must be a table of parameter values")
     out = {}
     for name, value in table.items():
-        if name not in TABLE_26_2:
-            known = ", ".join(TABLE_26_2)
+        if name not in INITIAL_VALUES:
+            known = ", ".join(INITIAL_VALUES)
             raise DataError(f"{where}: unknown parameter {name!r} (known: {known})")
         out[name] = _number(
             value,
@@ -148,6 +174,8 @@ def _parameter_table(table, where) -> dict:
             positive=name in STRICTLY_POSITIVE,
             nonnegative=True,
         )
+        if name in BELOW_ONE and not out[name] < 1.0:
+            raise DataError(f"{where}: {name} must be < 1, got {value!r}")
     return out
 
 
@@ -287,7 +315,7 @@ def load_experiments(path: str | Path) -> ExperimentFile:
     _check_keys(
         raw, {"initial", "truth", "synth", "fit", "solver", "experiment"}, str(path)
     )
-    initial = dict(TABLE_26_2)
+    initial = dict(INITIAL_VALUES)
     initial.update(_parameter_table(raw.get("initial", {}), _where(path, "[initial]")))
     truth = None
     if "truth" in raw:

@@ -14,7 +14,13 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from frictionjax import AbstractSystem, SolverConfig
-from frictionjax.models import FRICTION_MODELS, SYSTEM_FIELDS, SYSTEMS, make_forcing
+from frictionjax.models import (
+    SYSTEM_FIELDS,
+    SYSTEMS,
+    friction_from_values,
+    make_forcing,
+    replace_parameters,
+)
 
 from .experiments import MODEL_PARAMETERS, Experiment, Record
 
@@ -26,14 +32,14 @@ def build_system(experiment: Experiment, friction_values: dict) -> AbstractSyste
         experiment: its system kind, input (release_time + profile, or u) and
             known overrides.
         friction_values: every parameter of the experiment's friction model,
-            by name, SI units (N/m, N s/m, N, m/s).
+            by name (`MODEL_PARAMETERS`), SI units (N/m, N s/m, N, m/s).
 
     Returns:
         A `Linkage` or `DragSystem` with all floats as float64 arrays.
     """
     names = MODEL_PARAMETERS[experiment.model]
-    friction = FRICTION_MODELS[experiment.model](
-        **{name: jnp.asarray(friction_values[name], dtype=float) for name in names}
+    friction = friction_from_values(
+        experiment.model, {name: friction_values[name] for name in names}
     )
     cls = SYSTEMS[experiment.system]
     fields = {
@@ -159,12 +165,11 @@ def make_batches(experiments, records, friction_values: dict) -> list:
 
 
 def with_friction(system: AbstractSystem, names: tuple, values) -> AbstractSystem:
-    """`system` with the friction fields `names` replaced by `values`."""
-    return eqx.tree_at(
-        lambda s: tuple(getattr(s.friction, name) for name in names),
-        system,
-        replace=tuple(values[i] for i in range(len(names))),
-    )
+    """`system` with the friction parameters `names` (`MODEL_PARAMETERS`'
+    spelling: a GMS element's `k_2` is entry 1 of the field `k`) replaced by
+    `values`."""
+    friction = replace_parameters(system.friction, names, values)
+    return eqx.tree_at(lambda s: s.friction, system, replace=friction)
 
 
 def batch_positions(

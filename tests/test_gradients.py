@@ -29,7 +29,10 @@ class ParallelContacts(fj.AbstractFriction):
     concatenation of theirs."""
 
     laws: tuple
-    state_size = 2  # LuGre's z and Dahl's z, below
+
+    @property
+    def state_size(self) -> int:
+        return sum(law.state_size for law in self.laws)
 
     def _slices(self):
         start = 0
@@ -130,7 +133,7 @@ def test_reverse_mode_equals_forward_mode(kind):
         start, kind, friction, reference, solver, diffrax.ForwardMode()
     )
     reverse, forward = _flat(reverse), _flat(forward)
-    assert reverse.shape == (len(HORIZONS), 19)  # 3 horizons, 19 parameters
+    assert reverse.shape == (len(HORIZONS), 20)  # 3 horizons, 20 parameters
     _assert_close(reverse, forward, rtol=1e-8)
 
 

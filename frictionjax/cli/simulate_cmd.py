@@ -21,8 +21,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--model",
         default="lugre",
-        help="friction model: lugre, dahl, coulomb, coulomb_viscous, viscous "
-        "(default lugre)",
+        help="friction model: lugre, dahl, elastoplastic, gms, coulomb, "
+        "coulomb_viscous, viscous (default lugre)",
     )
     parser.add_argument(
         "--release-time",

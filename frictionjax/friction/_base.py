@@ -14,7 +14,9 @@ class AbstractFriction(eqx.Module):
 
     Every float field is a physical parameter, so `eqx.tree_at`, `eqx.partition`
     and `jax.grad` act on the model directly. `z` always has shape
-    `(state_size,)`; state-free models use `state_size = 0`.
+    `(state_size,)`; state-free models use `state_size = 0`. `state_size` is
+    a class variable, or a property where the size is the instance's (a
+    static field's, as `GMS.n_elements`): it must be a Python int.
     """
 
     state_size: eqx.AbstractClassVar[int]

@@ -13,7 +13,7 @@ from .stribeck import stribeck_curve
 class LuGre(AbstractFriction):
     """LuGre: bristle deflection `z` with a Stribeck steady state.
 
-    `dz/dt = v - sigma0*|v|*z/g(v)`, `g(v) = Fc + (Fs - Fc)*exp(-(v/Vs)^2)`,
+    `dz/dt = v - sigma0*|v|*z/g(v)`, `g(v) = Fc + (Fs - Fc)*exp(-|v/Vs|^delta)`,
     `Ff = sigma0*z + sigma1*dz/dt + sigma2*v`.
 
     The chapter prints `g(v)` divided by sigma0 in eq. 26.3 and divides by `g`
@@ -29,6 +29,8 @@ class LuGre(AbstractFriction):
         Fc: Coulomb (kinetic) level, N.
         Fs: static (stiction) level, N, `Fs >= Fc` in the usual case.
         Vs: Stribeck velocity, m/s.
+        delta: Stribeck shape exponent (dimensionless, > 0); 2, the default,
+            is the paper's Gaussian curve (`stribeck_curve`).
 
     Reference: C. Canudas de Wit, H. Olsson, K. J. Astrom, P. Lischinsky,
     "A new model for control of systems with friction", IEEE TAC 40(3), 1995.
@@ -40,6 +42,7 @@ class LuGre(AbstractFriction):
     Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
     Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
     Vs: float | Float[Array, ""] = parameter(0.01)
+    delta: float | Float[Array, ""] = parameter(2.0)
     state_size = 1
 
     def __check_init__(self):
@@ -49,6 +52,7 @@ class LuGre(AbstractFriction):
         check_positive("Fc", self.Fc)
         check_positive("Fs", self.Fs)
         check_positive("Vs", self.Vs)
+        check_positive("delta", self.delta)
 
     @classmethod
     def from_damping_ratio(cls, zeta: float, mass: float = 1.0, **kwargs) -> "LuGre":
@@ -57,7 +61,7 @@ class LuGre(AbstractFriction):
         Args:
             zeta: bristle damping ratio (dimensionless), 0.2..0.7 in the chapter.
             mass: the mass the bristles carry, kg.
-            **kwargs: any other field (sigma0, sigma2, Fc, Fs, Vs).
+            **kwargs: any other field (sigma0, sigma2, Fc, Fs, Vs, delta).
         """
         sigma0 = kwargs.pop("sigma0", 1e5)
         numbers = (zeta, sigma0, mass)
@@ -70,7 +74,7 @@ class LuGre(AbstractFriction):
 
     def stribeck(self, v: ArrayLike) -> Float[Array, "..."]:
         """The Stribeck curve `g(v)`, N."""
-        return stribeck_curve(v, self.Fc, self.Fs, self.Vs)
+        return stribeck_curve(v, self.Fc, self.Fs, self.Vs, self.delta)
 
     def state_rhs(self, v: ArrayLike, z: Float[Array, " 1"]) -> Float[Array, " 1"]:
         return v - self.sigma0 * jnp.abs(v) * z / self.stribeck(v)

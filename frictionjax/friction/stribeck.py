@@ -7,26 +7,56 @@ from ._base import AbstractFriction, check_positive, check_positive_or_zero, par
 from .coulomb import STANDARD_GRAVITY
 
 
-def stribeck_curve(v: ArrayLike, Fc: ArrayLike, Fs: ArrayLike, Vs: ArrayLike):
-    """`g(v) = Fc + (Fs - Fc)*exp(-(v/Vs)^2)`, N (de Canudas Wit et al. 1995)."""
-    return Fc + (Fs - Fc) * jnp.exp(-jnp.square(v / Vs))
+def stribeck_curve(
+    v: ArrayLike, Fc: ArrayLike, Fs: ArrayLike, Vs: ArrayLike, delta: ArrayLike = 2.0
+):
+    """The generalized Stribeck curve `g(v) = Fc + (Fs - Fc)*exp(-|v/Vs|^delta)`, N.
+
+    `delta = 2` (the default) is de Canudas Wit et al.'s Gaussian curve
+    `exp(-(v/Vs)^2)`; Armstrong-Helouvry's survey reports exponents from
+    about 0.5 to 2 in experiments.
+
+    Args:
+        v: sliding velocity, m/s.
+        Fc: Coulomb level, N. Fs: static level, N. Vs: Stribeck velocity, m/s.
+        delta: Stribeck shape exponent (dimensionless, > 0).
+
+    `|x|^delta` is evaluated as 0 at `x = 0` with the zero kept out of `log`, so
+    its derivatives with respect to `delta` (`|x|^delta*log|x|`, whose limit is
+    0) and to `v` are finite there.
+
+    Reference: B. Armstrong-Helouvry, P. Dupont, C. Canudas de Wit, "A survey
+    of models, analysis tools and compensation methods for the control of
+    machines with friction", Automatica 30(7), 1994.
+    """
+    ratio = jnp.abs(v / Vs)
+    at_zero = ratio == 0
+    # Double where: the unused branch must be finite too, or its derivative
+    # (log 0 = -inf, times 0) turns into NaN.
+    safe = jnp.where(at_zero, 1.0, ratio)
+    power = jnp.where(at_zero, 0.0, jnp.power(safe, delta))
+    return Fc + (Fs - Fc) * jnp.exp(-power)
 
 
 class Stribeck(AbstractFriction):
     """Static Stribeck map `Ff = g(v)*sign(v) + sigma2*v` (no internal state).
 
+    `g(v) = Fc + (Fs - Fc)*exp(-|v/Vs|^delta)` (`stribeck_curve`).
     Discontinuous at `v = 0`; meant for plotting, steady-state checks and
     methods that handle the set-valued law, not for stiff ODE integration.
 
     Args:
         Fc: Coulomb level, N. Fs: static level, N. Vs: Stribeck velocity, m/s.
         sigma2: viscous coefficient, N s/m.
+        delta: Stribeck shape exponent (dimensionless, > 0; 2 is the Gaussian
+            curve of de Canudas Wit et al. 1995).
     """
 
     Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
     Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
     Vs: float | Float[Array, ""] = parameter(0.01)
     sigma2: float | Float[Array, ""] = parameter(0.04)
+    delta: float | Float[Array, ""] = parameter(2.0)
     state_size = 0
 
     def __check_init__(self):
@@ -34,8 +64,9 @@ class Stribeck(AbstractFriction):
         check_positive_or_zero("Fs", self.Fs)
         check_positive("Vs", self.Vs)
         check_positive_or_zero("sigma2", self.sigma2)
+        check_positive("delta", self.delta)
 
     def force(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, ""]:
         del z
-        g = stribeck_curve(v, self.Fc, self.Fs, self.Vs)
+        g = stribeck_curve(v, self.Fc, self.Fs, self.Vs, self.delta)
         return g * jnp.sign(v) + self.sigma2 * v

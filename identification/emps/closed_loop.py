@@ -20,7 +20,7 @@ from frictionjax import (
     SampledRecord,
     simulate_closed_loop,
 )
-from frictionjax.models import FRICTION_MODELS, friction_parameters
+from frictionjax.models import friction_from_values
 
 from .data import EMPSRecord
 
@@ -77,10 +77,10 @@ def check_model(model: str) -> None:
 
 def build_friction(model: str, values: dict) -> AbstractFriction:
     """The friction law `model` (a `frictionjax.models` name) with its
-    parameters (the law's fields) from `values`."""
+    parameters (the law's fields) from `values`; those `values` does not
+    hold (LuGre's `delta`, say) keep the class defaults."""
     check_model(model)
-    fields = friction_parameters(model)
-    return FRICTION_MODELS[model](**{name: _scalar(values[name]) for name in fields})
+    return friction_from_values(model, values)
 
 
 def build_carriage(model: str, values: dict, x0=0.0, v0=0.0) -> Carriage:
