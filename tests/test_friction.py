@@ -176,4 +176,4 @@ def test_models_are_pytrees_of_parameters():
     model = fj.LuGre.from_damping_ratio(0.3)
     assert model.sigma1 == pytest.approx(2 * 0.3 * np.sqrt(1e5))
     leaves = jax.tree_util.tree_leaves(model)
-    assert len(leaves) == 6
+    assert len(leaves) == 7  # sigma0, sigma1, sigma2, Fc, Fs, Vs, delta

@@ -105,7 +105,7 @@ def test_recovers_truth_from_table_defaults(synthetic_fit):
     for key in ("params", "stderr", "initial", "loss", "iterations", "wall_s"):
         assert key in content
     assert content["converged"] is True
-    assert set(content["known"]) == {"sigma2", "Fc"}
+    assert set(content["known"]) == {"sigma2", "Fc", "delta"}
 
 
 def full_problem(spec) -> Problem:
