@@ -132,7 +132,12 @@ def friction_from_values(
     for field, length in _parameter_fields(cls):
         if length is None:
             if field in values:
-                fields[field] = jnp.asarray(values[field], dtype=float)
+                value = values[field]
+                # A Python number goes to the field's converter as it is: a
+                # Stribeck exponent of 2 stays static (`stribeck_exponent`).
+                if not isinstance(value, int | float):
+                    value = jnp.asarray(value, dtype=float)
+                fields[field] = value
             continue
         entries = [_element_name(field, i) for i in range(length)]
         if all(entry in values for entry in entries):

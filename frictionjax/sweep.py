@@ -426,8 +426,12 @@ ROW_FIELDS = (
 
 def _chapter_linkage(friction) -> Linkage:
     # Array leaves everywhere: the swept ones are replaced by tracers anyway,
-    # and array parameters keep one compilation for every base value.
-    friction = jax.tree.map(lambda leaf: jnp.asarray(leaf, dtype=float), friction)
+    # and array parameters keep one compilation for every base value. A
+    # Python float leaf is a shape constant held static on purpose (the
+    # Gaussian Stribeck exponent 2, `stribeck_exponent`) and stays one.
+    friction = jax.tree.map(
+        lambda x: x if isinstance(x, float) else jnp.asarray(x, dtype=float), friction
+    )
     return Linkage(
         friction=friction,
         forcing=LinearRelease(release_time=jnp.asarray(1.0)),

@@ -132,6 +132,16 @@ def group_key(experiment: Experiment, record: Record) -> tuple:
     )
 
 
+def _stack(*leaves):
+    # A Python float shared by every system (a Stribeck exponent of 2, held
+    # static by `stribeck_exponent`) stays one Python float; anything else
+    # gets a leading batch axis.
+    first = leaves[0]
+    if isinstance(first, float) and all(leaf == first for leaf in leaves):
+        return first
+    return jnp.stack(leaves)
+
+
 def make_batches(experiments, records, friction_values: dict) -> list:
     """Group experiments of the same shape into `ExperimentBatch`es.
 
@@ -151,7 +161,7 @@ def make_batches(experiments, records, friction_values: dict) -> list:
     batches = []
     for members in groups.values():
         systems = [build_system(e, friction_values) for e, _ in members]
-        stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), *systems)
+        stacked = jax.tree.map(_stack, *systems)
         batches.append(
             ExperimentBatch(
                 names=tuple(e.name for e, _ in members),
@@ -188,7 +198,8 @@ def batch_positions(
             with_friction(system, names, values), ts, solver, adjoint, t_end
         )
 
-    return jax.vmap(one)(batch.systems, batch.ts)
+    # Array leaves carry the batch axis; a static Python float is shared.
+    return eqx.filter_vmap(one, in_axes=(eqx.if_array(0), 0))(batch.systems, batch.ts)
 
 
 def batch_residuals(

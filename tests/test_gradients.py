@@ -58,7 +58,8 @@ def all_laws() -> ParallelContacts:
     discontinuous static map, not meant for ODE integration) is left out."""
     return ParallelContacts(
         laws=(
-            fj.LuGre(Fc=0.3, Fs=0.45),
+            # delta as an array: the fittable exponent (a Python 2 is static).
+            fj.LuGre(Fc=0.3, Fs=0.45, delta=jnp.asarray(2.0)),
             fj.Dahl(sigma0=5e4, Fc=0.2),
             fj.CoulombSigmoid(Fc=0.15),
             fj.CoulombViscous(Fc=0.1, Fv=0.02),

@@ -11,7 +11,7 @@ from ._base import (
     parameter,
 )
 from .coulomb import STANDARD_GRAVITY
-from .stribeck import stribeck_curve
+from .stribeck import stribeck_curve, stribeck_exponent
 
 
 def breakaway_switch(ratio: ArrayLike, elastic_ratio: ArrayLike) -> Float[Array, "..."]:
@@ -79,7 +79,7 @@ class ElastoPlastic(AbstractFriction):
     Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
     Vs: float | Float[Array, ""] = parameter(0.01)
     z_ba_ratio: float | Float[Array, ""] = parameter(0.7)
-    delta: float | Float[Array, ""] = parameter(2.0)
+    delta: float | Float[Array, ""] = stribeck_exponent()
     state_size = 1
 
     def __check_init__(self):

@@ -14,7 +14,7 @@ from ._base import (
 )
 from .coulomb import STANDARD_GRAVITY
 from .elastoplastic import breakaway_switch
-from .stribeck import stribeck_curve
+from .stribeck import stribeck_curve, stribeck_exponent
 
 
 class GMS(AbstractFriction):
@@ -82,7 +82,7 @@ class GMS(AbstractFriction):
     Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
     Vs: float | Float[Array, ""] = parameter(0.01)
     stick_ratio: float | Float[Array, ""] = parameter(0.95)
-    delta: float | Float[Array, ""] = parameter(2.0)
+    delta: float | Float[Array, ""] = stribeck_exponent()
     n_elements: int = eqx.field(static=True, default=3)
 
     def __check_init__(self):

@@ -7,7 +7,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._base import AbstractFriction, check_positive, check_positive_or_zero, parameter
 from .coulomb import STANDARD_GRAVITY
-from .stribeck import stribeck_curve
+from .stribeck import stribeck_curve, stribeck_exponent
 
 
 class LuGre(AbstractFriction):
@@ -42,7 +42,7 @@ class LuGre(AbstractFriction):
     Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
     Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
     Vs: float | Float[Array, ""] = parameter(0.01)
-    delta: float | Float[Array, ""] = parameter(2.0)
+    delta: float | Float[Array, ""] = stribeck_exponent()
     state_size = 1
 
     def __check_init__(self):

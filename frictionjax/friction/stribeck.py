@@ -1,10 +1,43 @@
 """The Stribeck static friction map (steady-state LuGre)."""
 
+import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import AbstractFriction, check_positive, check_positive_or_zero, parameter
+from ._base import (
+    AbstractFriction,
+    _to_float_array,
+    check_positive,
+    check_positive_or_zero,
+    parameter,
+)
 from .coulomb import STANDARD_GRAVITY
+
+#: The exponent of de Canudas Wit et al.'s Gaussian Stribeck curve.
+GAUSSIAN_EXPONENT = 2.0
+
+
+def _to_exponent(value):
+    # The Python number 2 stays a Python float: `eqx.filter_jit` holds it
+    # static, so `stribeck_curve` evaluates the Gaussian curve as a square
+    # (the general power made the chapter sweep 18 % slower). Any other
+    # value, and any array (2.0 included), is a float64 array: a parameter
+    # that `jax.grad` and the fits reach.
+    if type(value) in (int, float) and value == GAUSSIAN_EXPONENT:
+        return GAUSSIAN_EXPONENT
+    return _to_float_array(value)
+
+
+def stribeck_exponent():
+    """The field of a Stribeck shape exponent `delta` (dimensionless, > 0),
+    default 2. The Python number 2 is held static (the Gaussian curve, as a
+    square); give `jnp.asarray(2.0)` to fit `delta` from there."""
+    return eqx.field(default=GAUSSIAN_EXPONENT, converter=_to_exponent)
+
+
+def is_gaussian_exponent(delta) -> bool:
+    """True where `delta` is the static Python float 2 (`stribeck_exponent`)."""
+    return type(delta) is float and delta == GAUSSIAN_EXPONENT
 
 
 def stribeck_curve(
@@ -21,6 +54,12 @@ def stribeck_curve(
         Fc: Coulomb level, N. Fs: static level, N. Vs: Stribeck velocity, m/s.
         delta: Stribeck shape exponent (dimensionless, > 0).
 
+    `delta` as the Python number 2 (the default, and the friction laws'
+    default: `stribeck_exponent`) is a compile-time constant and the curve is
+    the square of the chapter; an array `delta` (a fitted one, say) goes
+    through the general power, whose derivative with respect to `delta` is
+    `-(Fs - Fc)*exp(-|x|^delta)*|x|^delta*log|x|`, `x = v/Vs`.
+
     `|x|^delta` is evaluated as 0 at `x = 0` with the zero kept out of `log`, so
     its derivatives with respect to `delta` (`|x|^delta*log|x|`, whose limit is
     0) and to `v` are finite there.
@@ -29,6 +68,8 @@ def stribeck_curve(
     of models, analysis tools and compensation methods for the control of
     machines with friction", Automatica 30(7), 1994.
     """
+    if is_gaussian_exponent(delta):
+        return Fc + (Fs - Fc) * jnp.exp(-jnp.square(v / Vs))
     ratio = jnp.abs(v / Vs)
     at_zero = ratio == 0
     # Double where: the unused branch must be finite too, or its derivative
@@ -56,7 +97,7 @@ class Stribeck(AbstractFriction):
     Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
     Vs: float | Float[Array, ""] = parameter(0.01)
     sigma2: float | Float[Array, ""] = parameter(0.04)
-    delta: float | Float[Array, ""] = parameter(2.0)
+    delta: float | Float[Array, ""] = stribeck_exponent()
     state_size = 0
 
     def __check_init__(self):
