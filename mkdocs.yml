@@ -102,6 +102,7 @@ nav:
       - frictionjax reproduce: commands/reproduce.md
       - frictionjax synth: commands/synth.md
       - frictionjax fit: commands/fit.md
+      - frictionjax compare: commands/compare.md
   - Files:
       - Experiments (TOML): experiments.md
       - File formats: file-formats.md

@@ -5,11 +5,16 @@ CSV records, turned into systems, simulated in batches under `vmap`, and
 fitted by Levenberg-Marquardt with forward-mode Jacobians through the diffrax
 solver, or by any optax transformation on reverse-mode
 gradients; `load_problem` and `loss_function` give the loss itself, pure, for
-a user's own loop.
+a user's own loop; `compare_models` fits several friction laws to the same
+records and ranks them.
 """
 
 import frictionjax as _frictionjax  # noqa: F401  (turns on float64)
 
+from .compare import Comparison as Comparison
+from .compare import ModelScore as ModelScore
+from .compare import compare_models as compare_models
+from .compare import information_criteria as information_criteria
 from .experiments import TABLE_26_2 as TABLE_26_2
 from .experiments import Experiment as Experiment
 from .experiments import ExperimentFile as ExperimentFile

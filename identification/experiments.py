@@ -30,7 +30,7 @@ from .records import DataError, read_columns
 OPTIMIZER_NAMES = ("lm", *OPTIMISTIX_SOLVERS, *OPTAX_OPTIMIZERS)
 
 #: Friction laws (registry names, `frictionjax.models`) that can be identified.
-IDENTIFIABLE_MODELS = ("lugre", "dahl", "elastoplastic", "gms")
+IDENTIFIABLE_MODELS = ("lugre", "dahl", "elastoplastic", "gms", "coulomb")
 
 #: Friction parameters of each identifiable law, in the order they are reported.
 MODEL_PARAMETERS = {name: friction_parameters(name) for name in IDENTIFIABLE_MODELS}
@@ -57,7 +57,16 @@ INITIAL_VALUES = {
 } | TABLE_26_2
 
 #: Parameters that must be > 0 (fitted in log space); the others are >= 0.
-STRICTLY_POSITIVE = {"sigma0", "Fc", "Fs", "Vs", "delta", "z_ba_ratio", "stick_ratio"}
+STRICTLY_POSITIVE = {
+    "sigma0",
+    "Fc",
+    "Fs",
+    "Vs",
+    "delta",
+    "z_ba_ratio",
+    "stick_ratio",
+    "n",
+}
 STRICTLY_POSITIVE |= {
     name
     for name in INITIAL_VALUES

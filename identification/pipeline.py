@@ -123,6 +123,7 @@ def fit_experiments(
     progress: bool = True,
     max_iterations: int = 50,
     optimizer=None,
+    records: list | None = None,
 ) -> FitReport:
     """Read the records of `spec`, fit `params` jointly, and summarise.
 
@@ -137,6 +138,9 @@ def fit_experiments(
         max_iterations: the most iterations per stage.
         optimizer: "lm", "lbfgs", "adam" or an optax transformation (see
             `fit`); default `[fit] optimizer` of the file, else "lm".
+        records: the experiments' `Record`s in file order (default: read
+            from their CSV files); `identification.compare` passes the first
+            part of each record.
 
     Raises:
         DataError: a bad record or parameter name.
@@ -149,7 +153,8 @@ def fit_experiments(
             spec.fit_params, spec.experiments, f"{spec.path}: [fit] params"
         )
     solver = solver_from(spec) if solver is None else solver
-    records = [read_record(e.data) for e in spec.experiments]
+    if records is None:
+        records = [read_record(e.data) for e in spec.experiments]
     batches = make_batches(spec.experiments, records, spec.initial)
     problem = Problem(batches=batches, names=names, solver=solver)
     result = fit(

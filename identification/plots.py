@@ -58,3 +58,65 @@ def fit_figure(curves: dict, params: dict | None = None, title: str | None = Non
     figure.suptitle(heading, fontsize=11)
     figure.tight_layout()
     return figure
+
+
+def residuals_figure(
+    curves: dict, split_times: dict, title: str | None = None, labels=None
+):
+    """Residuals of several fitted models side by side, one column per model.
+
+    Args:
+        curves: `{model: {experiment: (t, x_data, x_model)}}`, t in s, x in m;
+            a model with no curves (a failed fit) gets an empty column.
+        split_times: `{experiment: t}`, the first held-out time, s: the
+            held-out part is shaded.
+        title: figure title (optional).
+        labels: `{model: column title}` (default: the model names).
+
+    Returns:
+        A matplotlib `Figure`: one row per experiment, the residual
+        `data - model` (um) against time, each panel on its own y scale
+        with the RMS over its held-out part.
+    """
+    models = list(curves)
+    experiments = list(split_times)
+    figure, axes = plt.subplots(
+        len(experiments),
+        len(models),
+        figsize=(3.3 * len(models) + 0.6, 2.3 * len(experiments) + 0.9),
+        squeeze=False,
+        sharex="row",
+    )
+    for column, model in enumerate(models):
+        for row, name in enumerate(experiments):
+            ax = axes[row, column]
+            if name in curves[model]:
+                t, x_data, x_model = (np.asarray(a) for a in curves[model][name])
+                residual = 1e6 * (x_data - x_model)
+                ax.plot(t, residual, ".", ms=1.0, color="C0")
+                ax.axvspan(split_times[name], t[-1], color="0.9", zorder=0)
+                held = residual[t >= split_times[name]]
+                ax.text(
+                    0.02,
+                    0.95,
+                    f"hold-out RMS {np.sqrt(np.mean(held**2)):.3g} um",
+                    transform=ax.transAxes,
+                    va="top",
+                    fontsize=7,
+                )
+            else:
+                ax.text(0.5, 0.5, "fit failed", ha="center", transform=ax.transAxes)
+            ax.axhline(0.0, color="k", lw=0.6)
+            if row == 0:
+                ax.set_title((labels or {}).get(model, model), fontsize=9)
+            if column == 0:
+                ax.set_ylabel(f"{name}\ndata - model (um)", fontsize=8)
+            if row == len(experiments) - 1:
+                ax.set_xlabel("t (s)")
+            ax.tick_params(labelsize=7)
+    figure.suptitle(
+        (title or "residuals by model") + "  (shaded: held out of the fit)",
+        fontsize=10,
+    )
+    figure.tight_layout()
+    return figure

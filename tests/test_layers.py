@@ -36,7 +36,7 @@ def test_every_command_module_is_short():
         *(ROOT / "frictionjax/cli").glob("*_cmd.py"),
         *(ROOT / "identification/cli").glob("*_cmd.py"),
     ]
-    assert len(commands) == 5
+    assert len(commands) == 6
     lengths = {p.name: len(p.read_text().splitlines()) for p in commands}
     assert max(lengths.values()) < 250, lengths
 
@@ -61,6 +61,6 @@ def test_python_m_frictionjax_lists_every_command_and_sets_checks_to_nan():
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
     )
     assert done.returncode == 0, done.stderr
-    for command in ("simulate", "sweep", "reproduce", "synth", "fit"):
+    for command in ("simulate", "sweep", "reproduce", "synth", "fit", "compare"):
         assert f"    {command}" in done.stdout
     assert "check returns nan" in done.stdout
