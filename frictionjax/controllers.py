@@ -2,20 +2,34 @@
 
 A digital controller samples the position every `dt`, computes a voltage and
 holds it until the next sample (zero-order hold). The whole record is one
-`jax.lax.scan` over the sample periods with a fixed-step RK4 integrator inside
+`jax.lax.scan` over the sample periods with a fixed-step integrator inside
 each period, so a closed-loop simulation of a 25 s record is one
 differentiable function of the plant and controller parameters.
+
+Two integrators take the `substeps` steps of a period: classic RK4
+(`"rk4"`), cheap and exact enough for the state-free laws, and the project's
+Rodas5P (`"rodas5p"`), an L-stable Rosenbrock method with the exact Jacobian,
+for the stiff bristle and element states of LuGre, the elasto-plastic law and
+GMS, whose time constants (`g(v)/(sigma0*|v|)`, and far shorter near
+`v = 0` with `sigma1`) fall below the sample period at a fitted stiffness,
+where RK4 goes unstable. Both are fixed-step, so the scan has one shape and
+forward and reverse mode run through it alike.
 """
 
 import math
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from .friction._base import check_positive, is_concrete
+from .solvers.rosenbrock import Rodas5P
 from .systems.carriage import Carriage
+
+#: The integrators a period can be stepped with (`simulate_closed_loop`).
+HOLD_INTEGRATORS = ("rk4", "rodas5p")
 
 
 class EMPSController(eqx.Module):
@@ -146,8 +160,9 @@ def _rates(carriage: Carriage, y, u):
     return jnp.concatenate([jnp.stack([v, dv]), jnp.atleast_1d(dz)])
 
 
-def _hold_step(carriage: Carriage, y, u, dt, substeps: int):
-    """Integrate `dt` seconds with the input held at `u` (classic RK4)."""
+def _hold_step(carriage: Carriage, y, u, dt, substeps: int, integrator: str):
+    """Integrate `dt` seconds with the input held at `u`: `substeps` steps of
+    classic RK4 or of Rodas5P (`HOLD_INTEGRATORS`)."""
     h = dt / substeps
 
     def rk4(y, _):
@@ -157,13 +172,28 @@ def _hold_step(carriage: Carriage, y, u, dt, substeps: int):
         k4 = _rates(carriage, y + h * k3, u)
         return y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4), None
 
-    y, _ = jax.lax.scan(rk4, y, None, length=substeps)
+    if integrator == "rk4":
+        y, _ = jax.lax.scan(rk4, y, None, length=substeps)
+        return y
+    solver = Rodas5P()
+    term = diffrax.ODETerm(lambda t, y, args: _rates(carriage, y, u))
+
+    def rosenbrock(y, _):
+        # The held input makes the rates autonomous: every step from t = 0.
+        y, _, _, _, _ = solver.step(term, 0.0, h, y, None, None, False)
+        return y, None
+
+    y, _ = jax.lax.scan(rosenbrock, y, None, length=substeps)
     return y
 
 
-def _check_substeps(substeps):
+def _check_substeps(substeps, integrator="rk4"):
     if not (isinstance(substeps, int) and substeps >= 1):
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    if integrator not in HOLD_INTEGRATORS:
+        raise ValueError(
+            f"integrator must be one of {HOLD_INTEGRATORS}, got {integrator!r}"
+        )
 
 
 @eqx.filter_jit
@@ -174,6 +204,7 @@ def simulate_closed_loop(
     history: Float[ArrayLike, " 2"],
     initial_outputs: Float[ArrayLike, " delay"] | None = None,
     substeps: int = 2,
+    integrator: str = "rk4",
 ) -> SampledRecord:
     """Simulate the carriage under the sampled position loop.
 
@@ -191,12 +222,14 @@ def simulate_closed_loop(
         initial_outputs: the `delay` outputs computed before the record and
             still pending, V (zeros if `None`); with a `latency`, one more:
             the output on the motor at the start.
-        substeps: RK4 steps per sample period.
+        substeps: integrator steps per sample period.
+        integrator: `"rk4"` (classic RK4) or `"rodas5p"` (Rodas5P, for stiff
+            friction states; module docstring).
 
     Returns:
         A `SampledRecord`; `voltage` is the simulated counterpart of `vir`.
     """
-    _check_substeps(substeps)
+    _check_substeps(substeps, integrator)
     dt = controller.dt
     reference = jnp.asarray(reference, dtype=float)
     history = jnp.asarray(history, dtype=float)
@@ -218,12 +251,19 @@ def simulate_closed_loop(
         outputs = jnp.concatenate([pending, u[None]])
         if controller.latency is None:
             applied = outputs[0]
-            y_next = _hold_step(carriage, y, applied, dt, substeps)
+            y_next = _hold_step(carriage, y, applied, dt, substeps, integrator)
         else:
             applied = outputs[0]
-            y_mid = _hold_step(carriage, y, outputs[0], controller.latency, substeps)
+            y_mid = _hold_step(
+                carriage, y, outputs[0], controller.latency, substeps, integrator
+            )
             y_next = _hold_step(
-                carriage, y_mid, outputs[1], dt - controller.latency, substeps
+                carriage,
+                y_mid,
+                outputs[1],
+                dt - controller.latency,
+                substeps,
+                integrator,
             )
         pending = outputs[1:] if size > 0 else pending
         return (y_next, q, q_prev, pending), (y, u, applied)
@@ -239,6 +279,7 @@ def simulate_open_loop(
     voltage: Float[ArrayLike, " n"],
     dt: float = 1e-3,
     substeps: int = 2,
+    integrator: str = "rk4",
 ) -> SampledRecord:
     """Simulate the carriage driven by a sampled voltage held between samples.
 
@@ -246,16 +287,17 @@ def simulate_open_loop(
         carriage: the plant; starts from `carriage.initial_state()`.
         voltage: `u(k)`, V, held over `[k*dt, (k+1)*dt)`.
         dt: sample period, s.
-        substeps: RK4 steps per sample period.
+        substeps: integrator steps per sample period.
+        integrator: `"rk4"` or `"rodas5p"` (as `simulate_closed_loop`).
 
     Returns:
         A `SampledRecord` of the samples `t_k = k*dt`.
     """
-    _check_substeps(substeps)
+    _check_substeps(substeps, integrator)
     voltage = jnp.asarray(voltage, dtype=float)
 
     def period(y, u):
-        return _hold_step(carriage, y, u, dt, substeps), y
+        return _hold_step(carriage, y, u, dt, substeps, integrator), y
 
     _, ys = jax.lax.scan(period, carriage.initial_state(), voltage)
     return _record(carriage, ys, voltage, voltage, dt)

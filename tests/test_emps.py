@@ -24,7 +24,14 @@ from identification.emps import (
     simulate_record,
     simulation_errors,
 )
-from identification.emps.closed_loop import EMPS_CONSTANTS, LoopStart, simulate_from
+from identification.emps.closed_loop import (
+    DEFAULT_INTEGRATORS,
+    DEFAULT_SUBSTEPS,
+    EMPS_CONSTANTS,
+    LoopStart,
+    build_carriage,
+    simulate_from,
+)
 
 DATA = find_emps_data()
 
@@ -115,6 +122,136 @@ def test_open_loop_integrator_matches_scipy_radau():
     trajectory = fj.simulate(driven, duration=(steps - 1) * dt, dt=dt)
     assert bool(trajectory.success)
     assert np.max(np.abs(np.asarray(trajectory.x) - reference[:, 0])) < 1e-8
+
+
+#: The EMPS LuGre fit's values (`frictionjax fit
+#: identification/examples/emps/EXPERIMENTS_lugre.toml`): bristles of
+#: sigma0 = 1.37e6 N/m, the stiffness the carriage integrator has to carry.
+FITTED = dict(
+    M=94.98, sigma0=1.369e6, sigma1=2973.0, sigma2=193.3, Fc=21.58, Fs=12.36,
+    Vs=0.01322, offset=-3.174, gtau=GAIN,
+)  # fmt: skip
+GMS_SHARES = np.array([0.6, 0.3, 0.1])  # k_i/sigma0, the carriage fit's start
+GMS_ALPHA = np.array([0.2, 0.3, 0.5])
+
+
+def _fitted_values():
+    values = dict(FITTED)
+    for i, share in enumerate(GMS_SHARES):
+        values[f"k_{i + 1}"] = share * FITTED["sigma0"]
+    return values
+
+
+def _switch(ratio, lower):
+    """The papers' sinusoidal switch between `lower` and 1 (docs/friction.md)."""
+    if ratio <= lower:
+        return 0.0
+    if ratio >= 1.0:
+        return 1.0
+    return 0.5 * np.sin(np.pi * (ratio - 0.5 * (1 + lower)) / (1 - lower)) + 0.5
+
+
+def _stiff_law_np(model, v, z):
+    """dz/dt and Ff of LuGre, elasto-plastic or GMS at `FITTED`, NumPy."""
+    p = FITTED
+    g = p["Fc"] + (p["Fs"] - p["Fc"]) * np.exp(-((v / p["Vs"]) ** 2))
+    if model == "gms":
+        k = GMS_SHARES * p["sigma0"]
+        dz = np.empty_like(z)
+        for i in range(z.size):
+            ratio = k[i] * abs(z[i]) / (GMS_ALPHA[i] * g)
+            w = _switch(ratio, 0.95) if np.sign(v) == np.sign(z[i]) else 0.0
+            dz[i] = v * (1.0 - w * ratio)
+        force = np.sum(k * z) + p["sigma1"] / np.sum(k) * np.sum(k * dz)
+        return dz, force + p["sigma2"] * v
+    ratio = p["sigma0"] * abs(z[0]) / g
+    alpha = 1.0
+    if model == "elastoplastic":
+        alpha = _switch(ratio, 0.7) if np.sign(v) == np.sign(z[0]) else 0.0
+    dz = np.array([v - alpha * p["sigma0"] * abs(v) * z[0] / g])
+    return dz, p["sigma0"] * z[0] + p["sigma1"] * dz[0] + p["sigma2"] * v
+
+
+@pytest.mark.parametrize("model", ["lugre", "elastoplastic", "gms"])
+def test_stiff_laws_between_samples_match_radau(model):
+    """Each stiff law's default integrator and substeps on the carriage
+    (`DEFAULT_INTEGRATORS`, `DEFAULT_SUBSTEPS`) at the fitted stiffness,
+    through reversals up to 0.18 m/s, against one Radau solve per held
+    period (rtol 1e-10)."""
+    dt, steps = 1e-3, 600
+    t = dt * np.arange(steps)
+    voltage = 3.0 * np.sin(2 * np.pi * t) + 0.4 * np.sin(2 * np.pi * 7.0 * t)
+    state_size = 3 if model == "gms" else 1
+
+    def rhs(_, y, u):
+        dz, friction = _stiff_law_np(model, y[1], y[2:])
+        dv = (FITTED["gtau"] * u - friction - FITTED["offset"]) / FITTED["M"]
+        return np.r_[y[1], dv, dz]
+
+    y = np.zeros(2 + state_size)
+    reference = [y]
+    atol = np.r_[1e-12, 1e-11, np.full(state_size, 1e-14)]
+    for k, u in enumerate(voltage[:-1]):
+        y = solve_ivp(
+            rhs, (k * dt, (k + 1) * dt), y, "Radau", rtol=1e-10, atol=atol, args=(u,)
+        ).y[:, -1]
+        reference.append(y)
+    reference = np.asarray(reference)
+    carriage = build_carriage(model, _fitted_values())
+    ours = fj.simulate_open_loop(
+        carriage,
+        voltage,
+        dt=dt,
+        substeps=DEFAULT_SUBSTEPS[model],
+        integrator=DEFAULT_INTEGRATORS.get(model, "rk4"),
+    )
+    assert np.max(np.abs(reference[:, 1])) > 0.15  # fast enough to be stiff
+    error = np.max(np.abs(np.asarray(ours.position) - reference[:, 0]))
+    assert error < 3e-8, f"max |x - Radau| = {error:.2e} m"
+    assert np.max(np.abs(np.asarray(ours.velocity) - reference[:, 1])) < 3e-7
+
+
+def test_rosenbrock_substeps_stay_stable_where_rk4_does_not():
+    """GMS at the fitted stiffness: two RK4 steps a period blow up, two
+    Rodas5P steps stay finite and within 0.1 mm of four."""
+    carriage = build_carriage("gms", _fitted_values())
+    t = 1e-3 * np.arange(600)
+    voltage = 3.0 * np.sin(2 * np.pi * t)
+    runs = {
+        (integrator, n): np.asarray(
+            fj.simulate_open_loop(
+                carriage, voltage, substeps=n, integrator=integrator
+            ).position
+        )
+        for integrator, n in (("rk4", 2), ("rodas5p", 2), ("rodas5p", 4))
+    }
+    assert not np.all(np.isfinite(runs[("rk4", 2)]))
+    assert np.all(np.isfinite(runs[("rodas5p", 2)]))
+    assert np.max(np.abs(runs[("rodas5p", 2)] - runs[("rodas5p", 4)])) < 1e-4
+    with pytest.raises(ValueError, match="integrator"):
+        fj.simulate_open_loop(carriage, voltage, integrator="euler")
+
+
+def test_rosenbrock_substeps_are_differentiable():
+    """d(loss)/d(log sigma0) of the elasto-plastic carriage through 8 Rodas5P
+    steps a period: forward mode (the carriage fit's Jacobians) against
+    central differences."""
+    t = 1e-3 * np.arange(120)
+    voltage = 3.0 * np.sin(2 * np.pi * t)
+
+    def loss(log_sigma0):
+        values = _fitted_values() | {"sigma0": jnp.exp(log_sigma0)}
+        carriage = build_carriage("elastoplastic", values)
+        run = fj.simulate_open_loop(carriage, voltage, substeps=8, integrator="rodas5p")
+        return 1e4 * jnp.sum(jnp.square(run.position))
+
+    @jax.jit  # one compilation for both
+    def derivatives(x, step=1e-4):
+        central = (loss(x + step) - loss(x - step)) / (2 * step)
+        return jax.jacfwd(loss)(x), central
+
+    forward, central = derivatives(jnp.log(FITTED["sigma0"]))
+    assert float(forward) == pytest.approx(float(central), rel=1e-6)
 
 
 # --- controller ---------------------------------------------------------------

@@ -1,7 +1,8 @@
 """The EMPS carriage models and their closed-loop simulation of a record.
 
 A model is named by its friction law's registry name (`frictionjax.models`:
-"coulomb_viscous", "coulomb_viscous_asymmetric", "lugre")
+"coulomb_viscous", "coulomb_viscous_asymmetric", "lugre", "elastoplastic",
+"gms")
 and takes its parameters from one flat dict of floats (or JAX scalars, so the
 same code runs under `jax.jacfwd`). The closed loop is started from the
 record: the controller's memory is solved from the first recorded outputs and
@@ -31,6 +32,8 @@ MODEL_PARAMETERS = {
     "coulomb_viscous": ("M", "Fv", "Fc", "offset"),
     "coulomb_viscous_asymmetric": ("M", "Fv_pos", "Fv_neg", "Fc_pos", "Fc_neg"),
     "lugre": ("M", "sigma0", "sigma1", "sigma2", "Fc", "Fs", "Vs", "offset"),
+    "elastoplastic": ("M", "sigma0", "sigma1", "sigma2", "Fc", "Fs", "Vs", "offset"),
+    "gms": ("M", "k_1", "k_2", "k_3", "sigma1", "sigma2", "Fc", "Fs", "Vs", "offset"),
 }
 
 #: Parameters that may take either sign (all others are > 0, fitted in logs).
@@ -49,12 +52,26 @@ EMPS_CONSTANTS = {
     "offset": 0.0,  # N, for models that do not fit it
 }
 
-#: RK4 steps per 1 ms sample period, by model (LuGre's bristles are stiff).
+#: Integrator steps per 1 ms sample period, by model (LuGre's bristles are
+#: stiff).
 DEFAULT_SUBSTEPS = {
     "coulomb_viscous": 2,
     "coulomb_viscous_asymmetric": 2,
     "lugre": 8,
+    "elastoplastic": 8,
+    "gms": 8,
 }
+
+#: The integrator of the sample periods, by model (`frictionjax.controllers`:
+#: "rk4" where not listed). At the EMPS LuGre fit's stiffness (sigma0 =
+#: 1.37e6 N/m) and up to 0.18 m/s, 8 RK4 steps per period keep LuGre and the
+#: elasto-plastic law within 5e-9 m of SciPy Radau, but not GMS, whose
+#: stiffest element relaxes faster (2e-3 m off); 8 Rodas5P steps keep it
+#: within 1.2e-8 m (`tests/test_emps.py`). RK4 is stable while
+#: `h*sigma0*|v|/Fc` stays below about 2.8 (`h` the substep): the
+#: elasto-plastic fit goes to sigma0 = 4.4e6 N/m, past it at the record's
+#: 0.13 m/s, so it takes Rodas5P too. LuGre keeps RK4, checked at its fit.
+DEFAULT_INTEGRATORS = {"elastoplastic": "rodas5p", "gms": "rodas5p"}
 
 
 def _scalar(value):
@@ -161,7 +178,8 @@ def simulate_from(
             `n` (floats or JAX scalars).
         start: reference and starting conditions (`LoopStart.from_record`).
         delay: controller output delay, samples (the README's loop: 1).
-        substeps: RK4 steps per period (default by model).
+        substeps: integrator steps per period (default by model,
+            `DEFAULT_SUBSTEPS`; the integrator is `DEFAULT_INTEGRATORS`').
     """
     controller = build_controller(values, delay=delay, dt=start.dt)
     carriage = build_carriage(model, values, x0=start.x0, v0=start.v0)
@@ -174,6 +192,7 @@ def simulate_from(
         start.history,
         start.initial_outputs,
         substeps=substeps,
+        integrator=DEFAULT_INTEGRATORS.get(model, "rk4"),
     )
 
 

@@ -61,6 +61,21 @@ VARIANTS = (
         0,
         True,
     ),
+    Variant(
+        "elasto-plastic + latency",
+        "elastoplastic",
+        ("M", "sigma0", "sigma1", "sigma2", "Fc", "Fs", "Vs", "offset", "latency"),
+        0,
+        True,
+    ),
+    Variant(
+        "GMS (3 elements) + latency",
+        "gms",
+        ("M", "k_1", "k_2", "k_3", "sigma1", "sigma2", "Fc", "Fs", "Vs", "offset")
+        + ("latency",),
+        0,
+        True,
+    ),
 )
 
 

@@ -3,7 +3,7 @@
     [[experiment]]
     name = "emps"
     system = "carriage"
-    model = "coulomb_viscous"      # or "coulomb_viscous_asymmetric", "lugre"
+    model = "coulomb_viscous"      # or any carriage model (MODEL_PARAMETERS)
     data = "DATA_EMPS.csv"         # columns t,qm,qg,vir; relative to the TOML
     loss = "input"                 # optional: "input", "output" or "both"
     holdout = 0.3333               # optional: also fit without the last third

@@ -33,6 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from frictionjax.models import friction_parameters
+
 from ..levenberg_marquardt import levenberg_marquardt
 from ..uncertainty import gauss_newton_uncertainty
 from .closed_loop import (
@@ -103,7 +105,7 @@ class FitResult:
 def fittable(model: str) -> tuple:
     """Names `fit_closed_loop` may fit for `model`."""
     check_model(model)
-    extra = ("n",) if model != "lugre" else ()
+    extra = ("n",) if "n" in friction_parameters(model) else ()
     extra += ("offset",) if "offset" not in MODEL_PARAMETERS[model] else ()
     return MODEL_PARAMETERS[model] + extra + ("latency",)
 
@@ -148,7 +150,9 @@ def initial_guess(record: EMPSRecord, model: str, gain: float) -> dict:
     LuGre starts from the symmetric IDIM-LS estimate with `sigma2 = Fv`,
     `Fs = 1.2*Fc`, `Vs = 10 mm/s` and soft bristles, `sigma0 = 1e5 N/m`
     (about 0.2 mm of presliding at Fc), damped at 0.1 of critical against
-    the mass (`sigma1 = 0.2*sqrt(sigma0*M)`).
+    the mass (`sigma1 = 0.2*sqrt(sigma0*M)`). The elasto-plastic law starts
+    where LuGre does; GMS with the same presliding stiffness split over its
+    elements, `k = (0.6, 0.3, 0.1)*sigma0`.
     """
     check_model(model)
     if model == "coulomb_viscous_asymmetric":
@@ -157,7 +161,7 @@ def initial_guess(record: EMPSRecord, model: str, gain: float) -> dict:
     if model == "coulomb_viscous":
         return dict(symmetric)
     sigma0 = 1e5
-    return {
+    start = {
         "M": symmetric["M"],
         "sigma0": sigma0,
         "sigma1": 0.2 * np.sqrt(sigma0 * symmetric["M"]),
@@ -167,6 +171,11 @@ def initial_guess(record: EMPSRecord, model: str, gain: float) -> dict:
         "Vs": 1e-2,
         "offset": symmetric["offset"],
     }
+    if model == "gms":
+        for i, share in enumerate((0.6, 0.3, 0.1)):
+            start[f"k_{i + 1}"] = share * sigma0
+        del start["sigma0"]
+    return start
 
 
 class _Problem(eqx.Module):
@@ -235,14 +244,15 @@ def fit_closed_loop(
 
     Args:
         record: the measured record (rows used for the fit).
-        model: "coulomb_viscous", "coulomb_viscous_asymmetric" or "lugre".
+        model: a carriage model (`MODEL_PARAMETERS`): "coulomb_viscous",
+            "coulomb_viscous_asymmetric", "lugre", "elastoplastic" or "gms".
         initial: starting values by name; missing ones from `initial_guess`.
         known: rig constants and fixed parameters (`gtau`, `kp`, `kv`,
             `vmax`, `n`, ...); missing ones from `EMPS_CONSTANTS`.
         names: parameters to fit (default: the model's, `MODEL_PARAMETERS`).
         loss: "input" (controller output), "output" (position) or "both".
         delay: controller output delay, samples.
-        substeps: RK4 steps per period (default by model).
+        substeps: integrator steps per period (default by model).
         max_iterations: Levenberg-Marquardt iteration limit.
         tol: stop when the relative cost decrease of an accepted step is below.
 
