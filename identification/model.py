@@ -14,7 +14,13 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from frictionjax import AbstractSystem, SolverConfig
-from frictionjax.models import FRICTION_MODELS, SYSTEM_FIELDS, SYSTEMS, make_forcing
+from frictionjax.models import (
+    SYSTEM_FIELDS,
+    SYSTEMS,
+    friction_from_values,
+    make_forcing,
+    replace_parameters,
+)
 
 from .experiments import MODEL_PARAMETERS, Experiment, Record
 
@@ -26,14 +32,14 @@ def build_system(experiment: Experiment, friction_values: dict) -> AbstractSyste
         experiment: its system kind, input (release_time + profile, or u) and
             known overrides.
         friction_values: every parameter of the experiment's friction model,
-            by name, SI units (N/m, N s/m, N, m/s).
+            by name (`MODEL_PARAMETERS`), SI units (N/m, N s/m, N, m/s).
 
     Returns:
         A `Linkage` or `DragSystem` with all floats as float64 arrays.
     """
     names = MODEL_PARAMETERS[experiment.model]
-    friction = FRICTION_MODELS[experiment.model](
-        **{name: jnp.asarray(friction_values[name], dtype=float) for name in names}
+    friction = friction_from_values(
+        experiment.model, {name: friction_values[name] for name in names}
     )
     cls = SYSTEMS[experiment.system]
     fields = {
@@ -126,6 +132,16 @@ def group_key(experiment: Experiment, record: Record) -> tuple:
     )
 
 
+def _stack(*leaves):
+    # A Python float shared by every system (a Stribeck exponent of 2, held
+    # static by `stribeck_exponent`) stays one Python float; anything else
+    # gets a leading batch axis.
+    first = leaves[0]
+    if isinstance(first, float) and all(leaf == first for leaf in leaves):
+        return first
+    return jnp.stack(leaves)
+
+
 def make_batches(experiments, records, friction_values: dict) -> list:
     """Group experiments of the same shape into `ExperimentBatch`es.
 
@@ -145,7 +161,7 @@ def make_batches(experiments, records, friction_values: dict) -> list:
     batches = []
     for members in groups.values():
         systems = [build_system(e, friction_values) for e, _ in members]
-        stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), *systems)
+        stacked = jax.tree.map(_stack, *systems)
         batches.append(
             ExperimentBatch(
                 names=tuple(e.name for e, _ in members),
@@ -159,12 +175,11 @@ def make_batches(experiments, records, friction_values: dict) -> list:
 
 
 def with_friction(system: AbstractSystem, names: tuple, values) -> AbstractSystem:
-    """`system` with the friction fields `names` replaced by `values`."""
-    return eqx.tree_at(
-        lambda s: tuple(getattr(s.friction, name) for name in names),
-        system,
-        replace=tuple(values[i] for i in range(len(names))),
-    )
+    """`system` with the friction parameters `names` (`MODEL_PARAMETERS`'
+    spelling: a GMS element's `k_2` is entry 1 of the field `k`) replaced by
+    `values`."""
+    friction = replace_parameters(system.friction, names, values)
+    return eqx.tree_at(lambda s: s.friction, system, replace=friction)
 
 
 def batch_positions(
@@ -183,7 +198,8 @@ def batch_positions(
             with_friction(system, names, values), ts, solver, adjoint, t_end
         )
 
-    return jax.vmap(one)(batch.systems, batch.ts)
+    # Array leaves carry the batch axis; a static Python float is shared.
+    return eqx.filter_vmap(one, in_axes=(eqx.if_array(0), 0))(batch.systems, batch.ts)
 
 
 def batch_residuals(

@@ -146,7 +146,7 @@ def shooting_batch(batch, window_samples: int = DEFAULT_WINDOW_SAMPLES):
     starts = np.arange(0, size - 1, n)
     rows = {k: [] for k in ("record", "ts", "x", "dw", "cw", "unit", "start")}
     for r in range(count):
-        system = jax.tree.map(lambda a: a[r], batch.systems)
+        system = _rows(batch.systems, r)
         scale = np.asarray(system.state_scale()) / system.position_scale
         sigma = np.concatenate(
             [[1.0, 1.0 / (n * np.median(np.diff(ts[r])))], scale[2:]]
@@ -171,7 +171,7 @@ def shooting_batch(batch, window_samples: int = DEFAULT_WINDOW_SAMPLES):
             rows["start"].append(state / sigma)
     record = np.asarray(rows["record"])
     return ShootingBatch(
-        systems=jax.tree.map(lambda a: a[record], batch.systems),
+        systems=_rows(batch.systems, record),
         ts=jnp.asarray(np.stack(rows["ts"])),
         x=jnp.asarray(np.stack(rows["x"])),
         data_weight=jnp.asarray(np.stack(rows["dw"])),
@@ -248,7 +248,7 @@ class ShootingProblem(eqx.Module):
             ys, ok = _solve_window(system, s_w * unit, ts, self.solver, adjoint)
             return (ys[:, 0] - x) * dw, ys[-1] * cw, ok
 
-        return jax.vmap(one)(*_per_window(batch, s))
+        return _over_windows(one)(*_per_window(batch, s))
 
     def residuals(self, u, adjoint=None):
         """All residuals (data, then continuity, batch by batch) and whether
@@ -327,6 +327,18 @@ class ShootingProblem(eqx.Module):
         return loss, gradient, hessian, jnp.all(jnp.stack(oks)), r
 
 
+def _over_windows(fn):
+    """`fn` mapped over the window axis of `_per_window`'s arguments; a
+    Python float shared by every system (a static Stribeck exponent) is
+    passed as is."""
+    return eqx.filter_vmap(fn, in_axes=(eqx.if_array(0),) + (0,) * 6)
+
+
+def _rows(tree, index):
+    """Entries `index` of every array leaf of `tree` (Python floats kept)."""
+    return jax.tree.map(lambda a: a[index] if eqx.is_array(a) else a, tree)
+
+
 def _per_window(batch: ShootingBatch, s):
     """What a window's simulation takes, each with a leading window axis:
     system, start `s_w`, state unit, sample times, data, data weight and
@@ -368,7 +380,7 @@ def _window_jacobians(problem: ShootingProblem, batch: ShootingBatch, theta, s):
         (j_data, j_end), ((data, end), ok) = jax.jacfwd(f, has_aux=True)(z)
         return j_data, j_end, data, end, ok
 
-    return jax.vmap(one)(*_per_window(batch, s))
+    return _over_windows(one)(*_per_window(batch, s))
 
 
 @eqx.filter_jit

@@ -128,6 +128,7 @@ def fit_experiments(
     optimizer=None,
     strategy: str | None = None,
     window_samples: int | None = None,
+    records: list | None = None,
 ) -> FitReport:
     """Read the records of `spec`, fit `params` jointly, and summarise.
 
@@ -146,6 +147,9 @@ def fit_experiments(
             default `[fit] strategy`, else "auto".
         window_samples: samples per multiple-shooting window; default
             `[fit] window_samples`, else 200.
+        records: the experiments' `Record`s in file order (default: read
+            from their CSV files); `identification.compare` passes the first
+            part of each record.
 
     Raises:
         DataError: a bad record or parameter name.
@@ -158,7 +162,8 @@ def fit_experiments(
             spec.fit_params, spec.experiments, f"{spec.path}: [fit] params"
         )
     solver = solver_from(spec) if solver is None else solver
-    records = [read_record(e.data) for e in spec.experiments]
+    if records is None:
+        records = [read_record(e.data) for e in spec.experiments]
     batches = make_batches(spec.experiments, records, spec.initial)
     problem = Problem(batches=batches, names=names, solver=solver)
     noise_given = all(e.noise_sd_given for e in spec.experiments)

@@ -29,7 +29,10 @@ class ParallelContacts(fj.AbstractFriction):
     concatenation of theirs."""
 
     laws: tuple
-    state_size = 2  # LuGre's z and Dahl's z, below
+
+    @property
+    def state_size(self) -> int:
+        return sum(law.state_size for law in self.laws)
 
     def _slices(self):
         start = 0
@@ -55,7 +58,8 @@ def all_laws() -> ParallelContacts:
     discontinuous static map, not meant for ODE integration) is left out."""
     return ParallelContacts(
         laws=(
-            fj.LuGre(Fc=0.3, Fs=0.45),
+            # delta as an array: the fittable exponent (a Python 2 is static).
+            fj.LuGre(Fc=0.3, Fs=0.45, delta=jnp.asarray(2.0)),
             fj.Dahl(sigma0=5e4, Fc=0.2),
             fj.CoulombSigmoid(Fc=0.15),
             fj.CoulombViscous(Fc=0.1, Fv=0.02),
@@ -130,7 +134,7 @@ def test_reverse_mode_equals_forward_mode(kind):
         start, kind, friction, reference, solver, diffrax.ForwardMode()
     )
     reverse, forward = _flat(reverse), _flat(forward)
-    assert reverse.shape == (len(HORIZONS), 19)  # 3 horizons, 19 parameters
+    assert reverse.shape == (len(HORIZONS), 20)  # 3 horizons, 20 parameters
     _assert_close(reverse, forward, rtol=1e-8)
 
 

@@ -7,7 +7,12 @@ import pytest
 
 from frictionjax.cli.main import build_parser
 from frictionjax.cli.simulate_cmd import build_system as build_from_command_line
-from frictionjax.models import FRICTION_MODELS, RELEASE_PROFILES, friction_parameters
+from frictionjax.models import (
+    FRICTION_MODELS,
+    RELEASE_PROFILES,
+    default_parameters,
+    friction_parameters,
+)
 from identification import TABLE_26_2, build_system, load_experiments
 from identification.emps.closed_loop import MODEL_PARAMETERS, build_friction
 
@@ -70,7 +75,20 @@ def test_a_drag_builds_the_same_from_the_command_line_and_a_toml(tmp_path):
 
 @pytest.mark.parametrize("model", sorted(MODEL_PARAMETERS))
 def test_carriage_models_are_registry_laws_with_the_registry_parameters(model):
-    values = {name: 0.5 + i for i, name in enumerate(friction_parameters(model))}
+    # Every parameter moved off its default, each by its own factor, staying
+    # inside its valid range (ratios such as z_ba_ratio must stay below 1).
+    defaults = default_parameters(model)
+    values = {
+        name: defaults[name] * (0.9 - 0.05 * i) if defaults[name] else 0.1 * (i + 1)
+        for i, name in enumerate(friction_parameters(model))
+    }
     friction = build_friction(model, values)
     assert type(friction) is FRICTION_MODELS[model]
-    assert {n: float(getattr(friction, n)) for n in values} == values
+
+    def held(name):  # a scalar field, or entry i of an array field `k_i`
+        if hasattr(friction, name):
+            return float(getattr(friction, name))
+        field, _, index = name.rpartition("_")
+        return float(getattr(friction, field)[int(index) - 1])
+
+    assert {n: held(n) for n in values} == pytest.approx(values, rel=1e-15)
