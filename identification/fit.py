@@ -469,8 +469,8 @@ def fit(
             above `DECORRELATED_CHI2` with lag-1 autocorrelation above
             `DECORRELATED_AUTOCORRELATION`; the chi-square test needs
             `noise_known`), where a stage moves a parameter by more than
-            `RUNAWAY_FACTOR` from `initial`, where a stage cannot start from
-            the last one's result, or where the last stage does not converge.
+            `RUNAWAY_FACTOR` from `initial`, or where a stage cannot start
+            from the last one's result.
         window_samples: samples per multiple-shooting window.
         noise_known: the residuals are weighted by the true noise levels, so
             a reduced chi-square far above 1 means a misfit.
@@ -600,11 +600,11 @@ def fit(
                     )
                     break
             else:
-                if strategy == "auto" and not converged:
-                    chosen = "multiple-shooting"
-                    reason = f"auto: the continuation did not converge ({message})"
-                elif strategy == "auto":
-                    reason = "auto: the continuation converged"
+                # An unconverged fit whose residuals are not decorrelated
+                # (an iteration cap, a flat loss) is left as it is: multiple
+                # shooting would not mend it.
+                if strategy == "auto":
+                    reason = "auto: no stage of the continuation decorrelated"
         if chosen == "multiple-shooting":
             theta, phases = multiple_shooting(
                 problem,
