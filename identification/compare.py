@@ -26,8 +26,6 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-import diffrax
-import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
@@ -43,7 +41,7 @@ from .experiments import (
     read_record,
 )
 from .fit import DEFAULT_STAGES, FitFailed
-from .model import batch_positions, make_batches
+from .model import make_batches, simulated_positions
 from .pipeline import fit_experiments, solver_from
 
 #: The laws `frictionjax compare` fits when `--models` is not given.
@@ -278,13 +276,6 @@ def _nan_to_none(value):
     return value
 
 
-@eqx.filter_jit
-def _positions(batch, names, values, solver):
-    return batch_positions(
-        batch, names, values, solver, diffrax.RecursiveCheckpointAdjoint()
-    )
-
-
 def _rms(values) -> float:
     values = np.asarray(values)
     return float(np.sqrt(np.mean(np.square(values)))) if values.size else math.nan
@@ -304,7 +295,7 @@ def _score(model, names, report, spec, records, splits, solver) -> ModelScore:
     by_name = {e.name: e for e in spec.experiments}
     curves, per_experiment, held_m, held_sd = {}, {}, [], []
     for batch in batches:
-        x, _ = _positions(batch, names, fitted, solver)
+        x, _ = simulated_positions(batch, names, fitted, solver)
         x = np.asarray(x)
         for i, name in enumerate(batch.names):
             t, x_data = np.asarray(batch.ts[i]), np.asarray(batch.x[i])

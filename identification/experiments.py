@@ -34,6 +34,9 @@ OPTIMIZER_NAMES = ("lm", *OPTIMISTIX_SOLVERS, *OPTAX_OPTIMIZERS)
 #: switching to multiple shooting where its residuals decorrelate.
 STRATEGIES = ("auto", "continuation", "multiple-shooting")
 
+#: Samples per multiple-shooting window unless `[fit] window_samples` says.
+DEFAULT_WINDOW_SAMPLES = 200
+
 #: Friction laws (registry names, `frictionjax.models`) that can be identified.
 IDENTIFIABLE_MODELS = ("lugre", "dahl", "elastoplastic", "gms", "coulomb")
 
@@ -158,7 +161,7 @@ class ExperimentFile:
     solver: dict
     optimizer: str = "lm"
     strategy: str = "auto"
-    window_samples: int = 200
+    window_samples: int = DEFAULT_WINDOW_SAMPLES
 
 
 def _where(path, table):
@@ -361,7 +364,7 @@ def load_experiments(path: str | Path) -> ExperimentFile:
             f"{path}: [fit]: strategy must be one of {list(STRATEGIES)}, "
             f"got {strategy!r}"
         )
-    window_samples = fit.get("window_samples", 200)
+    window_samples = fit.get("window_samples", DEFAULT_WINDOW_SAMPLES)
     if (
         isinstance(window_samples, bool)
         or not isinstance(window_samples, int)

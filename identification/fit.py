@@ -47,10 +47,10 @@ from jaxtyping import Array, Float
 
 from frictionjax import SolverConfig
 
-from .experiments import OPTIMIZER_NAMES, STRATEGIES
+from .experiments import DEFAULT_WINDOW_SAMPLES, OPTIMIZER_NAMES, STRATEGIES
 from .levenberg_marquardt import MAX_LOG_STEP, StartFailed, levenberg_marquardt
 from .model import batch_residuals
-from .multiple_shooting import DEFAULT_WINDOW_SAMPLES, multiple_shooting
+from .multiple_shooting import multiple_shooting
 from .optax_stage import (
     PRECONDITIONED,
     named_optimizer,
@@ -97,6 +97,16 @@ class Problem(eqx.Module):
     def size(self) -> int:
         """Number of residuals."""
         return sum(b.size for b in self.batches)
+
+    def split_residuals(self, residuals) -> list[np.ndarray]:
+        """The flattened `residuals` of `residuals()` as one array per batch,
+        shaped like its records (experiments, samples)."""
+        parts, offset = [], 0
+        for batch in self.batches:
+            part = np.asarray(residuals[offset : offset + batch.size])
+            parts.append(part.reshape(batch.x.shape))
+            offset += batch.size
+        return parts
 
 
 def _loss_of(residual):
@@ -342,10 +352,8 @@ def decorrelation(
     (chi-square) and smooth from sample to sample (autocorrelation near 1).
     White noise gives about 1 and 0.
     """
-    offset, square, lagged, count = 0, 0.0, 0.0, 0
-    for batch in problem.batches:
-        r = np.asarray(residuals[offset : offset + batch.size]).reshape(batch.x.shape)
-        offset += batch.size
+    square, lagged, count = 0.0, 0.0, 0
+    for batch, r in zip(problem.batches, problem.split_residuals(residuals)):
         active = np.asarray(batch.ts) <= t_end
         r = np.where(active, r, 0.0)
         square += float(np.sum(r * r))

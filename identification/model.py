@@ -78,24 +78,40 @@ def solve_at(
         succeeded.
     """
     t1 = ts[-1] if t_end is None else jnp.minimum(t_end, ts[-1])
-    save_ts = jnp.minimum(ts, t1)
+    ys, ok = solve_states(
+        system, system.initial_state(), 0.0, t1, jnp.minimum(ts, t1), solver, adjoint
+    )
+    x = jnp.where(ok, ys[:, 0], jnp.nan)
+    return x, ok
+
+
+def solve_states(
+    system: AbstractSystem,
+    y0: Float[Array, " state"],
+    t0,
+    t1,
+    save_ts: Float[Array, " n"],
+    solver: SolverConfig,
+    adjoint: diffrax.AbstractAdjoint,
+) -> tuple[Float[Array, "n state"], Array]:
+    """States `[x, v, *z]` of `system` at `save_ts` (s, within `[t0, t1]`)
+    from `y0` at `t0`, integrated to `t1`; and whether the solve succeeded
+    (the states are not masked where it failed)."""
     atol = solver.atol * system.state_scale() / system.position_scale
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(system.vector_field),
         solver.solver,
-        t0=0.0,
+        t0=t0,
         t1=t1,
         dt0=solver.first_step,
-        y0=system.initial_state(),
+        y0=y0,
         saveat=diffrax.SaveAt(ts=save_ts),
         stepsize_controller=solver.step_size_controller(atol, system.jump_ts()),
         max_steps=solver.max_steps,
         adjoint=adjoint,
         throw=False,
     )
-    ok = sol.result == diffrax.RESULTS.successful
-    x = jnp.where(ok, sol.ys[:, 0], jnp.nan)
-    return x, ok
+    return sol.ys, sol.result == diffrax.RESULTS.successful
 
 
 class ExperimentBatch(eqx.Module):
@@ -200,6 +216,20 @@ def batch_positions(
 
     # Array leaves carry the batch axis; a static Python float is shared.
     return eqx.filter_vmap(one, in_axes=(eqx.if_array(0), 0))(batch.systems, batch.ts)
+
+
+@eqx.filter_jit
+def simulated_positions(
+    batch: ExperimentBatch,
+    names: tuple,
+    values: Float[Array, " p"],
+    solver: SolverConfig,
+) -> tuple[Float[Array, "batch n"], Array]:
+    """`batch_positions` with the default adjoint, compiled once per batch
+    shape: the forward simulation that `synth` and `compare` run."""
+    return batch_positions(
+        batch, names, values, solver, diffrax.RecursiveCheckpointAdjoint()
+    )
 
 
 def batch_residuals(

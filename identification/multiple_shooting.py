@@ -35,10 +35,9 @@ from jaxtyping import Array, Float
 
 from frictionjax import AbstractSystem, SolverConfig
 
-from .model import with_friction
-
-#: Default window length, in samples of each record (`[fit] window_samples`).
-DEFAULT_WINDOW_SAMPLES = 200
+from .experiments import DEFAULT_WINDOW_SAMPLES
+from .levenberg_marquardt import levenberg_marquardt
+from .model import solve_states, with_friction
 
 #: Half-width (samples) of the local quadratic fit that estimates the state
 #: at each window start from the record.
@@ -181,26 +180,6 @@ def shooting_batch(batch, window_samples: int = DEFAULT_WINDOW_SAMPLES):
     )
 
 
-def _solve_window(system, y0, ts, solver: SolverConfig, adjoint):
-    """States (n + 1, state) of `system` at `ts` from `y0` at `ts[0]`, and
-    whether the solve succeeded."""
-    atol = solver.atol * system.state_scale() / system.position_scale
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(system.vector_field),
-        solver.solver,
-        t0=ts[0],
-        t1=ts[-1],
-        dt0=solver.first_step,
-        y0=y0,
-        saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=solver.step_size_controller(atol, system.jump_ts()),
-        max_steps=solver.max_steps,
-        adjoint=adjoint,
-        throw=False,
-    )
-    return sol.ys, sol.result == diffrax.RESULTS.successful
-
-
 class ShootingProblem(eqx.Module):
     """Multiple-shooting least squares over the windows of every batch.
 
@@ -244,9 +223,10 @@ class ShootingProblem(eqx.Module):
         success flag."""
 
         def one(system, s_w, unit, ts, x, dw, cw):
-            system = with_friction(system, self.names, jnp.exp(theta))
-            ys, ok = _solve_window(system, s_w * unit, ts, self.solver, adjoint)
-            return (ys[:, 0] - x) * dw, ys[-1] * cw, ok
+            (data, end), ok = _window(
+                self, system, theta, s_w, unit, ts, x, dw, cw, adjoint
+            )
+            return data, end, ok
 
         return _over_windows(one)(*_per_window(batch, s))
 
@@ -300,12 +280,11 @@ class ShootingProblem(eqx.Module):
             h_pn = jnp.einsum("wki,wk->wik", ep, -following)
             h_sn = jnp.einsum("wkj,wk->wjk", es, -following)
             hessian = hessian.at[:p, :p].add(h_pp)
-            for rows, cols, block in ((own, own, h_ss), (own, nxt, h_sn)):
-                hessian = hessian.at[rows[:, :, None], cols[:, None, :]].add(block)
-                if block is h_sn:
-                    hessian = hessian.at[cols[:, :, None], rows[:, None, :]].add(
-                        jnp.swapaxes(block, 1, 2)
-                    )
+            hessian = hessian.at[own[:, :, None], own[:, None, :]].add(h_ss)
+            hessian = hessian.at[own[:, :, None], nxt[:, None, :]].add(h_sn)
+            hessian = hessian.at[nxt[:, :, None], own[:, None, :]].add(
+                jnp.swapaxes(h_sn, 1, 2)
+            )
             for cols, block in ((own, h_ps), (nxt, h_pn)):
                 hessian = hessian.at[params[None, :, None], cols[:, None, :]].add(block)
                 hessian = hessian.at[cols[:, :, None], params[None, None, :]].add(
@@ -361,19 +340,37 @@ def _continuity(batch: ShootingBatch, s, end):
     return end - following * batch.continuity_weight
 
 
+def _window(problem, system, theta, s_w, unit, ts, x, dw, cw, adjoint):
+    """One window from `s_w*unit` at `ts[0]`: `((data residuals, weighted end
+    state), ok)` at `theta = log(params)`."""
+    system = with_friction(system, problem.names, jnp.exp(theta))
+    ys, ok = solve_states(
+        system, s_w * unit, ts[0], ts[-1], ts, problem.solver, adjoint
+    )
+    return ((ys[:, 0] - x) * dw, ys[-1] * cw), ok
+
+
 def _window_jacobians(problem: ShootingProblem, batch: ShootingBatch, theta, s):
     """Per window, the Jacobians of its data residuals (windows, n + 1,
     p + state) and weighted end state (windows, state, p + state) with
     respect to `[theta, s_w]`, by forward mode through the solver; and the
     values themselves and the success flags."""
     p = theta.shape[0]
-    names, solver = problem.names, problem.solver
 
     def one(system, s_w, unit, ts, x, dw, cw):
         def f(z):
-            sys = with_friction(system, names, jnp.exp(z[:p]))
-            ys, ok = _solve_window(sys, z[p:] * unit, ts, solver, diffrax.ForwardMode())
-            out = ((ys[:, 0] - x) * dw, ys[-1] * cw)
+            out, ok = _window(
+                problem,
+                system,
+                z[:p],
+                z[p:],
+                unit,
+                ts,
+                x,
+                dw,
+                cw,
+                diffrax.ForwardMode(),
+            )
             return out, (out, ok)
 
         z = jnp.concatenate([theta, s_w])
@@ -485,8 +482,6 @@ def multiple_shooting(
 def _shoot(problem, theta, clock, progress, history, window, max_iterations, phases):
     """Both phases of `multiple_shooting` at one window length; appends their
     logs to `phases` and returns the fitted log(params)."""
-    from .levenberg_marquardt import levenberg_marquardt
-
     shooting = ShootingProblem(
         batches=[shooting_batch(b, window) for b in problem.batches],
         names=problem.names,

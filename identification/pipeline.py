@@ -187,11 +187,8 @@ def fit_experiments(
     uncertainty = gauss_newton_uncertainty(
         names, result.params, result.hessian, noise_scale
     )
-    curves, offset = {}, 0
-    for batch in batches:
-        shape = batch.x.shape
-        r = result.residuals[offset : offset + batch.size].reshape(shape)
-        offset += batch.size
+    curves = {}
+    for batch, r in zip(batches, problem.split_residuals(result.residuals)):
         x_data = np.asarray(batch.x)
         x_model = x_data + r / np.asarray(batch.weight)[:, None]
         for i, name in enumerate(batch.names):

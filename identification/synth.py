@@ -1,13 +1,11 @@
 """Synthetic records: simulate the experiments at true parameters, add noise."""
 
-import diffrax
-import equinox as eqx
 import numpy as np
 
 from frictionjax import SolverConfig
 
 from .experiments import MODEL_PARAMETERS, DataError, Experiment, Record
-from .model import batch_positions, make_batches
+from .model import make_batches, simulated_positions
 
 
 def sample_grid(experiment: Experiment) -> np.ndarray:
@@ -21,13 +19,6 @@ def sample_grid(experiment: Experiment) -> np.ndarray:
     if n < 10:
         raise DataError(f"experiment {experiment.name!r}: fewer than 10 samples")
     return np.linspace(0.0, experiment.duration, n)
-
-
-@eqx.filter_jit
-def _positions(batch, names, values, solver):
-    return batch_positions(
-        batch, names, values, solver, diffrax.RecursiveCheckpointAdjoint()
-    )
 
 
 def synthesize(
@@ -62,7 +53,7 @@ def synthesize(
     for batch in batches:
         names = MODEL_PARAMETERS[by_name[batch.names[0]].model]
         values = np.asarray([truth[n] for n in names], dtype=float)
-        x, ok = _positions(batch, names, values, solver)
+        x, ok = simulated_positions(batch, names, values, solver)
         x, ok = np.asarray(x), np.asarray(ok)
         for i, name in enumerate(batch.names):
             if not ok[i]:

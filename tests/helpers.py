@@ -265,6 +265,15 @@ def _radau_in_pieces(rhs, y0, duration, dt, rtol, atol, kinks):
     return ts, ys
 
 
+def assert_recovered(report, truth, names, within=3.0) -> None:
+    """Every parameter of `names` in `report` (a `FitReport`) within
+    `within` of its own standard errors from `truth`."""
+    params, stderr = report.result.params, report.uncertainty.stderr
+    for name in names:
+        off = abs(params[name] - truth[name]) / stderr[name]
+        assert off < within, f"{name}: {params[name]} is {off:.1f} stderr from truth"
+
+
 def write_records(spec, records) -> None:
     """Write `records` (`{name: Record}`) to the CSV files the experiments of
     `spec` name."""

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import (
+    assert_recovered,
     cached,
     drag_reference,
     finite_difference_grad,
@@ -85,18 +86,11 @@ def synthetic_fit(synthetic):
     return fit_experiments(synthetic, progress=False)
 
 
-def assert_recovered(report, truth, within=3.0):
-    params, stderr = report.result.params, report.uncertainty.stderr
-    for name in FITTED:
-        off = abs(params[name] - truth[name]) / stderr[name]
-        assert off < within, f"{name}: {params[name]} is {off:.1f} stderr from truth"
-
-
 def test_recovers_truth_from_table_defaults(synthetic_fit):
     report = synthetic_fit
     assert report.result.converged, report.result.message
     assert report.result.initial == {n: TABLE_26_2[n] for n in FITTED}
-    assert_recovered(report, TRUTH)
+    assert_recovered(report, TRUTH, FITTED)
     # A fit to the noise level: 0.5*sum(r^2) ~ n/2 with unit-weighted noise.
     n = report.n_residuals
     assert abs(2 * report.result.loss / n - 1.0) < 5 * np.sqrt(2.0 / n)
@@ -205,7 +199,7 @@ def test_recovers_truth_from_independent_radau_data(radau_data, synthetic_fit):
     # Same shapes as the synthetic fit: the compiled functions are reused.
     report = fit_experiments(radau_data, progress=False)
     assert report.result.converged, report.result.message
-    assert_recovered(report, TRUTH)
+    assert_recovered(report, TRUTH, FITTED)
     # Standard errors agree with the synthetic fit's (same design, same noise).
     for name in FITTED:
         ratio = report.uncertainty.stderr[name] / synthetic_fit.uncertainty.stderr[name]
@@ -322,7 +316,7 @@ def test_optax_lbfgs_recovers_truth_from_table_defaults(synthetic):
     )
     assert report.result.converged, report.result.message
     assert report.to_json()["optimizer"] == "lbfgs"
-    assert_recovered(report, TRUTH)
+    assert_recovered(report, TRUTH, FITTED)
 
 
 def test_public_loss_is_pure_and_its_modes_agree(synthetic):

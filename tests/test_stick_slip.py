@@ -11,8 +11,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import cached, drag_reference, write_records
+from helpers import assert_recovered, cached, drag_reference, write_records
 
+from frictionjax import SolverConfig
 from identification import (
     Record,
     load_experiments,
@@ -86,13 +87,6 @@ def radau(tmp_path_factory):
     return spec
 
 
-def assert_recovered(report, within=3.0):
-    params, stderr = report.result.params, report.uncertainty.stderr
-    for name in FITTED:
-        off = abs(params[name] - TRUTH[name]) / stderr[name]
-        assert off < within, f"{name}: {params[name]} is {off:.1f} stderr from truth"
-
-
 @pytest.fixture(scope="module")
 def shooting_fit(synthetic):
     return fit_experiments(
@@ -105,7 +99,7 @@ def test_multiple_shooting_recovers_truth_from_table_defaults(shooting_fit):
     result = report.result
     assert result.converged, result.message
     assert result.strategy == "multiple-shooting"
-    assert_recovered(report)
+    assert_recovered(report, TRUTH, FITTED)
     # A fit to the noise level: 0.5*sum(r^2) ~ n/2 with unit-weighted noise.
     n = report.n_residuals
     assert abs(2 * result.loss / n - 1.0) < 5 * np.sqrt(2.0 / n)
@@ -128,7 +122,7 @@ def test_multiple_shooting_recovers_truth_from_independent_radau_data(
         radau, progress=False, strategy="multiple-shooting", window_samples=100
     )
     assert report.result.converged, report.result.message
-    assert_recovered(report)
+    assert_recovered(report, TRUTH, FITTED)
     for name in FITTED:
         ratio = report.uncertainty.stderr[name] / shooting_fit.uncertainty.stderr[name]
         assert 0.7 < ratio < 1.4, name
@@ -163,7 +157,7 @@ def test_decorrelation_of_white_and_of_shifted_residuals():
     rng = np.random.default_rng(0)
     ts = jnp.asarray(np.tile(np.linspace(0.0, 10.0, 1001), (2, 1)))
     batch = type("B", (), {"ts": ts, "x": ts, "size": ts.size})()
-    problem = type("P", (), {"batches": [batch], "names": ("a", "b")})()
+    problem = Problem(batches=[batch], names=("a", "b"), solver=SolverConfig())
     white = rng.normal(size=ts.size)
     chi2, rho = decorrelation(problem, white, 10.0)
     assert abs(chi2 - 1.0) < 0.1 and abs(rho) < 0.1
