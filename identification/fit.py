@@ -363,67 +363,6 @@ def decorrelation(
     return chi2, lagged / max(square, 1e-300)
 
 
-def _stage(
-    problem,
-    optimizer,
-    transformation,
-    precondition,
-    theta,
-    t_end,
-    last,
-    tolerances,
-    max_iterations,
-    clock,
-    bar,
-    history,
-    stop=None,
-):
-    """One output-error stage of `fit` windowed at `t_end` (s), by the chosen
-    optimizer; returns the stage runner's outcome tuple. `stop` (see
-    `levenberg_marquardt`) is heeded by Levenberg-Marquardt only."""
-    loss_rtol, param_atol, decrement_tol = tolerances
-    if optimizer in OPTIMISTIX_SOLVERS:
-        return optimistix_stage(
-            problem,
-            optimizer,
-            theta,
-            t_end,
-            max_iterations,
-            1e-8 if last else 1e-4,
-            decrement_tol if last else 1.0,
-            lambda th, t=t_end: checked_normal_equations(problem, th, t, clock),
-            clock,
-            bar,
-        )
-    if transformation is None:
-        return _levenberg_marquardt_stage(
-            problem,
-            theta,
-            t_end,
-            max_iterations,
-            loss_rtol if last else 1e-4,
-            param_atol if last else 1e-3,
-            decrement_tol if last else 1.0,
-            bar,
-            history,
-            clock,
-            stop,
-        )
-    return optax_stage(
-        problem,
-        transformation,
-        theta,
-        t_end,
-        max_iterations,
-        decrement_tol if last else 1.0,
-        lambda th, t=t_end: checked_normal_equations(problem, th, t, clock),
-        clock,
-        bar,
-        history,
-        precondition=precondition,
-    )
-
-
 def fit(
     problem: Problem,
     initial: dict,
@@ -503,7 +442,6 @@ def fit(
     start = np.log(np.asarray([initial[n] for n in names], dtype=float))
     theta = start
     longest = max(float(np.max(b.ts)) for b in problem.batches)
-    tolerances = (loss_rtol, param_atol, decrement_tol)
     clock = _Clock()
     history: list = []
     logs = []
@@ -526,21 +464,48 @@ def fit(
     def output_error(theta, fraction, kind, stop=None):
         last = fraction >= 1.0
         t_end = longest if last else fraction * longest
-        outcome = _stage(
-            problem,
-            optimizer,
-            transformation,
-            precondition,
-            theta,
-            t_end,
-            last,
-            tolerances,
-            max_iterations,
-            clock,
-            bar,
-            history,
-            stop,
-        )
+        # The optimizer's stage runner; `stop` is heeded by Levenberg-Marquardt only.
+        if optimizer in OPTIMISTIX_SOLVERS:
+            outcome = optimistix_stage(
+                problem,
+                optimizer,
+                theta,
+                t_end,
+                max_iterations,
+                1e-8 if last else 1e-4,
+                decrement_tol if last else 1.0,
+                lambda th, t=t_end: checked_normal_equations(problem, th, t, clock),
+                clock,
+                bar,
+            )
+        elif transformation is None:
+            outcome = _levenberg_marquardt_stage(
+                problem,
+                theta,
+                t_end,
+                max_iterations,
+                loss_rtol if last else 1e-4,
+                param_atol if last else 1e-3,
+                decrement_tol if last else 1.0,
+                bar,
+                history,
+                clock,
+                stop,
+            )
+        else:
+            outcome = optax_stage(
+                problem,
+                transformation,
+                theta,
+                t_end,
+                max_iterations,
+                decrement_tol if last else 1.0,
+                lambda th, t=t_end: checked_normal_equations(problem, th, t, clock),
+                clock,
+                bar,
+                history,
+                precondition=precondition,
+            )
         theta, value, iterations, evaluations, state, converged, message = outcome
         totals[0] += iterations
         totals[1] += evaluations
