@@ -148,6 +148,14 @@ def group_key(experiment: Experiment, record: Record) -> tuple:
     )
 
 
+def batch_axis(leaf) -> int | None:
+    """The `vmap` axis of a leaf of stacked systems: 0 for an array with a
+    leading batch axis; `None` (shared) for a Python float or a 0-d array,
+    which is what the float becomes where a transformation turns the systems'
+    leaves into arrays (optimistix's `custom_jvp` arguments do)."""
+    return 0 if eqx.is_array(leaf) and leaf.ndim > 0 else None
+
+
 def _stack(*leaves):
     # A Python float shared by every system (a Stribeck exponent of 2, held
     # static by `stribeck_exponent`) stays one Python float; anything else
@@ -214,8 +222,7 @@ def batch_positions(
             with_friction(system, names, values), ts, solver, adjoint, t_end
         )
 
-    # Array leaves carry the batch axis; a static Python float is shared.
-    return eqx.filter_vmap(one, in_axes=(eqx.if_array(0), 0))(batch.systems, batch.ts)
+    return eqx.filter_vmap(one, in_axes=(batch_axis, 0))(batch.systems, batch.ts)
 
 
 @eqx.filter_jit

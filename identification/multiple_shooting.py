@@ -37,7 +37,7 @@ from frictionjax import AbstractSystem, SolverConfig
 
 from .experiments import DEFAULT_WINDOW_SAMPLES
 from .levenberg_marquardt import levenberg_marquardt
-from .model import solve_states, with_friction
+from .model import batch_axis, solve_states, with_friction
 
 #: Half-width (samples) of the local quadratic fit that estimates the state
 #: at each window start from the record.
@@ -310,12 +310,12 @@ def _over_windows(fn):
     """`fn` mapped over the window axis of `_per_window`'s arguments; a
     Python float shared by every system (a static Stribeck exponent) is
     passed as is."""
-    return eqx.filter_vmap(fn, in_axes=(eqx.if_array(0),) + (0,) * 6)
+    return eqx.filter_vmap(fn, in_axes=(batch_axis,) + (0,) * 6)
 
 
 def _rows(tree, index):
     """Entries `index` of every array leaf of `tree` (Python floats kept)."""
-    return jax.tree.map(lambda a: a[index] if eqx.is_array(a) else a, tree)
+    return jax.tree.map(lambda a: a if batch_axis(a) is None else a[index], tree)
 
 
 def _per_window(batch: ShootingBatch, s):

@@ -4,6 +4,7 @@ gradient against finite differences; fixed parameters stay fixed; the
 uncertainty summary."""
 
 import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -222,6 +223,31 @@ def short_drag_problem(spec, held=None):
     start = dict(TABLE_26_2, **(held or {}))
     batches = make_batches([experiment], [short], start)
     return Problem(batches, ("Fs", "Vs"), solver_from(spec)), start
+
+
+def test_a_shared_float_leaf_turned_into_an_array_is_still_shared(synthetic):
+    # A static Stribeck exponent is one Python float shared by the batch;
+    # transformations that turn leaves into arrays (optimistix's custom_jvp
+    # arguments) hand it over as a 0-d array, which must not be mapped.
+    from identification.model import batch_positions
+
+    problem, start = short_drag_problem(synthetic)
+    (batch,) = problem.batches
+    leaves = jax.tree.leaves(batch.systems)
+    assert any(isinstance(leaf, float) for leaf in leaves)
+    as_arrays = eqx.tree_at(
+        lambda b: b.systems,
+        batch,
+        jax.tree.map(
+            lambda a: jnp.asarray(a) if isinstance(a, float) else a, batch.systems
+        ),
+    )
+    values = jnp.asarray([start["Fs"], start["Vs"]])
+    adjoint = diffrax.RecursiveCheckpointAdjoint()
+    expected, _ = batch_positions(batch, problem.names, values, problem.solver, adjoint)
+    got, ok = batch_positions(as_arrays, problem.names, values, problem.solver, adjoint)
+    assert bool(jnp.all(ok))
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-15)
 
 
 def test_fixed_parameters_keep_their_held_values_in_the_fit(synthetic):
