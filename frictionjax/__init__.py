@@ -35,6 +35,9 @@ _EXPORTS = {
     "Dahl": ".friction",
     "ElastoPlastic": ".friction",
     "GMS": ".friction",
+    "GreyBoxLuGre": ".friction",
+    "SplineLuGre": ".friction",
+    "AsymmetricSplineLuGre": ".friction",
     "LuGre": ".friction",
     "Stribeck": ".friction",
     "Viscous": ".friction",
@@ -104,11 +107,14 @@ if TYPE_CHECKING:
     from .friction import GMS as GMS
     from .friction import AbstractFriction as AbstractFriction
     from .friction import AsymmetricCoulombViscous as AsymmetricCoulombViscous
+    from .friction import AsymmetricSplineLuGre as AsymmetricSplineLuGre
     from .friction import CoulombSigmoid as CoulombSigmoid
     from .friction import CoulombViscous as CoulombViscous
     from .friction import Dahl as Dahl
     from .friction import ElastoPlastic as ElastoPlastic
+    from .friction import GreyBoxLuGre as GreyBoxLuGre
     from .friction import LuGre as LuGre
+    from .friction import SplineLuGre as SplineLuGre
     from .friction import Stribeck as Stribeck
     from .friction import Viscous as Viscous
     from .friction import coulomb_exact as coulomb_exact

@@ -9,6 +9,7 @@ from collections.abc import Callable, Mapping
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+from jax.flatten_util import ravel_pytree
 from jaxtyping import ArrayLike
 
 from .forcing import AbstractForcing, ExponentialRelease, LinearRelease, SmoothRelease
@@ -16,11 +17,14 @@ from .friction import (
     GMS,
     AbstractFriction,
     AsymmetricCoulombViscous,
+    AsymmetricSplineLuGre,
     CoulombSigmoid,
     CoulombViscous,
     Dahl,
     ElastoPlastic,
+    GreyBoxLuGre,
     LuGre,
+    SplineLuGre,
     Stribeck,
     Viscous,
 )
@@ -33,6 +37,9 @@ FRICTION_MODELS: dict[str, type[AbstractFriction]] = {
     "dahl": Dahl,
     "elastoplastic": ElastoPlastic,
     "gms": GMS,
+    "spline_lugre": SplineLuGre,
+    "spline_lugre_asymmetric": AsymmetricSplineLuGre,
+    "greybox_lugre": GreyBoxLuGre,
     "coulomb": CoulombSigmoid,
     "coulomb_viscous": CoulombViscous,
     "coulomb_viscous_asymmetric": AsymmetricCoulombViscous,
@@ -68,16 +75,43 @@ SYSTEM_FIELDS: dict[str, dict[str, str]] = {
 }
 
 
+def _field_default(cls: type[AbstractFriction], field: dataclasses.Field):
+    """The class default of `field` (built where it has a default factory)."""
+    default = (
+        field.default
+        if field.default is not dataclasses.MISSING
+        else field.default_factory()
+    )
+    if isinstance(default, eqx.Module) or np.ndim(default) == 0:
+        return default
+    return jnp.asarray(default, dtype=float)
+
+
+def _entries(value) -> tuple[jnp.ndarray, Callable]:
+    """The float entries of a field's value (an array of any shape, or a
+    Module such as an `eqx.nn.MLP`, by its inexact arrays) as one flat array,
+    and the function that puts a flat array back in its place."""
+    arrays, structure = eqx.partition(value, eqx.is_inexact_array)
+    flat, unravel = ravel_pytree(arrays)
+    return flat, lambda entries: eqx.combine(unravel(entries), structure)
+
+
 def _parameter_fields(cls: type[AbstractFriction]) -> list[tuple[str, int | None]]:
     """`(field, length)` of each parameter field of `cls`: `length` is `None`
-    for a scalar, the default's length for an array (GMS's `k`, `alpha`).
-    Static fields (GMS's `n_elements`) are structure, not parameters."""
+    for a scalar, the number of entries of the default otherwise (an array
+    such as GMS's `k`, `alpha` or a spline's `increments`; a network such as
+    the grey-box `correction`, by its weights and biases in
+    `jax.flatten_util.ravel_pytree` order). Static fields (GMS's
+    `n_elements`, a spline's `knots`) are structure, not parameters."""
     out = []
     for field in dataclasses.fields(cls):
         if field.metadata.get("static", False):
             continue
-        shape = np.shape(field.default)
-        out.append((field.name, shape[0] if len(shape) == 1 else None))
+        default = _field_default(cls, field)
+        if isinstance(default, eqx.Module) or np.ndim(default) > 0:
+            out.append((field.name, int(_entries(default)[0].size)))
+        else:
+            out.append((field.name, None))
     return out
 
 
@@ -88,9 +122,10 @@ def _element_name(field: str, index: int) -> str:
 def friction_parameters(name: str) -> tuple[str, ...]:
     """The parameters of the friction law called `name`, in field order.
 
-    A scalar field is one parameter under its own name; an array field is one
-    parameter per entry of the class default, `k_1, k_2, ...` (numbered from
-    1), so every parameter is one float for the TOML files and the fits.
+    A scalar field is one parameter under its own name; an array or network
+    field is one parameter per entry of the class default, `k_1, k_2, ...`
+    (numbered from 1, in row-major order), so every parameter is one float
+    for the TOML files and the fits.
     """
     check_friction_name(name)
     names = []
@@ -106,16 +141,33 @@ def default_parameters(name: str) -> dict[str, float]:
     """The class defaults of the law called `name`'s parameters, by the
     names of `friction_parameters` (floats; no model is built)."""
     check_friction_name(name)
+    cls = FRICTION_MODELS[name]
     values = {}
-    for field in dataclasses.fields(FRICTION_MODELS[name]):
+    for field in dataclasses.fields(cls):
         if field.metadata.get("static", False):
             continue
-        default = np.asarray(field.default, dtype=float)
-        if default.ndim == 1:
-            for i, entry in enumerate(default):
+        default = _field_default(cls, field)
+        if isinstance(default, eqx.Module) or np.ndim(default) > 0:
+            flat = np.asarray(_entries(default)[0], dtype=float)
+            for i, entry in enumerate(flat):
                 values[_element_name(field.name, i)] = float(entry)
         else:
             values[field.name] = float(default)
+    return values
+
+
+def parameter_values(friction: AbstractFriction) -> dict[str, float]:
+    """Every parameter of `friction` by the names of `friction_parameters`
+    (floats): the inverse of `friction_from_values`, what a fit.json holds."""
+    values = {}
+    for field, length in _parameter_fields(type(friction)):
+        value = getattr(friction, field)
+        if length is None:
+            values[field] = float(value)
+            continue
+        flat = np.asarray(_entries(value)[0], dtype=float)
+        for i, entry in enumerate(flat):
+            values[_element_name(field, i)] = float(entry)
     return values
 
 
@@ -124,8 +176,8 @@ def friction_from_values(
 ) -> AbstractFriction:
     """The law called `name` with the parameters `values` holds (by the names
     of `friction_parameters`; floats or JAX scalars) and the class defaults
-    for the others. An array field is taken from `values` only if every one
-    of its entries is there."""
+    for the others. An array or network field is taken from `values` only if
+    every one of its entries is there."""
     check_friction_name(name)
     cls = FRICTION_MODELS[name]
     fields = {}
@@ -141,9 +193,11 @@ def friction_from_values(
             continue
         entries = [_element_name(field, i) for i in range(length)]
         if all(entry in values for entry in entries):
-            fields[field] = jnp.stack(
+            flat = jnp.stack(
                 [jnp.asarray(values[entry], dtype=float) for entry in entries]
             )
+            default = _field_default(cls, cls.__dataclass_fields__[field])
+            fields[field] = _entries(default)[1](flat)
     return cls(**fields)
 
 
@@ -151,18 +205,24 @@ def replace_parameters(friction: AbstractFriction, names, values) -> AbstractFri
     """`friction` with the parameters `names` (as `friction_parameters` spells
     them) set to `values[i]` (floats or JAX scalars; traced values are fine)."""
     known = {field for field, _ in _parameter_fields(type(friction))}
-    updates: dict[str, ArrayLike] = {}
+    scalars: dict[str, ArrayLike] = {}
+    flats: dict[str, jnp.ndarray] = {}
     for i, name in enumerate(names):
-        if name in known and jnp.ndim(getattr(friction, name)) == 0:
-            updates[name] = jnp.asarray(values[i], dtype=float)
-            continue
+        value = getattr(friction, name, None) if name in known else None
+        if value is not None and not isinstance(value, eqx.Module):
+            if jnp.ndim(value) == 0:
+                scalars[name] = jnp.asarray(values[i], dtype=float)
+                continue
         field, _, index = name.rpartition("_")
         if field not in known or not index.isdigit():
             raise ValueError(f"{name}: not a parameter of {type(friction).__name__}")
-        current = updates.get(field, getattr(friction, field))
-        updates[field] = (
-            jnp.asarray(current, dtype=float).at[int(index) - 1].set(values[i])
-        )
+        current = flats.get(field)
+        if current is None:
+            current = _entries(getattr(friction, field))[0]
+        flats[field] = current.at[int(index) - 1].set(values[i])
+    updates = dict(scalars)
+    for field, flat in flats.items():
+        updates[field] = _entries(getattr(friction, field))[1](flat)
     fields = tuple(updates)
     return eqx.tree_at(
         lambda law: tuple(getattr(law, field) for field in fields),
