@@ -163,6 +163,9 @@ def _stack(*leaves):
     first = leaves[0]
     if isinstance(first, float) and all(leaf == first for leaf in leaves):
         return first
+    # A leaf that is no number (a network's activation function) is shared.
+    if not eqx.is_array_like(first) and all(leaf is first for leaf in leaves):
+        return first
     return jnp.stack(leaves)
 
 
