@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import linkage_angular_acceleration, release_force_np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
@@ -19,8 +20,6 @@ from frictionjax.models import (
     friction_parameters,
     parameter_values,
 )
-
-from helpers import linkage_angular_acceleration, release_force_np
 
 SPEEDS = jnp.linspace(-0.05, 0.05, 2001)  # m/s, beyond the last default knot
 
