@@ -27,6 +27,9 @@ from .fit import FitFailed as FitFailed
 from .fit import FitResult as FitResult
 from .fit import Problem as Problem
 from .fit import fit as fit
+from .learned import LearnedFit as LearnedFit
+from .learned import LearnedObjective as LearnedObjective
+from .learned import fit_learned as fit_learned
 from .model import ExperimentBatch as ExperimentBatch
 from .model import build_system as build_system
 from .model import make_batches as make_batches

@@ -38,7 +38,21 @@ STRATEGIES = ("auto", "continuation", "multiple-shooting")
 DEFAULT_WINDOW_SAMPLES = 200
 
 #: Friction laws (registry names, `frictionjax.models`) that can be identified.
-IDENTIFIABLE_MODELS = ("lugre", "dahl", "elastoplastic", "gms", "coulomb")
+IDENTIFIABLE_MODELS = (
+    "lugre",
+    "dahl",
+    "elastoplastic",
+    "gms",
+    "coulomb",
+    "spline_lugre",
+    "spline_lugre_asymmetric",
+    "greybox_lugre",
+)
+
+#: Array and network fields whose entries may take any real value (a
+#: spline's raw increments, a network's weights): they are fitted as they are
+#: by `identification.learned.fit_learned`, not in log space.
+UNCONSTRAINED_FIELDS = ("increments", "increments_pos", "increments_neg", "correction")
 
 #: Friction parameters of each identifiable law, in the order they are reported.
 MODEL_PARAMETERS = {name: friction_parameters(name) for name in IDENTIFIABLE_MODELS}
@@ -79,6 +93,14 @@ STRICTLY_POSITIVE |= {
     name
     for name in INITIAL_VALUES
     if name.rpartition("_")[0] in ("k", "alpha") and name.rpartition("_")[2].isdigit()
+}
+
+#: The entries of `UNCONSTRAINED_FIELDS` (`increments_3`, `correction_17`).
+UNCONSTRAINED = {
+    name
+    for name in INITIAL_VALUES
+    if name.rpartition("_")[0] in UNCONSTRAINED_FIELDS
+    and name.rpartition("_")[2].isdigit()
 }
 
 #: Parameters that must also be < 1 (fractions): the elasto-plastic law's
@@ -194,7 +216,7 @@ def _parameter_table(table, where) -> dict:
             where,
             name,
             positive=name in STRICTLY_POSITIVE,
-            nonnegative=True,
+            nonnegative=name not in UNCONSTRAINED,
         )
         if name in BELOW_ONE and not out[name] < 1.0:
             raise DataError(f"{where}: {name} must be < 1, got {value!r}")
@@ -427,6 +449,12 @@ def check_fit_params(names, experiments, source: str = "--params") -> tuple:
     for name in names:
         if names.count(name) > 1:
             raise DataError(f"{source}: {name!r} is listed twice")
+        if name in UNCONSTRAINED:
+            raise DataError(
+                f"{source}: {name!r} may be any real number and is not fitted in "
+                "log space; fit the flexible laws with "
+                "identification.fit_learned (docs/learned-friction.md)"
+            )
         for experiment in experiments:
             if name not in MODEL_PARAMETERS[experiment.model]:
                 raise DataError(
