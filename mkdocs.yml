@@ -93,6 +93,7 @@ nav:
       - Systems and parameters: systems.md
       - Metrics: metrics.md
       - Identification: identification.md
+      - Learned friction: learned-friction.md
       - Solvers and gradients: solvers.md
       - Corrections to the chapter: corrections.md
   - Command line:
@@ -103,6 +104,7 @@ nav:
       - frictionjax synth: commands/synth.md
       - frictionjax fit: commands/fit.md
       - frictionjax compare: commands/compare.md
+      - frictionjax score: commands/score.md
   - Files:
       - Experiments (TOML): experiments.md
       - File formats: file-formats.md

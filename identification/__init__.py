@@ -30,6 +30,7 @@ from .fit import fit as fit
 from .learned import LearnedFit as LearnedFit
 from .learned import LearnedObjective as LearnedObjective
 from .learned import fit_learned as fit_learned
+from .learned import learned_fit_json as learned_fit_json
 from .model import ExperimentBatch as ExperimentBatch
 from .model import build_system as build_system
 from .model import make_batches as make_batches

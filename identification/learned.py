@@ -349,3 +349,28 @@ def fit_learned(
         history=history,
         checks=checks,
     )
+
+
+def learned_fit_json(result: LearnedFit, model: str) -> dict:
+    """A fit.json for `result` (`frictionjax score --params` reads its
+    `params`): every parameter of the fitted law by the registry's names
+    (`frictionjax.models.parameter_values`), the scores and the times."""
+    from frictionjax.models import FRICTION_MODELS, parameter_values
+
+    if not isinstance(result.law, FRICTION_MODELS.get(model, ())):
+        raise ValueError(
+            f"model: {model!r} is not the registry name of a "
+            f"{type(result.law).__name__}"
+        )
+    return {
+        "model": model,
+        "params": parameter_values(result.law),
+        "fields": list(result.fields),
+        "train_rms": result.train_rms,
+        "holdout_rms": result.holdout_rms,
+        "iterations": result.iterations,
+        "best_iteration": result.best_iteration,
+        "message": result.message,
+        "wall_s": result.wall_s,
+        "compile_s": result.compile_s,
+    }
