@@ -24,6 +24,7 @@ from .friction import (
     Stribeck,
     Viscous,
 )
+from .friction._base import is_shape_parameter
 from .systems import AbstractSystem, DragSystem, Linkage
 
 #: Friction laws by name; their parameters are the class's float fields, in
@@ -68,16 +69,21 @@ SYSTEM_FIELDS: dict[str, dict[str, str]] = {
 }
 
 
-def _parameter_fields(cls: type[AbstractFriction]) -> list[tuple[str, int | None]]:
+def _parameter_fields(
+    cls: type[AbstractFriction], shape: bool = True
+) -> list[tuple[str, int | None]]:
     """`(field, length)` of each parameter field of `cls`: `length` is `None`
     for a scalar, the default's length for an array (GMS's `k`, `alpha`).
-    Static fields (GMS's `n_elements`) are structure, not parameters."""
+    Static fields (GMS's `n_elements`) are structure, not parameters; shape
+    parameters (`frictionjax.friction.is_shape_parameter`) only if `shape`."""
     out = []
     for field in dataclasses.fields(cls):
         if field.metadata.get("static", False):
             continue
-        shape = np.shape(field.default)
-        out.append((field.name, shape[0] if len(shape) == 1 else None))
+        if not shape and is_shape_parameter(field):
+            continue
+        dims = np.shape(field.default)
+        out.append((field.name, dims[0] if len(dims) == 1 else None))
     return out
 
 
@@ -85,16 +91,19 @@ def _element_name(field: str, index: int) -> str:
     return f"{field}_{index + 1}"
 
 
-def friction_parameters(name: str) -> tuple[str, ...]:
+def friction_parameters(name: str, shape: bool = True) -> tuple[str, ...]:
     """The parameters of the friction law called `name`, in field order.
 
     A scalar field is one parameter under its own name; an array field is one
     parameter per entry of the class default, `k_1, k_2, ...` (numbered from
     1), so every parameter is one float for the TOML files and the fits.
+    With `shape=False`, the law's shape parameters (Stribeck exponent,
+    breakaway and stick ratios, sigmoid sharpness: those a fit holds unless
+    named) are left out.
     """
     check_friction_name(name)
     names = []
-    for field, length in _parameter_fields(FRICTION_MODELS[name]):
+    for field, length in _parameter_fields(FRICTION_MODELS[name], shape):
         if length is None:
             names.append(field)
         else:

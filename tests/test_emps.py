@@ -25,11 +25,11 @@ from identification.emps import (
     simulation_errors,
 )
 from identification.emps.closed_loop import (
-    DEFAULT_INTEGRATORS,
-    DEFAULT_SUBSTEPS,
     EMPS_CONSTANTS,
     LoopStart,
     build_carriage,
+    default_integrator,
+    default_substeps,
     simulate_from,
 )
 
@@ -175,7 +175,7 @@ def _stiff_law_np(model, v, z):
 @pytest.mark.parametrize("model", ["lugre", "elastoplastic", "gms"])
 def test_stiff_laws_between_samples_match_radau(model):
     """Each stiff law's default integrator and substeps on the carriage
-    (`DEFAULT_INTEGRATORS`, `DEFAULT_SUBSTEPS`) at the fitted stiffness,
+    (`default_integrator`, `default_substeps`) at the fitted stiffness,
     through reversals up to 0.18 m/s, against one Radau solve per held
     period (rtol 1e-10)."""
     dt, steps = 1e-3, 600
@@ -202,8 +202,8 @@ def test_stiff_laws_between_samples_match_radau(model):
         carriage,
         voltage,
         dt=dt,
-        substeps=DEFAULT_SUBSTEPS[model],
-        integrator=DEFAULT_INTEGRATORS.get(model, "rk4"),
+        substeps=default_substeps(model),
+        integrator=default_integrator(model),
     )
     assert np.max(np.abs(reference[:, 1])) > 0.15  # fast enough to be stiff
     error = np.max(np.abs(np.asarray(ours.position) - reference[:, 0]))

@@ -1,6 +1,7 @@
 """The interface every friction model implements."""
 
 import abc
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -20,6 +21,11 @@ class AbstractFriction(eqx.Module):
     """
 
     state_size: eqx.AbstractClassVar[int]
+
+    #: True where the law sets its force level separately for each sliding
+    #: direction, so that a constant force offset in the system is collinear
+    #: with its parameters (the carriage then does not fit one).
+    direction_dependent: ClassVar[bool] = False
 
     @abc.abstractmethod
     def force(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, ""]:
@@ -72,10 +78,25 @@ def _to_float_array(value):
     return jnp.asarray(value, dtype=float)
 
 
-def parameter(default=None):
+#: Field metadata key of a shape parameter (`parameter(..., shape=True)`).
+SHAPE = "shape"
+
+
+def parameter(default=None, shape: bool = False):
     """A physical-parameter field, stored as a float64 array.
 
     Arrays (not Python floats) make parameters dynamic under `eqx.filter_jit`,
     so one compiled solve serves every parameter value.
+
+    A `shape` parameter (a dimensionless exponent or ratio that sets the form
+    of the law rather than its force or stiffness levels) is held at its
+    default by a fit that does not name it.
     """
-    return eqx.field(default=default, converter=_to_float_array)
+    return eqx.field(
+        default=default, converter=_to_float_array, metadata={SHAPE: shape}
+    )
+
+
+def is_shape_parameter(field) -> bool:
+    """True where the dataclass `field` is a shape parameter (`parameter`)."""
+    return bool(field.metadata.get(SHAPE, False))

@@ -1,5 +1,7 @@
 """Coulomb plus viscous friction with different levels for each direction."""
 
+from typing import ClassVar
+
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -30,11 +32,13 @@ class AsymmetricCoulombViscous(AbstractFriction):
     of EMPS", Workshop on Nonlinear System Identification Benchmarks, 2019.
     """
 
+    direction_dependent: ClassVar[bool] = True
+
     Fc_pos: float | Float[Array, ""] = parameter(20.0)
     Fc_neg: float | Float[Array, ""] = parameter(20.0)
     Fv_pos: float | Float[Array, ""] = parameter(200.0)
     Fv_neg: float | Float[Array, ""] = parameter(200.0)
-    n: float | Float[Array, ""] = parameter(5000.0)
+    n: float | Float[Array, ""] = parameter(5000.0, shape=True)
     state_size = 0
 
     def __check_init__(self):

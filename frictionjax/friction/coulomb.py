@@ -22,7 +22,7 @@ class CoulombSigmoid(AbstractFriction):
     """
 
     Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
-    n: float | Float[Array, ""] = parameter(5000.0)
+    n: float | Float[Array, ""] = parameter(5000.0, shape=True)
     state_size = 0
 
     def __check_init__(self):
@@ -45,7 +45,7 @@ class CoulombViscous(AbstractFriction):
 
     Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
     Fv: float | Float[Array, ""] = parameter(0.04)
-    n: float | Float[Array, ""] = parameter(5000.0)
+    n: float | Float[Array, ""] = parameter(5000.0, shape=True)
     state_size = 0
 
     def __check_init__(self):

@@ -78,7 +78,7 @@ class ElastoPlastic(AbstractFriction):
     Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
     Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
     Vs: float | Float[Array, ""] = parameter(0.01)
-    z_ba_ratio: float | Float[Array, ""] = parameter(0.7)
+    z_ba_ratio: float | Float[Array, ""] = parameter(0.7, shape=True)
     delta: float | Float[Array, ""] = stribeck_exponent()
     state_size = 1
 

@@ -75,13 +75,13 @@ class GMS(AbstractFriction):
     """
 
     k: Float[Array, " n"] = parameter((6e4, 3e4, 1e4))
-    alpha: Float[Array, " n"] = parameter((0.2, 0.3, 0.5))
+    alpha: Float[Array, " n"] = parameter((0.2, 0.3, 0.5), shape=True)
     sigma1: float | Float[Array, ""] = parameter(2 * 0.5 * (1e5 * 1.0) ** 0.5)
     sigma2: float | Float[Array, ""] = parameter(0.04)
     Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
     Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
     Vs: float | Float[Array, ""] = parameter(0.01)
-    stick_ratio: float | Float[Array, ""] = parameter(0.95)
+    stick_ratio: float | Float[Array, ""] = parameter(0.95, shape=True)
     delta: float | Float[Array, ""] = stribeck_exponent()
     n_elements: int = eqx.field(static=True, default=3)
 

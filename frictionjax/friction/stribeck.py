@@ -5,6 +5,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ._base import (
+    SHAPE,
     AbstractFriction,
     _to_float_array,
     check_positive,
@@ -32,7 +33,9 @@ def stribeck_exponent():
     """The field of a Stribeck shape exponent `delta` (dimensionless, > 0),
     default 2. The Python number 2 is held static (the Gaussian curve, as a
     square); give `jnp.asarray(2.0)` to fit `delta` from there."""
-    return eqx.field(default=GAUSSIAN_EXPONENT, converter=_to_exponent)
+    return eqx.field(
+        default=GAUSSIAN_EXPONENT, converter=_to_exponent, metadata={SHAPE: True}
+    )
 
 
 def is_gaussian_exponent(delta) -> bool:

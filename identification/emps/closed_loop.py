@@ -1,12 +1,12 @@
 """The EMPS carriage models and their closed-loop simulation of a record.
 
-A model is named by its friction law's registry name (`frictionjax.models`:
-"coulomb_viscous", "coulomb_viscous_asymmetric", "lugre", "elastoplastic",
-"gms")
-and takes its parameters from one flat dict of floats (or JAX scalars, so the
-same code runs under `jax.jacfwd`). The closed loop is started from the
-record: the controller's memory is solved from the first recorded outputs and
-the carriage starts at the measured position and estimated velocity.
+A model is named by its friction law's registry name (any law of
+`frictionjax.models.FRICTION_MODELS`: "coulomb_viscous",
+"coulomb_viscous_asymmetric", "lugre", "elastoplastic", "gms", ...) and takes
+its parameters from one flat dict of floats (or JAX scalars, so the same code
+runs under `jax.jacfwd`). The closed loop is started from the record: the
+controller's memory is solved from the first recorded outputs and the carriage
+starts at the measured position and estimated velocity.
 """
 
 import equinox as eqx
@@ -21,20 +21,27 @@ from frictionjax import (
     SampledRecord,
     simulate_closed_loop,
 )
-from frictionjax.models import friction_from_values
+from frictionjax.models import (
+    FRICTION_MODELS,
+    friction_from_values,
+    friction_parameters,
+)
 
 from .data import EMPSRecord
 
-#: Parameters of each carriage model, in report order. `offset` is a force;
-#: the asymmetric model leaves it out because a constant is collinear with
-#: its two Coulomb levels.
-MODEL_PARAMETERS = {
-    "coulomb_viscous": ("M", "Fv", "Fc", "offset"),
-    "coulomb_viscous_asymmetric": ("M", "Fv_pos", "Fv_neg", "Fc_pos", "Fc_neg"),
-    "lugre": ("M", "sigma0", "sigma1", "sigma2", "Fc", "Fs", "Vs", "offset"),
-    "elastoplastic": ("M", "sigma0", "sigma1", "sigma2", "Fc", "Fs", "Vs", "offset"),
-    "gms": ("M", "k_1", "k_2", "k_3", "sigma1", "sigma2", "Fc", "Fs", "Vs", "offset"),
-}
+
+def _carriage_parameters(model: str) -> tuple[str, ...]:
+    # The mass, the law's level parameters (its shape parameters are held at
+    # their defaults unless named) and a constant force `offset`, except for
+    # a direction-dependent law, whose two levels a constant is collinear with.
+    law = FRICTION_MODELS[model]
+    offset = () if law.direction_dependent else ("offset",)
+    return ("M", *friction_parameters(model, shape=False), *offset)
+
+
+#: What a carriage fit of each friction law of the registry
+#: (`frictionjax.models.FRICTION_MODELS`) fits unless told, in report order.
+MODEL_PARAMETERS = {model: _carriage_parameters(model) for model in FRICTION_MODELS}
 
 #: Parameters that may take either sign (all others are > 0, fitted in logs).
 SIGNED_PARAMETERS = frozenset({"offset"})
@@ -52,26 +59,33 @@ EMPS_CONSTANTS = {
     "offset": 0.0,  # N, for models that do not fit it
 }
 
-#: Integrator steps per 1 ms sample period, by model (LuGre's bristles are
-#: stiff).
-DEFAULT_SUBSTEPS = {
-    "coulomb_viscous": 2,
-    "coulomb_viscous_asymmetric": 2,
-    "lugre": 8,
-    "elastoplastic": 8,
-    "gms": 8,
-}
+#: Laws whose bristles RK4 steps integrate accurately between samples at
+#: their fitted stiffness (checked in `tests/test_emps.py`); every other law
+#: with an internal state takes the L-stable Rodas5P.
+#:
+#: At the EMPS LuGre fit's stiffness (sigma0 = 1.37e6 N/m) and up to
+#: 0.18 m/s, 8 RK4 steps per period keep LuGre within 5e-9 m of SciPy Radau
+#: at a fifth of Rodas5P's cost. RK4 is stable while `h*sigma0*|v|/Fc` stays
+#: below about 2.8 (`h` the substep): the elasto-plastic fit goes to
+#: sigma0 = 4.4e6 N/m, past it at the record's 0.13 m/s, and GMS's stiffest
+#: element relaxes faster still (2e-3 m off with RK4; 8 Rodas5P steps keep it
+#: within 1.2e-8 m).
+EXPLICIT_STATE_LAWS = frozenset({"lugre"})
 
-#: The integrator of the sample periods, by model (`frictionjax.controllers`:
-#: "rk4" where not listed). At the EMPS LuGre fit's stiffness (sigma0 =
-#: 1.37e6 N/m) and up to 0.18 m/s, 8 RK4 steps per period keep LuGre and the
-#: elasto-plastic law within 5e-9 m of SciPy Radau, but not GMS, whose
-#: stiffest element relaxes faster (2e-3 m off); 8 Rodas5P steps keep it
-#: within 1.2e-8 m (`tests/test_emps.py`). RK4 is stable while
-#: `h*sigma0*|v|/Fc` stays below about 2.8 (`h` the substep): the
-#: elasto-plastic fit goes to sigma0 = 4.4e6 N/m, past it at the record's
-#: 0.13 m/s, so it takes Rodas5P too. LuGre keeps RK4, checked at its fit.
-DEFAULT_INTEGRATORS = {"elastoplastic": "rodas5p", "gms": "rodas5p"}
+
+def default_substeps(model: str) -> int:
+    """Integrator steps per 1 ms sample period for `model`'s carriage: 8 for a
+    law with an internal state (its relaxation is stiff), 2 for a static law."""
+    return 8 if build_friction(model, {}).state_size > 0 else 2
+
+
+def default_integrator(model: str) -> str:
+    """The integrator of the sample periods for `model`'s carriage
+    (`frictionjax.controllers.HOLD_INTEGRATORS`): RK4 for static laws and
+    `EXPLICIT_STATE_LAWS`, Rodas5P for every other law with a state."""
+    if model in EXPLICIT_STATE_LAWS or build_friction(model, {}).state_size == 0:
+        return "rk4"
+    return "rodas5p"
 
 
 def _scalar(value):
@@ -178,13 +192,13 @@ def simulate_from(
             `n` (floats or JAX scalars).
         start: reference and starting conditions (`LoopStart.from_record`).
         delay: controller output delay, samples (the README's loop: 1).
-        substeps: integrator steps per period (default by model,
-            `DEFAULT_SUBSTEPS`; the integrator is `DEFAULT_INTEGRATORS`').
+        substeps: integrator steps per period (default `default_substeps`;
+            the integrator is `default_integrator`'s).
     """
     controller = build_controller(values, delay=delay, dt=start.dt)
     carriage = build_carriage(model, values, x0=start.x0, v0=start.v0)
     if substeps is None:
-        substeps = DEFAULT_SUBSTEPS[model]
+        substeps = default_substeps(model)
     return simulate_closed_loop(
         carriage,
         controller,
@@ -192,7 +206,7 @@ def simulate_from(
         start.history,
         start.initial_outputs,
         substeps=substeps,
-        integrator=DEFAULT_INTEGRATORS.get(model, "rk4"),
+        integrator=default_integrator(model),
     )
 
 

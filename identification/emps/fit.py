@@ -33,7 +33,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from frictionjax.models import friction_parameters
+from frictionjax.models import (
+    FRICTION_MODELS,
+    default_parameters,
+    friction_parameters,
+)
 
 from ..levenberg_marquardt import levenberg_marquardt
 from ..uncertainty import gauss_newton_uncertainty
@@ -103,11 +107,17 @@ class FitResult:
 
 
 def fittable(model: str) -> tuple:
-    """Names `fit_closed_loop` may fit for `model`."""
+    """Names `fit_closed_loop` may fit for `model`: its default parameters
+    (`MODEL_PARAMETERS`), the law's shape parameters, `offset` and the
+    controller `latency`."""
     check_model(model)
-    extra = ("n",) if "n" in friction_parameters(model) else ()
-    extra += ("offset",) if "offset" not in MODEL_PARAMETERS[model] else ()
-    return MODEL_PARAMETERS[model] + extra + ("latency",)
+    shape = tuple(
+        name
+        for name in friction_parameters(model)
+        if name not in friction_parameters(model, shape=False)
+    )
+    extra = ("offset",) if "offset" not in MODEL_PARAMETERS[model] else ()
+    return MODEL_PARAMETERS[model] + shape + extra + ("latency",)
 
 
 def _kind(name: str) -> str:
@@ -145,37 +155,32 @@ def _dvalue_dtheta(kind: str, value: float, dt: float) -> float:
 
 
 def initial_guess(record: EMPSRecord, model: str, gain: float) -> dict:
-    """A start from the data alone: IDIM-LS, and for LuGre a static map near it.
+    """A start from the data alone: IDIM-LS, and for dynamic laws a static map
+    near it.
 
-    LuGre starts from the symmetric IDIM-LS estimate with `sigma2 = Fv`,
-    `Fs = 1.2*Fc`, `Vs = 10 mm/s` and soft bristles, `sigma0 = 1e5 N/m`
-    (about 0.2 mm of presliding at Fc), damped at 0.1 of critical against
-    the mass (`sigma1 = 0.2*sqrt(sigma0*M)`). The elasto-plastic law starts
-    where LuGre does; GMS with the same presliding stiffness split over its
-    elements, `k = (0.6, 0.3, 0.1)*sigma0`.
+    A direction-dependent law starts from the asymmetric IDIM-LS estimate,
+    every other law from the symmetric one: `Fc`, `Fv`, `M`, `offset`, with
+    `sigma2 = Fv`, `Fs = 1.2*Fc`, `Vs = 10 mm/s` and soft bristles,
+    `sigma0 = 1e5 N/m` (about 0.2 mm of presliding at Fc), damped at 0.1 of
+    critical against the mass (`sigma1 = 0.2*sqrt(sigma0*M)`). GMS's element
+    stiffnesses keep their defaults, which sum to the same 1e5 N/m. Other
+    parameters keep the law's defaults.
     """
     check_model(model)
-    if model == "coulomb_viscous_asymmetric":
-        return dict(idim_ls(record, model, gain=gain).params)
+    if FRICTION_MODELS[model].direction_dependent:
+        return dict(idim_ls(record, "coulomb_viscous_asymmetric", gain=gain).params)
     symmetric = idim_ls(record, "coulomb_viscous", gain=gain).params
-    if model == "coulomb_viscous":
-        return dict(symmetric)
     sigma0 = 1e5
     start = {
-        "M": symmetric["M"],
+        **symmetric,
         "sigma0": sigma0,
         "sigma1": 0.2 * np.sqrt(sigma0 * symmetric["M"]),
         "sigma2": symmetric["Fv"],
-        "Fc": symmetric["Fc"],
         "Fs": 1.2 * symmetric["Fc"],
         "Vs": 1e-2,
-        "offset": symmetric["offset"],
     }
-    if model == "gms":
-        for i, share in enumerate((0.6, 0.3, 0.1)):
-            start[f"k_{i + 1}"] = share * sigma0
-        del start["sigma0"]
-    return start
+    allowed = set(MODEL_PARAMETERS[model]) | {"M", "offset"}
+    return {name: value for name, value in start.items() if name in allowed}
 
 
 class _Problem(eqx.Module):
@@ -276,6 +281,8 @@ def fit_closed_loop(
     base = {**constants, **start}
     if "latency" in names and "latency" not in base:
         base["latency"] = 0.5 * record.dt
+    defaults = default_parameters(model)
+    base |= {name: defaults[name] for name in names if name not in base}
     kinds = tuple(_kind(name) for name in names)
     for name, kind in zip(names, kinds):
         if kind == "log" and not base[name] > 0:
