@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from frictionjax import SolverConfig
+from frictionjax.models import friction_parameters
 
 from .experiments import (
     IDENTIFIABLE_MODELS,
@@ -50,18 +51,20 @@ DEFAULT_MODELS = ("lugre", "elastoplastic", "gms", "dahl", "coulomb")
 #: The fraction of every record held out of the fit (its last samples).
 DEFAULT_HOLDOUT = 1.0 / 3.0
 
-#: The parameters each law fits by default: its stiffness, damping and
-#: Stribeck levels. Held at their `[initial]` values: the viscous `sigma2`,
-#: the Stribeck exponent `delta`, the shape fractions (`z_ba_ratio`,
-#: `stick_ratio`, GMS's `alpha_i`, which sum to 1) and the sigmoid
-#: sharpness `n`.
-COMPARED_PARAMETERS = {
-    "lugre": ("sigma0", "sigma1", "Fc", "Fs", "Vs"),
-    "elastoplastic": ("sigma0", "sigma1", "Fc", "Fs", "Vs"),
-    "gms": ("k_1", "k_2", "k_3", "sigma1", "Fc", "Fs", "Vs"),
-    "dahl": ("sigma0", "Fc"),
-    "coulomb": ("Fc",),
-}
+#: Viscous coefficients, held by `compared_parameters`: on records at one
+#: sliding speed a viscous force is collinear with the Coulomb level.
+VISCOUS_PARAMETERS = frozenset({"sigma2", "Fv", "Fv_pos", "Fv_neg"})
+
+
+def compared_parameters(model: str) -> tuple[str, ...]:
+    """The parameters `compare` fits for the law `model` unless told: its
+    stiffness, damping and Stribeck levels (`friction_parameters(model,
+    shape=False)`), without its viscous coefficients unless it has nothing
+    else. Held at their `[initial]` values: the viscous `sigma2`, the
+    Stribeck exponent `delta`, the shape fractions (`z_ba_ratio`,
+    `stick_ratio`, GMS's `alpha_i`) and the sigmoid sharpness `n`."""
+    levels = friction_parameters(model, shape=False)
+    return tuple(n for n in levels if n not in VISCOUS_PARAMETERS) or levels
 
 
 def parse_models(text: str | None) -> tuple[str, ...]:
@@ -351,7 +354,7 @@ def compare_models(
         models: registry names of the laws (`IDENTIFIABLE_MODELS`).
         holdout: fraction of each record held out of the fit, in (0, 1)
             (its last samples: `split_index`).
-        params: fitted parameters by law (default `COMPARED_PARAMETERS`).
+        params: fitted parameters by law (default `compared_parameters`).
         solver: integrator (default `solver_from(spec)`).
         stages, max_iterations, optimizer: as `pipeline.fit_experiments`.
         progress: show each fit's progress bar.
@@ -374,7 +377,7 @@ def compare_models(
     for model in models:
         if model not in IDENTIFIABLE_MODELS:
             raise DataError(f"--models: unknown model {model!r}")
-        names = (params or {}).get(model, COMPARED_PARAMETERS[model])
+        names = (params or {}).get(model) or compared_parameters(model)
         experiments = [dataclasses.replace(e, model=model) for e in spec.experiments]
         source = f"--params for {model}"
         chosen[model] = (check_fit_params(names, experiments, source), experiments)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from frictionjax.models import (
+    FRICTION_MODELS,
     RELEASE_PROFILES,
     SYSTEM_FIELDS,
     default_parameters,
@@ -37,8 +38,12 @@ STRATEGIES = ("auto", "continuation", "multiple-shooting")
 #: Samples per multiple-shooting window unless `[fit] window_samples` says.
 DEFAULT_WINDOW_SAMPLES = 200
 
-#: Friction laws (registry names, `frictionjax.models`) that can be identified.
-IDENTIFIABLE_MODELS = ("lugre", "dahl", "elastoplastic", "gms", "coulomb")
+#: Friction laws (registry names, `frictionjax.models`) that can be
+#: identified: every law of the registry that a solver can step through
+#: (`AbstractFriction.continuous`; not the static Stribeck map).
+IDENTIFIABLE_MODELS = tuple(
+    name for name, law in FRICTION_MODELS.items() if law.continuous
+)
 
 #: Friction parameters of each identifiable law, in the order they are reported.
 MODEL_PARAMETERS = {name: friction_parameters(name) for name in IDENTIFIABLE_MODELS}

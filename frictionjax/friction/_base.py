@@ -27,6 +27,11 @@ class AbstractFriction(eqx.Module):
     #: with its parameters (the carriage then does not fit one).
     direction_dependent: ClassVar[bool] = False
 
+    #: False for a map that is discontinuous at `v = 0` (the static Stribeck
+    #: map): no ODE solver steps through it, so it is for plotting and steady
+    #: states, not for simulations or fits.
+    continuous: ClassVar[bool] = True
+
     @abc.abstractmethod
     def force(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, ""]:
         """Friction force in N at relative velocity `v` (m/s) and state `z`."""

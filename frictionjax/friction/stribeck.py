@@ -102,6 +102,7 @@ class Stribeck(AbstractFriction):
     sigma2: float | Float[Array, ""] = parameter(0.04)
     delta: float | Float[Array, ""] = stribeck_exponent()
     state_size = 0
+    continuous = False
 
     def __check_init__(self):
         check_positive_or_zero("Fc", self.Fc)

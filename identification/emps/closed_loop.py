@@ -41,7 +41,12 @@ def _carriage_parameters(model: str) -> tuple[str, ...]:
 
 #: What a carriage fit of each friction law of the registry
 #: (`frictionjax.models.FRICTION_MODELS`) fits unless told, in report order.
-MODEL_PARAMETERS = {model: _carriage_parameters(model) for model in FRICTION_MODELS}
+#: (`AbstractFriction.continuous` laws only: not the static Stribeck map.)
+MODEL_PARAMETERS = {
+    model: _carriage_parameters(model)
+    for model, law in FRICTION_MODELS.items()
+    if law.continuous
+}
 
 #: Parameters that may take either sign (all others are > 0, fitted in logs).
 SIGNED_PARAMETERS = frozenset({"offset"})
