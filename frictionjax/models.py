@@ -28,6 +28,7 @@ from .friction import (
     Stribeck,
     Viscous,
 )
+from .friction._base import is_shape_parameter
 from .systems import AbstractSystem, DragSystem, Linkage
 
 #: Friction laws by name; their parameters are the class's float fields, in
@@ -96,16 +97,21 @@ def _entries(value) -> tuple[jnp.ndarray, Callable]:
     return flat, lambda entries: eqx.combine(unravel(entries), structure)
 
 
-def _parameter_fields(cls: type[AbstractFriction]) -> list[tuple[str, int | None]]:
+def _parameter_fields(
+    cls: type[AbstractFriction], shape: bool = True
+) -> list[tuple[str, int | None]]:
     """`(field, length)` of each parameter field of `cls`: `length` is `None`
     for a scalar, the number of entries of the default otherwise (an array
     such as GMS's `k`, `alpha` or a spline's `increments`; a network such as
     the grey-box `correction`, by its weights and biases in
     `jax.flatten_util.ravel_pytree` order). Static fields (GMS's
-    `n_elements`, a spline's `knots`) are structure, not parameters."""
+    `n_elements`, a spline's `knots`) are structure, not parameters; shape
+    parameters (`frictionjax.friction.is_shape_parameter`) only if `shape`."""
     out = []
     for field in dataclasses.fields(cls):
         if field.metadata.get("static", False):
+            continue
+        if not shape and is_shape_parameter(field):
             continue
         default = _field_default(cls, field)
         if isinstance(default, eqx.Module) or np.ndim(default) > 0:
@@ -119,17 +125,20 @@ def _element_name(field: str, index: int) -> str:
     return f"{field}_{index + 1}"
 
 
-def friction_parameters(name: str) -> tuple[str, ...]:
+def friction_parameters(name: str, shape: bool = True) -> tuple[str, ...]:
     """The parameters of the friction law called `name`, in field order.
 
     A scalar field is one parameter under its own name; an array or network
     field is one parameter per entry of the class default, `k_1, k_2, ...`
     (numbered from 1, in row-major order), so every parameter is one float
     for the TOML files and the fits.
+    With `shape=False`, the law's shape parameters (Stribeck exponent,
+    breakaway and stick ratios, sigmoid sharpness: those a fit holds unless
+    named) are left out.
     """
     check_friction_name(name)
     names = []
-    for field, length in _parameter_fields(FRICTION_MODELS[name]):
+    for field, length in _parameter_fields(FRICTION_MODELS[name], shape):
         if length is None:
             names.append(field)
         else:

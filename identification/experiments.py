@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from frictionjax.models import (
+    FRICTION_MODELS,
     RELEASE_PROFILES,
     SYSTEM_FIELDS,
     default_parameters,
@@ -37,16 +38,11 @@ STRATEGIES = ("auto", "continuation", "multiple-shooting")
 #: Samples per multiple-shooting window unless `[fit] window_samples` says.
 DEFAULT_WINDOW_SAMPLES = 200
 
-#: Friction laws (registry names, `frictionjax.models`) that can be identified.
-IDENTIFIABLE_MODELS = (
-    "lugre",
-    "dahl",
-    "elastoplastic",
-    "gms",
-    "coulomb",
-    "spline_lugre",
-    "spline_lugre_asymmetric",
-    "greybox_lugre",
+#: Friction laws (registry names, `frictionjax.models`) that can be
+#: identified: every law of the registry that a solver can step through
+#: (`AbstractFriction.continuous`; not the static Stribeck map).
+IDENTIFIABLE_MODELS = tuple(
+    name for name, law in FRICTION_MODELS.items() if law.continuous
 )
 
 #: Array and network fields whose entries may take any real value (a

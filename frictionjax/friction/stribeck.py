@@ -5,6 +5,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ._base import (
+    SHAPE,
     AbstractFriction,
     _to_float_array,
     check_positive,
@@ -32,7 +33,9 @@ def stribeck_exponent():
     """The field of a Stribeck shape exponent `delta` (dimensionless, > 0),
     default 2. The Python number 2 is held static (the Gaussian curve, as a
     square); give `jnp.asarray(2.0)` to fit `delta` from there."""
-    return eqx.field(default=GAUSSIAN_EXPONENT, converter=_to_exponent)
+    return eqx.field(
+        default=GAUSSIAN_EXPONENT, converter=_to_exponent, metadata={SHAPE: True}
+    )
 
 
 def is_gaussian_exponent(delta) -> bool:
@@ -99,6 +102,7 @@ class Stribeck(AbstractFriction):
     sigma2: float | Float[Array, ""] = parameter(0.04)
     delta: float | Float[Array, ""] = stribeck_exponent()
     state_size = 0
+    continuous = False
 
     def __check_init__(self):
         check_positive_or_zero("Fc", self.Fc)
