@@ -91,6 +91,8 @@ def unconstrained(law: AbstractFriction, fields: Sequence[str]) -> dict:
 def constrained(law: AbstractFriction, u: dict) -> AbstractFriction:
     """`law` with the fields of `u` (`unconstrained`'s coordinates) put back."""
     names = tuple(u)
+    if not names:
+        return law
     values = []
     for name in names:
         current = getattr(law, name)
@@ -157,7 +159,7 @@ class LearnedObjective(eqx.Module):
         for batch, r, split in zip(self.batches, parts, self.split_times()):
             mask = (batch.ts <= t_end) & (batch.ts <= split[:, None])
             total = total + jnp.sum(jnp.where(mask, jnp.square(r), 0.0))
-            count = count + jnp.sum(mask)
+            count = count + jnp.sum(mask, dtype=float)
         value = 0.5 * total / count
         value = value + self.regularization * roughness(constrained(self.law, u))
         return jnp.where(ok & jnp.isfinite(value), value, jnp.inf)
@@ -173,8 +175,8 @@ class LearnedObjective(eqx.Module):
             fitted = batch.ts <= split[:, None]
             for i, mask in enumerate((fitted, ~fitted)):
                 sums[i] = sums[i] + jnp.sum(jnp.where(mask, jnp.square(r), 0.0))
-                counts[i] = counts[i] + jnp.sum(mask)
-        rms = [jnp.sqrt(s / jnp.maximum(c, 1)) for s, c in zip(sums, counts)]
+                counts[i] = counts[i] + jnp.sum(mask, dtype=float)
+        rms = [jnp.sqrt(s / jnp.maximum(c, 1.0)) for s, c in zip(sums, counts)]
         return tuple(jnp.where(ok, value, jnp.nan) for value in rms)
 
 

@@ -110,11 +110,16 @@ def test_reverse_mode_equals_forward_mode_for_every_array_parameter():
     u = unconstrained(law, ("laws",))
     # Off the start, so that every weight of the network has a gradient.
     u = jax.tree.map(
-        lambda a: a + 0.1 * jnp.cos(jnp.arange(a.size)).reshape(a.shape), u
+        lambda a: a + 0.1 * jnp.cos(jnp.arange(a.size, dtype=float)).reshape(a.shape), u
     )
     t_end = jnp.asarray(0.3)
-    g_reverse = eqx.filter_jit(jax.grad(reverse.loss))(u, t_end)
-    g_forward = eqx.filter_jit(jax.jacfwd(forward.loss))(u, t_end)
+
+    @eqx.filter_jit
+    def gradient(objective, u, derivative):
+        return derivative(lambda params: objective.loss(params, t_end))(u)
+
+    g_reverse = gradient(reverse, u, jax.grad)
+    g_forward = gradient(forward, u, jax.jacfwd)
 
     def flat(tree):
         return np.concatenate([np.ravel(leaf) for leaf in jax.tree.leaves(tree)])

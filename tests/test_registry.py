@@ -1,9 +1,11 @@
 """One registry of names (`frictionjax.models`): the same words build the same
 system on the command line, in an experiment TOML and in the carriage fit."""
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from jax.flatten_util import ravel_pytree
 
 from frictionjax.cli.main import build_parser
 from frictionjax.cli.simulate_cmd import build_system as build_from_command_line
@@ -89,6 +91,9 @@ def test_carriage_models_are_registry_laws_with_the_registry_parameters(model):
         if hasattr(friction, name):
             return float(getattr(friction, name))
         field, _, index = name.rpartition("_")
-        return float(getattr(friction, field)[int(index) - 1])
+        value = getattr(friction, field)
+        if isinstance(value, eqx.Module):  # a network, by its flattened entries
+            value = ravel_pytree(eqx.filter(value, eqx.is_inexact_array))[0]
+        return float(np.ravel(value)[int(index) - 1])
 
     assert {n: held(n) for n in values} == pytest.approx(values, rel=1e-15)
