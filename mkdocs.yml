@@ -113,6 +113,7 @@ nav:
       - Identifying friction: notebooks/02_identify_friction.ipynb
       - Batched sweeps: notebooks/03_batched_sweeps.ipynb
       - EMPS real data: notebooks/04_emps_real_data.ipynb
+      - Learned friction: notebooks/05_learned_friction.ipynb
   - A reproduced run: report.md
   - API reference:
       - Friction models: api/friction.md
