@@ -61,6 +61,7 @@ def test_python_m_frictionjax_lists_every_command_and_sets_checks_to_nan():
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
     )
     assert done.returncode == 0, done.stderr
-    for command in ("simulate", "sweep", "reproduce", "synth", "fit", "compare"):
+    commands = ("simulate", "sweep", "reproduce", "synth", "fit", "compare", "score")
+    for command in commands:
         assert f"    {command}" in done.stdout
     assert "check returns nan" in done.stdout

@@ -130,3 +130,109 @@ def test_reverse_mode_equals_forward_mode_for_every_array_parameter():
     assert np.all(np.isfinite(a)) and np.count_nonzero(b) > 60
     error = np.abs(a - b) / np.maximum(np.abs(b), 1e-9 * np.max(np.abs(b)))
     assert np.max(error) < 1e-8, f"worst relative difference {np.max(error):.3g}"
+
+
+# --- A curve the exponential form cannot represent -------------------------------
+
+KNOWN = {"sigma0": 1e5, "sigma1": 316.0, "sigma2": 100.0}
+SPEEDS = (0.002, 0.005, 0.01, 0.02, 0.04)  # m/s
+NOISE, STIFFNESS = 1e-5, 500.0
+
+
+def two_level_curve(v):
+    """A Stribeck curve with two levels, N: no `Fc + (Fs - Fc)*exp(-|v/Vs|^d)`."""
+    s = jnp.abs(v)
+    return 1.0 + 0.4 * jnp.exp(-((s / 0.005) ** 2)) + 0.3 * jnp.exp(-((s / 0.03) ** 2))
+
+
+class TwoLevelLuGre(fj.AbstractFriction):
+    """LuGre (de Canudas Wit et al. 1995) around `two_level_curve`."""
+
+    state_size = 1
+
+    def state_rhs(self, v, z):
+        return v - KNOWN["sigma0"] * jnp.abs(v) * z / two_level_curve(v)
+
+    def force(self, v, z):
+        dz = self.state_rhs(v, z)
+        return KNOWN["sigma0"] * z[0] + KNOWN["sigma1"] * dz[0] + KNOWN["sigma2"] * v
+
+    def state_scale(self):
+        return jnp.array([1.7 / KNOWN["sigma0"]])
+
+
+def _drag_records(duration, seed=0):
+    """Drag records at `SPEEDS` (k = 500 N/m: the mass reaches steady sliding,
+    whose spring force is the static curve plus sigma2*u), 20 ms samples."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for u in SPEEDS:
+        system = fj.DragSystem(friction=TwoLevelLuGre(), stiffness=STIFFNESS, speed=u)
+        traj = fj.simulate(
+            system, duration=duration, dt=0.02, solver=fj.default_solver(1e-10)
+        )
+        assert int(traj.result) == 0
+        x = np.asarray(traj.x) + NOISE * rng.standard_normal(np.size(traj.x))
+        out.append(Record(t=np.asarray(traj.ts), x=x))
+    return out
+
+
+def _drag_experiments(model):
+    return [
+        _experiment(
+            f"u{i}",
+            system="drag",
+            model=model,
+            release_time=None,
+            speed=u,
+            noise_sd=NOISE,
+            known={"stiffness": STIFFNESS},
+        )
+        for i, u in enumerate(SPEEDS)
+    ]
+
+
+@pytest.mark.slow
+def test_spline_law_fits_a_two_level_dip_to_the_noise_where_lugre_cannot():
+    """About 10 min on a 2-core CPU; identification/examples/learned/ runs the
+    same study with the grey-box law too (notebook 05)."""
+    records = _drag_records(2.0)
+    init = dict(INITIAL_VALUES, **KNOWN, Fc=1.0, Fs=1.7, Vs=0.01)
+    solver = fj.default_solver(1e-6)
+    # LuGre, its best: Levenberg-Marquardt on Fc, Fs, Vs, first two thirds.
+    keep = int(np.sum(records[0].t <= records[0].t[-1] * 2 / 3))
+    short = [Record(t=r.t[:keep], x=r.x[:keep]) for r in records]
+    result = fit(
+        Problem(
+            batches=make_batches(_drag_experiments("lugre"), short, init),
+            names=("Fc", "Fs", "Vs"),
+            solver=solver,
+        ),
+        init,
+        progress=False,
+        strategy="continuation",
+    )
+    r = result.residuals
+    lugre_rms = np.sqrt(np.mean(r**2))
+    lugre_lag1 = np.sum(r[1:] * r[:-1]) / np.sum(r * r)
+    assert lugre_rms > 3 and lugre_lag1 > 0.5, (lugre_rms, lugre_lag1)
+    # The spline law from a wide exponential curve, by L-BFGS.
+    knots = (0.0, 0.0025, 0.005, 0.0075, 0.01, 0.015, 0.02, 0.03, 0.045, 0.06)
+    start = fj.SplineLuGre.from_lugre(
+        fj.LuGre(**KNOWN, Fc=1.0, Fs=1.7, Vs=0.02, delta=jnp.asarray(1.0)), knots
+    )
+    learned = fit_learned(
+        make_batches(_drag_experiments("spline_lugre"), records, init),
+        start,
+        ("Fc", "increments"),
+        solver,
+        stages=(0.5, 1.0),
+        max_iterations=100,
+        regularization=1e-4,
+    )
+    assert learned.train_rms < 1.2 and learned.holdout_rms < 1.3, learned
+    # The learned curve is the true one where the records slide steadily.
+    speeds = jnp.asarray(SPEEDS[1:])
+    np.testing.assert_allclose(
+        jax.vmap(learned.law.stribeck)(speeds), two_level_curve(speeds), rtol=5e-3
+    )
