@@ -13,9 +13,11 @@ import pytest
 
 import frictionjax as fj
 from identification.experiments import INITIAL_VALUES, Experiment, Record
+from identification.fit import Problem, fit
 from identification.learned import (
     LearnedObjective,
     constrained,
+    fit_learned,
     roughness,
     unconstrained,
 )
