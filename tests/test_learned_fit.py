@@ -80,39 +80,36 @@ def test_coordinates_round_trip_and_the_penalties():
     assert float(roughness(fj.SplineLuGre())) > 0
 
 
-def test_reverse_mode_equals_forward_mode_for_every_array_parameter():
-    """The three flexible laws side by side on the linkage (0.3 s, the
-    release and the first swing); gradient of the fit's objective with
-    respect to every entry of every array and network field and the floors,
-    reverse mode (the fit's) against forward mode."""
-    laws = (
-        fj.SplineLuGre(sigma0=5e4),
-        fj.AsymmetricSplineLuGre(sigma0=5e4),
-        fj.GreyBoxLuGre(sigma0=5e4),
-    )
-    law = Parallel(laws=laws)
+def _release_batches():
     truth = fj.simulate(
         fj.Linkage(friction=fj.LuGre(Fs=2.0), forcing=fj.LinearRelease(0.1)),
         duration=0.3,
         dt=0.02,
     )
-    batches = make_batches(
+    return make_batches(
         [_experiment("release")],
         [Record(t=np.asarray(truth.ts), x=np.asarray(truth.x))],
         INITIAL_VALUES,
     )
+
+
+def _reverse_and_forward(law, fields):
+    """Gradients of the fit's objective (0.3 s of the linkage: the release
+    and the first swing) with respect to `fields` of `law`, reverse mode (the
+    fit's) and forward mode, flattened."""
     reverse = LearnedObjective(
-        batches=batches,
+        batches=_release_batches(),
         law=law,
         solver=fj.default_solver(1e-8),
         regularization=1e-3,
         holdout=0.25,
     )
     forward = eqx.tree_at(lambda o: o.adjoint, reverse, diffrax.ForwardMode())
-    u = unconstrained(law, ("laws",))
-    # Off the start, so that every weight of the network has a gradient.
+    u = unconstrained(law, fields)
+    # Off the start, so that every weight of a network has a gradient.
     u = jax.tree.map(
-        lambda a: a + 0.1 * jnp.cos(jnp.arange(a.size, dtype=float)).reshape(a.shape), u
+        lambda a: a + 0.1 * jnp.cos(jnp.arange(a.size, dtype=float)).reshape(a.shape),
+        u,
     )
     t_end = jnp.asarray(0.3)
 
@@ -120,18 +117,37 @@ def test_reverse_mode_equals_forward_mode_for_every_array_parameter():
     def gradient(objective, u, derivative):
         return derivative(lambda params: objective.loss(params, t_end))(u)
 
-    g_reverse = gradient(reverse, u, jax.grad)
-    g_forward = gradient(forward, u, jax.jacfwd)
-
     def flat(tree):
         return np.concatenate([np.ravel(leaf) for leaf in jax.tree.leaves(tree)])
 
-    a, b = flat(g_reverse), flat(g_forward)
-    # 3 + 1 + 7 (spline), 3 + 2 + 14 (asymmetric), 6 + 33 (grey box)
-    assert a.size == 69
-    assert np.all(np.isfinite(a)) and np.count_nonzero(b) > 60
+    return flat(gradient(reverse, u, jax.grad)), flat(gradient(forward, u, jax.jacfwd))
+
+
+def _assert_equal_modes(a, b):
+    assert np.all(np.isfinite(a)) and np.count_nonzero(b) > 0.9 * b.size
     error = np.abs(a - b) / np.maximum(np.abs(b), 1e-9 * np.max(np.abs(b)))
     assert np.max(error) < 1e-8, f"worst relative difference {np.max(error):.3g}"
+
+
+def test_reverse_mode_equals_forward_mode_for_the_network_weights():
+    a, b = _reverse_and_forward(fj.GreyBoxLuGre(sigma0=5e4), ("correction",))
+    assert a.size == 33
+    _assert_equal_modes(a, b)
+
+
+@pytest.mark.slow
+def test_reverse_mode_equals_forward_mode_for_every_array_parameter():
+    """The three flexible laws side by side: every entry of every array and
+    network field, and the floors (about 11 min on a loaded 2-core CPU)."""
+    laws = (
+        fj.SplineLuGre(sigma0=5e4),
+        fj.AsymmetricSplineLuGre(sigma0=5e4),
+        fj.GreyBoxLuGre(sigma0=5e4),
+    )
+    a, b = _reverse_and_forward(Parallel(laws=laws), ("laws",))
+    # 3 + 1 + 7 (spline), 3 + 2 + 14 (asymmetric), 6 + 33 (grey box)
+    assert a.size == 69
+    _assert_equal_modes(a, b)
 
 
 # --- A curve the exponential form cannot represent -------------------------------
