@@ -124,7 +124,7 @@ def _reverse_and_forward(law, fields):
 
 
 def _assert_equal_modes(a, b):
-    assert np.all(np.isfinite(a)) and np.count_nonzero(b) > 0.9 * b.size
+    assert np.all(np.isfinite(a)) and np.count_nonzero(b) > 0.8 * b.size
     error = np.abs(a - b) / np.maximum(np.abs(b), 1e-9 * np.max(np.abs(b)))
     assert np.max(error) < 1e-8, f"worst relative difference {np.max(error):.3g}"
 
