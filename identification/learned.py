@@ -356,7 +356,10 @@ def fit_learned(
 def learned_fit_json(result: LearnedFit, model: str) -> dict:
     """A fit.json for `result` (`frictionjax score --params` reads its
     `params`): every parameter of the fitted law by the registry's names
-    (`frictionjax.models.parameter_values`), the scores and the times."""
+    (`frictionjax.models.parameter_values`), a spline's knots, the scores and
+    the times. The registry builds a spline law on its default knots, so
+    `score` takes a spline fit only where it has those knots (other knots give
+    increments the registry law has not: `score` refuses them by name)."""
     from frictionjax.models import FRICTION_MODELS, parameter_values
 
     if not isinstance(result.law, FRICTION_MODELS.get(model, ())):
@@ -364,9 +367,11 @@ def learned_fit_json(result: LearnedFit, model: str) -> dict:
             f"model: {model!r} is not the registry name of a "
             f"{type(result.law).__name__}"
         )
+    knots = getattr(result.law, "knots", None)
     return {
         "model": model,
         "params": parameter_values(result.law),
+        "knots": None if knots is None else list(knots),
         "fields": list(result.fields),
         "train_rms": result.train_rms,
         "holdout_rms": result.holdout_rms,
