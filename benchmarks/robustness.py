@@ -242,9 +242,20 @@ def run(name: str, system: str, draws: int, seed: int) -> dict:
             **classify(system, systems, traj)}  # fmt: skip
 
 
+#: The flexible laws (docs/learned-friction.md): their raw increments and
+#: network weights have no log-uniform range around a default, so this sweep
+#: does not draw them.
+FLEXIBLE_LAWS = ("spline_lugre", "spline_lugre_asymmetric", "greybox_lugre")
+
+
 def continuous_laws() -> tuple[str, ...]:
-    """Every law of the registry that a solver can step through."""
-    return tuple(n for n, law in FRICTION_MODELS.items() if law.continuous)
+    """Every law of the registry that a solver can step through, less
+    `FLEXIBLE_LAWS`."""
+    return tuple(
+        n
+        for n, law in FRICTION_MODELS.items()
+        if law.continuous and n not in FLEXIBLE_LAWS
+    )
 
 
 def main(argv=None) -> int:
