@@ -335,7 +335,9 @@ def load_experiments(path: str | Path) -> ExperimentFile:
     except tomllib.TOMLDecodeError as error:
         raise DataError(f"{path}: not valid TOML: {error}")
     _check_keys(
-        raw, {"initial", "truth", "synth", "fit", "solver", "experiment"}, str(path)
+        raw,
+        {"initial", "truth", "synth", "fit", "solver", "experiment", "design"},
+        str(path),
     )
     initial = dict(INITIAL_VALUES)
     initial.update(_parameter_table(raw.get("initial", {}), _where(path, "[initial]")))
