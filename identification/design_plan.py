@@ -1,0 +1,267 @@
+"""From an `EXPERIMENTS.toml` to a design report: the steps `frictionjax
+design` runs (families, linearisation point, optimisation, comparison with
+the file's own experiments)."""
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .design import CRITERIA, DesignResult, optimise_design, relative_standard_errors
+from .design_families import (
+    FamilySpec,
+    design_families,
+    designed_experiments,
+    experiments_information,
+    family_of,
+    select_families,
+)
+from .experiments import DataError, ExperimentFile, check_fit_params
+from .pipeline import solver_from
+
+
+@dataclass(frozen=True)
+class PriorFit:
+    """An earlier fit read from its `fit.json`.
+
+    Attributes:
+        params: fitted values, SI, by name.
+        covariance: covariance of `log(params)` of `names` (relative
+            covariance), from its relative standard errors and correlations.
+        names: the fitted names, the order of `covariance`.
+    """
+
+    params: dict
+    covariance: np.ndarray
+    names: tuple
+
+
+def read_fit_json(path: str | Path) -> PriorFit:
+    """Read the `params`, `relative_stderr` and `correlation` of a
+    `fit.json`; `DataError` naming the file and key on a bad one."""
+    path = Path(path)
+    try:
+        content = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise DataError(f"{path}: fit file not found")
+    except (OSError, ValueError) as error:
+        raise DataError(f"{path}: not a readable fit.json: {error}")
+    for key in ("params", "relative_stderr", "correlation"):
+        if not isinstance(content.get(key), dict):
+            raise DataError(f"{path}: {key} is missing (not a fit.json?)")
+    names = tuple(content["relative_stderr"])
+    params = {}
+    for name, value in content["params"].items():
+        if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+            raise DataError(f"{path}: params.{name} must be a positive number")
+        params[name] = float(value)
+    try:
+        rse = np.asarray([float(content["relative_stderr"][n]) for n in names])
+        corr = np.asarray(
+            [[float(content["correlation"][a][b]) for b in names] for a in names]
+        )
+    except (KeyError, TypeError, ValueError):
+        raise DataError(f"{path}: relative_stderr/correlation are incomplete")
+    if not np.all(np.isfinite(rse)) or not np.all(rse > 0):
+        raise DataError(f"{path}: relative_stderr must be finite and > 0")
+    return PriorFit(params=params, covariance=corr * np.outer(rse, rse), names=names)
+
+
+@dataclass
+class DesignReport:
+    """A finished design with its comparison.
+
+    Attributes:
+        spec: the experiments file.
+        families: the families searched.
+        names: the parameters the design is for.
+        point: the friction parameters it was linearised at, SI.
+        criterion: one of `CRITERIA`.
+        n: number of experiments chosen.
+        result: the `DesignResult`.
+        chosen: `(family, setting)` of each chosen experiment.
+        own_information: Fisher information of the file's own experiments.
+        prior_information: information added from `--prior` (or None).
+        wall_s: time of the design, s (compilation included).
+    """
+
+    spec: ExperimentFile
+    families: list
+    names: tuple
+    point: dict
+    criterion: str
+    n: int
+    result: DesignResult
+    chosen: list
+    own_information: np.ndarray
+    prior_information: np.ndarray | None
+    wall_s: float
+    point_source: str = "[initial]"
+
+    def _summary(self, information) -> dict:
+        from .design import criterion_value
+
+        rse = relative_standard_errors(information)
+        value = float(criterion_value(np.asarray(information), self.criterion))
+        return {
+            "criterion_value": value,
+            "relative_stderr": dict(zip(self.names, rse.tolist())),
+            "stderr": {n: float(self.point[n] * r) for n, r in zip(self.names, rse)},
+        }
+
+    def to_json(self) -> dict:
+        """The `design.json` content (docs/file-formats.md)."""
+        designed = self._summary(self.result.information)
+        own_information = self.own_information
+        if self.prior_information is not None:
+            own_information = own_information + self.prior_information
+        own = self._summary(own_information)
+        own["experiments"] = [e.name for e in self.spec.experiments]
+        return {
+            "criterion": self.criterion,
+            "n": self.n,
+            "params": list(self.names),
+            "point": {n: self.point[n] for n in self.names},
+            "point_source": self.point_source,
+            "prior_information_added": self.prior_information is not None,
+            "families": {
+                f.name: {
+                    "template": f.template.name,
+                    "system": f.template.system,
+                    "setting": f.setting,
+                    "unit": f.unit,
+                    "bounds": [f.lower, f.upper],
+                }
+                for f in self.families
+            },
+            "design": [
+                {"name": e.name, "family": f.name, f.setting: float(value)}
+                for e, (f, value) in zip(self.experiments(), self.chosen)
+            ],
+            "predicted": designed,
+            "own_experiments": own,
+            "stderr_ratio_designed_to_own": {
+                n: designed["relative_stderr"][n] / own["relative_stderr"][n]
+                for n in self.names
+            },
+            "grid_criterion_value": self.result.grid_criterion,
+            "starts": [
+                {"allocation": list(a), "grid": g, "refined": r}
+                for a, g, r in self.result.starts
+            ],
+            "history": self.result.history,
+            "wall_s": self.wall_s,
+        }
+
+    def experiments(self) -> list:
+        """The chosen experiments (`designed_experiments`)."""
+        return designed_experiments(self.chosen)
+
+
+def plan_design(
+    spec: ExperimentFile,
+    n: int,
+    criterion: str = "D",
+    families: list | None = None,
+    params: tuple | None = None,
+    prior: PriorFit | None = None,
+    add_prior_information: bool = False,
+    targets: tuple | None = None,
+    grid_points: int = 9,
+    starts: int = 4,
+    iterations: int = 40,
+    learning_rate: float = 0.02,
+    progress=None,
+) -> DesignReport:
+    """Choose `n` experiments of `spec`'s families that minimise `criterion`.
+
+    Args:
+        spec: a loaded `EXPERIMENTS.toml` (its experiments need `duration`
+            and `sample_interval`).
+        n: number of experiments (>= 1).
+        criterion: one of `CRITERIA`.
+        families: names of the families to search (default all).
+        params: the parameters the design is for (default `[fit] params`).
+        prior: an earlier fit (`read_fit_json`): the design is linearised at
+            its parameters (default: the file's `[initial]` values).
+        add_prior_information: also add the prior fit's information (its
+            inverse covariance) to the designed and to the file's
+            experiments, as for experiments added to what is known.
+        targets: for `"max-rse"`, the parameters whose largest relative
+            standard error counts (default all of `params`).
+        grid_points, starts, iterations, learning_rate: as for
+            `identification.design.optimise_design`.
+        progress: called with 1 after each gradient step.
+
+    Raises:
+        DataError: a bad family, parameter, prior or input, naming it.
+    """
+    start = time.perf_counter()
+    if criterion not in CRITERIA:
+        raise DataError(
+            f"--criterion must be one of {', '.join(CRITERIA)}, got {criterion!r}"
+        )
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise DataError(f"--n must be an integer >= 1, got {n!r}")
+    chosen_families = select_families(design_families(spec), families)
+    source = "--params" if params else f"{spec.path}: [fit] params"
+    names = check_fit_params(params or spec.fit_params, spec.experiments, source)
+    point = dict(spec.initial)
+    point_source = "[initial]"
+    prior_information = None
+    if prior is not None:
+        point.update(prior.params)
+        point_source = "--prior"
+        if add_prior_information:
+            missing = [n for n in names if n not in prior.names]
+            if missing:
+                raise DataError(
+                    f"--prior: the fit did not fit {', '.join(missing)}, so it "
+                    "holds no information on them"
+                )
+            index = [prior.names.index(n) for n in names]
+            prior_information = np.linalg.inv(prior.covariance[np.ix_(index, index)])
+    target_mask = None
+    if targets:
+        unknown = [t for t in targets if t not in names]
+        if unknown:
+            raise DataError(
+                f"--targets: {unknown[0]!r} is not among the designed "
+                f"parameters ({', '.join(names)})"
+            )
+        target_mask = np.asarray([1.0 if n in targets else 0.0 for n in names])
+    solver = solver_from(spec)
+    design = [family_of(f, names, point, solver) for f in chosen_families]
+    result = optimise_design(
+        tuple(design),
+        n,
+        criterion,
+        prior_information=prior_information,
+        targets=target_mask,
+        grid_points=grid_points,
+        starts=starts,
+        iterations=iterations,
+        learning_rate=learning_rate,
+        progress=progress,
+    )
+    chosen: list[tuple[FamilySpec, float]] = [
+        (f, value) for f in chosen_families for value in result.settings[f.name]
+    ]
+    own = experiments_information(spec.experiments, names, point, solver)
+    return DesignReport(
+        spec=spec,
+        families=chosen_families,
+        names=names,
+        point=point,
+        criterion=criterion,
+        n=n,
+        result=result,
+        chosen=chosen,
+        own_information=own,
+        prior_information=prior_information,
+        wall_s=time.perf_counter() - start,
+        point_source=point_source,
+    )
