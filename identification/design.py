@@ -39,6 +39,9 @@ from jaxtyping import Array, Float
 #: Design criteria, each minimised (see the module docstring).
 CRITERIA = ("D", "A", "max-rse")
 
+#: How a family's information is differentiated in its setting (`Family`).
+DERIVATIVES = ("forward", "central")
+
 
 @dataclass(frozen=True)
 class Family:
@@ -55,6 +58,18 @@ class Family:
             differentiable by forward mode in its argument.
         log_scale: whether the setting is searched evenly in its logarithm
             (settings spanning decades, such as drag speeds).
+        derivative: how `dF/ds` of one experiment is formed:
+            `"forward"`, one more forward-mode tangent through its
+            forward-mode Jacobian (exact for the numerical map where the
+            model is smooth); `"central"`, a central difference of two
+            forward-mode Jacobians at `s*(1 +- relative_step)`. A friction
+            law with `|v|` in it (LuGre, Dahl, elasto-plastic, GMS) makes
+            the Jacobian jump wherever a solver stage's velocity changes
+            sign, and a derivative by automatic differentiation misses
+            those jumps; on sticking records it was measured to have the
+            wrong sign (docs/design.md), so the families of
+            `identification.design_families` use `"central"`.
+        relative_step: the central difference's step, relative to `s`.
     """
 
     name: str
@@ -64,8 +79,15 @@ class Family:
     upper: float
     jacobian: Callable[[Float[Array, ""]], Float[Array, "n p"]]
     log_scale: bool = True
+    derivative: str = "forward"
+    relative_step: float = 1e-3
 
     def __post_init__(self):
+        if self.derivative not in DERIVATIVES:
+            raise ValueError(
+                f"derivative must be one of {list(DERIVATIVES)}, got "
+                f"{self.derivative!r}"
+            )
         if not 0 < self.lower < self.upper:
             raise ValueError(
                 f"family {self.name!r}: bounds of {self.setting} must satisfy "
@@ -99,14 +121,21 @@ def family_information(
     `jax.jacfwd`.
 
     Written as a `custom_jvp`: each experiment's `dF_e/ds_e` is one
-    forward-mode tangent through its own forward-mode Jacobian, vmapped over
-    the experiments, so the derivative costs one tangent per experiment
-    rather than one per setting of the whole design (what `jax.jacfwd` of the
-    sum would pay), and its output is linear in the tangent, so reverse mode
-    transposes it even though the solves inside support forward mode only.
+    forward-mode tangent through its own forward-mode Jacobian (or a central
+    difference of two, `Family.derivative`), vmapped over the experiments, so
+    the derivative costs one tangent per experiment rather than one per
+    setting of the whole design (what `jax.jacfwd` of the sum would pay), and
+    its output is linear in the tangent, so reverse mode transposes it even
+    though the solves inside support forward mode only.
     """
 
     def one(setting):
+        if family.derivative == "central":
+            step = family.relative_step * setting
+            value = gram(family.jacobian(setting))
+            up = gram(family.jacobian(setting + step))
+            down = gram(family.jacobian(setting - step))
+            return value, (up - down) / (2.0 * step)
         return jax.jvp(
             lambda s: gram(family.jacobian(s)), (setting,), (jnp.ones_like(setting),)
         )
@@ -321,6 +350,19 @@ def optimise_design(
     for chosen in initial:
         design, value = _exchange(candidates, chosen, prior, criterion, targets)
         found[design] = value
+    # Too few distinct local optima: add the best design's grid neighbours
+    # (one setting moved one grid step), so that every start is distinct.
+    best_design = min(found, key=found.get)
+    for position, index in enumerate(best_design):
+        for neighbour in (index - 1, index + 1):
+            if 0 <= neighbour < len(candidates) and owner[neighbour] == owner[index]:
+                design = list(best_design)
+                design[position] = neighbour
+                design = tuple(sorted(design))
+                if design not in found:
+                    found[design] = _numpy_criterion(
+                        prior + candidates[list(design)].sum(0), criterion, targets
+                    )
     ranked = sorted(found.items(), key=lambda item: item[1])[:starts]
     grid_best = ranked[0][1]
 
@@ -328,7 +370,9 @@ def optimise_design(
     # compiled Adam loop per allocation.
     groups: dict = {}
     for design, value in ranked:
-        allocation = tuple(int(np.sum(owner[list(design)] == i)) for i in range(len(families)))
+        allocation = tuple(
+            int(np.sum(owner[list(design)] == i)) for i in range(len(families))
+        )
         units = tuple(
             np.asarray(
                 [
@@ -365,7 +409,9 @@ def optimise_design(
         )
         state = jax.vmap(optimizer.init)(units)
         kept = [np.inf] * len(members)
-        kept_units = [tuple(np.asarray(u[k]) for u in units) for k in range(len(members))]
+        kept_units = [
+            tuple(np.asarray(u[k]) for u in units) for k in range(len(members))
+        ]
         history = []
         for _ in range(iterations + 1):
             new_units, state, values = step(units, state)
@@ -418,6 +464,7 @@ def relative_standard_errors(information: np.ndarray) -> np.ndarray:
 
 __all__ = [
     "CRITERIA",
+    "DERIVATIVES",
     "DesignResult",
     "Family",
     "covariance",

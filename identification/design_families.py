@@ -73,7 +73,9 @@ def _bounds(value, where, key) -> tuple[float, float]:
     if (
         not isinstance(value, list)
         or len(value) != 2
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        )
     ):
         raise DataError(f"{where}: {key} must be [lower, upper], got {value!r}")
     lower, upper = float(value[0]), float(value[1])
@@ -171,7 +173,9 @@ def select_families(families: list[FamilySpec], names) -> list[FamilySpec]:
 
 def setting_of(experiment: Experiment) -> float:
     """The experiment's own setting (release time, s, or drag speed, m/s)."""
-    return experiment.release_time if experiment.system == "linkage" else experiment.speed
+    return (
+        experiment.release_time if experiment.system == "linkage" else experiment.speed
+    )
 
 
 def _with_setting(system, experiment: Experiment, setting):
@@ -208,10 +212,17 @@ def experiment_jacobian(
 
 
 def family_of(
-    spec: FamilySpec, names: tuple, point: dict, solver: SolverConfig
+    spec: FamilySpec,
+    names: tuple,
+    point: dict,
+    solver: SolverConfig,
+    derivative: str = "central",
 ) -> Family:
     """The `identification.design.Family` of a `FamilySpec`; drag speeds are
-    searched in log scale, release times linearly."""
+    searched in log scale, release times linearly. `derivative`: how its
+    information is differentiated in the setting (`Family`; the default
+    central difference, since every identifiable law but the sigmoid
+    Coulomb has a `|v|` kink)."""
     return Family(
         name=spec.name,
         setting=spec.setting,
@@ -220,6 +231,7 @@ def family_of(
         upper=spec.upper,
         jacobian=experiment_jacobian(spec.template, names, point, solver),
         log_scale=spec.template.system == "drag",
+        derivative=derivative,
     )
 
 

@@ -174,6 +174,7 @@ def plan_design(
     starts: int = 4,
     iterations: int = 40,
     learning_rate: float = 0.02,
+    derivative: str = "central",
     progress=None,
 ) -> DesignReport:
     """Choose `n` experiments of `spec`'s families that minimise `criterion`.
@@ -194,6 +195,9 @@ def plan_design(
             standard error counts (default all of `params`).
         grid_points, starts, iterations, learning_rate: as for
             `identification.design.optimise_design`.
+        derivative: `"central"` (default) or `"forward"`: how each
+            experiment's information is differentiated in its setting
+            (`identification.design.Family`).
         progress: called with 1 after each gradient step.
 
     Raises:
@@ -234,7 +238,7 @@ def plan_design(
             )
         target_mask = np.asarray([1.0 if n in targets else 0.0 for n in names])
     solver = solver_from(spec)
-    design = [family_of(f, names, point, solver) for f in chosen_families]
+    design = [family_of(f, names, point, solver, derivative) for f in chosen_families]
     result = optimise_design(
         tuple(design),
         n,

@@ -41,9 +41,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--n", type=int, default=4, help="number of experiments to choose (>= 1)"
     )
-    parser.add_argument(
-        "--criterion", default="D", help="D (default), A or max-rse"
-    )
+    parser.add_argument("--criterion", default="D", help="D (default), A or max-rse")
     parser.add_argument(
         "--families",
         default=None,
@@ -86,6 +84,14 @@ def add_parser(subparsers) -> None:
         help="grid settings per family for the first search (9)",
     )
     parser.add_argument(
+        "--setting-derivative",
+        default="central",
+        help="how each experiment's information is differentiated in its "
+        "setting: central (a central difference of forward-mode Jacobians, "
+        "default) or forward (one more forward-mode tangent; misses the "
+        "jumps of the Jacobian at LuGre's |v| kink, see docs/design.md)",
+    )
+    parser.add_argument(
         "--out", default="results", help="output directory (default results/)"
     )
     parser.add_argument(
@@ -119,6 +125,11 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--{name} must be >= 1, got {getattr(args, name)}")
     if args.grid_points < 2:
         raise UserError(f"--grid-points must be >= 2, got {args.grid_points}")
+    if args.setting_derivative not in ("central", "forward"):
+        raise UserError(
+            "--setting-derivative must be central or forward, got "
+            f"{args.setting_derivative!r}"
+        )
     if args.add_prior_information and args.prior is None:
         raise UserError("--add-prior-information needs --prior FIT.json")
     try:
@@ -132,7 +143,11 @@ def run(args: argparse.Namespace) -> int:
         out = prepare_out_dir(args.out)
         enable_compilation_cache()
         bar = tqdm(
-            total=None, desc="design", unit="step", disable=args.no_progress, leave=False
+            total=None,
+            desc="design",
+            unit="step",
+            disable=args.no_progress,
+            leave=False,
         )
         try:
             report = plan_design(
@@ -147,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
                 grid_points=args.grid_points,
                 starts=args.starts,
                 iterations=args.iterations,
+                derivative=args.setting_derivative,
                 progress=bar.update,
             )
         finally:
@@ -165,7 +181,9 @@ def run(args: argparse.Namespace) -> int:
     write_text_atomic(out / DESIGN_TOML, toml_text)
     write_text_atomic(out / "design.json", json.dumps(content, indent=2) + "\n")
     for entry in content["design"]:
-        family = report.families[[f.name for f in report.families].index(entry["family"])]
+        family = report.families[
+            [f.name for f in report.families].index(entry["family"])
+        ]
         print(
             f"{entry['name']:>14}: {family.setting} = {entry[family.setting]:.6g} "
             f"{family.unit}"
