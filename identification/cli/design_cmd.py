@@ -194,9 +194,10 @@ def run(args: argparse.Namespace) -> int:
         f"(the file's {len(own['experiments'])} experiments: "
         f"{own['criterion_value']:.6g})"
     )
+    predicted = content["predicted"]["relative_stderr"]
     for name in report.names:
         print(
-            f"{name:>7}: relative stderr {content['predicted']['relative_stderr'][name]:.3g}"
+            f"{name:>7}: relative stderr {predicted[name]:.3g}"
             f" (file's own {own['relative_stderr'][name]:.3g})"
         )
     print(f"wrote {out / 'design.json'} and {out / DESIGN_TOML}")
