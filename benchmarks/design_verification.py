@@ -57,7 +57,6 @@ def main() -> None:
 
     configure_runtime()
     from frictionjax.cli.main import main as cli
-
     from identification import load_experiments
     from identification.design import relative_standard_errors
     from identification.design_families import design_toml, experiments_information

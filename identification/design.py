@@ -398,7 +398,10 @@ def optimise_design(
         @eqx.filter_jit
         def step(units, state):
             values, grads = jax.vmap(jax.value_and_grad(objective))(units)
-            updates, state = jax.vmap(optimizer.update)(grads, state)
+            # optax's Adam counter meets float decays, which strict dtype
+            # promotion refuses.
+            with jax.numpy_dtype_promotion("standard"):
+                updates, state = jax.vmap(optimizer.update)(grads, state)
             units = optax.apply_updates(units, updates)
             units = jax.tree.map(lambda u: jnp.clip(u, 0.0, 1.0), units)
             return units, state, values

@@ -111,7 +111,11 @@ def run(args: argparse.Namespace) -> int:
 
     from identification import DataError, load_experiments
     from identification.design import CRITERIA
-    from identification.design_families import design_toml
+    from identification.design_families import (
+        design_families,
+        design_toml,
+        select_families,
+    )
     from identification.design_plan import plan_design, read_fit_json
 
     if args.n < 1:
@@ -136,10 +140,8 @@ def run(args: argparse.Namespace) -> int:
         spec = load_experiments(args.experiments)
         prior = None if args.prior is None else read_fit_json(args.prior)
         families = _names(args.families)
-        if families is not None:
-            from identification.design_families import design_families, select_families
-
-            select_families(design_families(spec), families)
+        # Every family and bound is checked before anything is written.
+        select_families(design_families(spec), families)
         out = prepare_out_dir(args.out)
         enable_compilation_cache()
         bar = tqdm(
