@@ -25,6 +25,7 @@ _EXPORTS = {
     "simulate_closed_loop": ".controllers",
     "simulate_open_loop": ".controllers",
     "AbstractForcing": ".forcing",
+    "BlendedRelease": ".forcing",
     "ExponentialRelease": ".forcing",
     "LinearRelease": ".forcing",
     "SmoothRelease": ".forcing",
@@ -97,6 +98,7 @@ if TYPE_CHECKING:
     from .controllers import simulate_closed_loop as simulate_closed_loop
     from .controllers import simulate_open_loop as simulate_open_loop
     from .forcing import AbstractForcing as AbstractForcing
+    from .forcing import BlendedRelease as BlendedRelease
     from .forcing import ExponentialRelease as ExponentialRelease
     from .forcing import LinearRelease as LinearRelease
     from .forcing import SmoothRelease as SmoothRelease

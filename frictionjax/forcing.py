@@ -97,6 +97,44 @@ class SmoothRelease(AbstractForcing):
         return jnp.reshape(jnp.asarray(self.release_time, dtype=float), (1,))
 
 
+class BlendedRelease(AbstractForcing):
+    """A release between the linear ramp and the smooth step, by a shape
+    parameter: `F0*[(1 - shape)*(1 - s) + shape*(1 - 3s^2 + 2s^3)]`,
+    `s = min(t/release_time, 1)`.
+
+    `shape = 0` is `LinearRelease`, `shape = 1` is `SmoothRelease`; between
+    them the force leaves and reaches zero with slope `-(1 - shape)/release_time`
+    (times F0), so the shape sets how abruptly the release starts and ends.
+    Differentiable in both parameters, for design by gradient.
+
+    Args:
+        release_time: time to release fully, s.
+        shape: blend of the smooth step, in [0, 1].
+        F0: initial force, N; `None` takes the linkage's holding force.
+    """
+
+    release_time: float | Float[Array, ""] = parameter(0.5)
+    shape: float | Float[Array, ""] = parameter(0.5)
+    F0: float | Float[Array, ""] | None = parameter(None)
+
+    def __check_init__(self):
+        check_positive("release_time", self.release_time)
+        check_finite("shape", self.shape)
+        if is_concrete(self.shape) and not 0.0 <= float(self.shape) <= 1.0:
+            raise ValueError(f"shape must be in [0, 1], got {float(self.shape)}")
+        if self.F0 is not None:
+            check_finite("F0", self.F0)
+
+    def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
+        F0 = hold_force if self.F0 is None else self.F0
+        s = jnp.clip(t / self.release_time, 0.0, 1.0)
+        smooth = 1.0 - s * s * (3.0 - 2.0 * s)
+        return F0 * ((1.0 - self.shape) * (1.0 - s) + self.shape * smooth)
+
+    def jump_ts(self) -> Float[Array, " 1"]:
+        return jnp.reshape(jnp.asarray(self.release_time, dtype=float), (1,))
+
+
 class ExponentialRelease(AbstractForcing):
     """Exponential release `F0*exp(-t/time_constant)`; smooth for t > 0.
 
