@@ -93,6 +93,7 @@ nav:
       - Systems and parameters: systems.md
       - Metrics: metrics.md
       - Identification: identification.md
+      - Design with gradients: design.md
       - Solvers and gradients: solvers.md
       - Corrections to the chapter: corrections.md
   - Command line:
@@ -103,6 +104,7 @@ nav:
       - frictionjax synth: commands/synth.md
       - frictionjax fit: commands/fit.md
       - frictionjax compare: commands/compare.md
+      - frictionjax design: commands/design.md
   - Files:
       - Experiments (TOML): experiments.md
       - File formats: file-formats.md
@@ -111,6 +113,7 @@ nav:
       - Identifying friction: notebooks/02_identify_friction.ipynb
       - Batched sweeps: notebooks/03_batched_sweeps.ipynb
       - EMPS real data: notebooks/04_emps_real_data.ipynb
+      - Design with gradients: notebooks/06_design.ipynb
   - A reproduced run: report.md
   - API reference:
       - Friction models: api/friction.md
@@ -119,4 +122,5 @@ nav:
       - Sweeps and metrics: api/sweep.md
       - Closed-loop drives: api/controllers.md
       - Identification: api/identification.md
+      - Design: api/design.md
       - EMPS carriage: api/emps.md

@@ -36,7 +36,7 @@ def test_every_command_module_is_short():
         *(ROOT / "frictionjax/cli").glob("*_cmd.py"),
         *(ROOT / "identification/cli").glob("*_cmd.py"),
     ]
-    assert len(commands) == 6
+    assert len(commands) == 7
     lengths = {p.name: len(p.read_text().splitlines()) for p in commands}
     assert max(lengths.values()) < 250, lengths
 
