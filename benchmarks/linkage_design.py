@@ -16,7 +16,8 @@
 5. A map of the settling time over release time and stiffness at the
    optimum's shape, for the figure of notebook 06.
 
-    python benchmarks/linkage_design.py --json identification/examples/design/linkage_design.json
+    python benchmarks/linkage_design.py \
+        --json identification/examples/design/linkage_design.json
 """
 
 import argparse
