@@ -22,6 +22,7 @@ from .design import DesignResult as DesignResult
 from .design import Family as Family
 from .design import criterion_value as criterion_value
 from .design import design_criterion as design_criterion
+from .design import exchange_designs as exchange_designs
 from .design import family_information as family_information
 from .design import optimise_design as optimise_design
 from .design import relative_standard_errors as relative_standard_errors

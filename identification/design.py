@@ -289,6 +289,53 @@ def _exchange(candidates, chosen, prior, criterion, targets):
     return tuple(sorted(chosen)), value
 
 
+def exchange_designs(
+    candidates: np.ndarray,
+    n: int,
+    criterion: str = "D",
+    prior_information: np.ndarray | None = None,
+    targets: np.ndarray | None = None,
+    restarts: int = 16,
+    seed: int = 0,
+) -> dict:
+    """Designs of `n` experiments from a finite set of candidates, by Fedorov
+    exchange from the greedy design and from `restarts` random ones.
+
+    Args:
+        candidates: the information of one experiment at each candidate
+            setting, shape (candidates, p, p); a candidate may be chosen
+            more than once.
+        n, criterion, prior_information, targets: as for `optimise_design`.
+        restarts: random starting designs besides the greedy one.
+        seed: their seed.
+
+    Returns:
+        `{design: criterion}` of every distinct local optimum found, each
+        design a sorted tuple of candidate indices. Exact on the candidates
+        (NumPy, no simulation): this is the grid search of `optimise_design`.
+    """
+    candidates = np.asarray(candidates, dtype=float)
+    p = candidates.shape[-1]
+    prior = np.zeros((p, p)) if prior_information is None else prior_information
+    rng = np.random.default_rng(seed)
+    greedy: list = []
+    for _ in range(n):
+        base = prior + (candidates[greedy].sum(0) if greedy else 0.0)
+        trials = [
+            _numpy_criterion(base + c + 1e-9 * np.eye(p), criterion, targets)
+            for c in candidates
+        ]
+        greedy.append(int(np.argmin(trials)))
+    found = {}
+    initial = [greedy] + [
+        list(rng.integers(0, len(candidates), n)) for _ in range(restarts)
+    ]
+    for chosen in initial:
+        design, value = _exchange(candidates, chosen, prior, criterion, targets)
+        found[design] = value
+    return found
+
+
 def optimise_design(
     families: tuple,
     n: int,
@@ -333,23 +380,9 @@ def optimise_design(
     owner = np.concatenate([np.full(grid_points, i) for i in range(len(families))])
     p = candidates.shape[-1]
     prior = np.zeros((p, p)) if prior_information is None else prior_information
-    rng = np.random.default_rng(seed)
-    # Greedy construction, then exchanges from it and from random designs.
-    greedy: list = []
-    for _ in range(n):
-        base = prior + (candidates[greedy].sum(0) if greedy else 0.0)
-        trials = [
-            _numpy_criterion(base + c + 1e-9 * np.eye(p), criterion, targets)
-            for c in candidates
-        ]
-        greedy.append(int(np.argmin(trials)))
-    found = {}
-    initial = [greedy] + [
-        list(rng.integers(0, len(candidates), n)) for _ in range(4 * starts)
-    ]
-    for chosen in initial:
-        design, value = _exchange(candidates, chosen, prior, criterion, targets)
-        found[design] = value
+    found = exchange_designs(
+        candidates, n, criterion, prior, targets, restarts=4 * starts, seed=seed
+    )
     # Too few distinct local optima: add the best design's grid neighbours
     # (one setting moved one grid step), so that every start is distinct.
     best_design = min(found, key=found.get)
@@ -473,6 +506,7 @@ __all__ = [
     "covariance",
     "criterion_value",
     "design_criterion",
+    "exchange_designs",
     "family_information",
     "gram",
     "optimise_design",
