@@ -36,6 +36,8 @@ import numpy as np
 import optax
 from jaxtyping import Array, Float
 
+from .uncertainty import gauss_newton_uncertainty
+
 #: Design criteria, each minimised (see the module docstring).
 CRITERIA = ("D", "A", "max-rse")
 
@@ -489,13 +491,13 @@ def optimise_design(
 
 def relative_standard_errors(information: np.ndarray) -> np.ndarray:
     """`sqrt(diag(F^-1))`: relative standard errors predicted by `F` (log
-    params); infinite where `F` is singular."""
-    information = 0.5 * (np.asarray(information) + np.asarray(information).T)
-    eigenvalues, vectors = np.linalg.eigh(information)
-    if eigenvalues[0] <= 1e-14 * max(eigenvalues[-1], 1e-300):
-        return np.full(information.shape[0], np.inf)
-    inverse = (vectors / eigenvalues) @ vectors.T
-    return np.sqrt(np.maximum(np.diag(inverse), 0.0))
+    params), by the fit's own computation
+    (`identification.gauss_newton_uncertainty`); infinite along a null
+    space of `F`."""
+    information = np.asarray(information, dtype=float)
+    names = tuple(str(i) for i in range(information.shape[0]))
+    summary = gauss_newton_uncertainty(names, dict.fromkeys(names, 1.0), information)
+    return np.asarray([summary.relative_stderr[n] for n in names])
 
 
 __all__ = [
