@@ -44,6 +44,7 @@ def main() -> None:
 
     enable_compilation_cache()
     import frictionjax as fj
+    from frictionjax.sweep import CHAPTER_RELEASE_TIMES
     from identification import linkage_design as ld
     from identification.design_plan import read_fit_json
 
@@ -69,6 +70,7 @@ def main() -> None:
     timings["optimise_s"] = time.perf_counter() - start
     best = np.asarray([result.design[n] for n in ld.DESIGN_NAMES])
     print("optimum", result.design, "settling", result.settling_time)
+    print(json.dumps({"starts": result.starts, "history": result.history}))
 
     # A sweep around the optimum, within the bounds.
     steps = np.array([0.03 * best[0], 0.01, 0.05])
@@ -87,7 +89,7 @@ def main() -> None:
     timings["chapter_sweep_s"] = time.perf_counter() - start
     chapter_t = np.array([r["t_settle"] for r in rows])
     best_row = rows[int(np.nanargmin(chapter_t))]
-    release_times = np.asarray(fj.sweep.CHAPTER_RELEASE_TIMES)
+    release_times = np.asarray(CHAPTER_RELEASE_TIMES)
     chapter_designs = np.stack(
         [np.full(20, 6600.0), release_times, np.zeros(20)], axis=1
     )
