@@ -233,3 +233,52 @@ def test_read_fit_json_rejects_a_file_without_covariance(tmp_path):
     np.testing.assert_allclose(
         prior.covariance, [[1e-4, 0.5 * 0.01 * 0.02], [0.5 * 0.01 * 0.02, 4e-4]]
     )
+
+
+LINKAGE_TOML = """
+[[experiment]]
+name = "release"
+system = "linkage"
+model = "{model}"
+data = "release.csv"
+release_time = 0.2
+noise_sd = 1e-6
+duration = 0.2
+sample_interval = 4e-3
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "model, names, derivative",
+    [("coulomb", ("Fc",), "forward"), ("lugre", ("sigma0", "Fs"), "central")],
+)
+def test_linkage_criterion_gradient_matches_central_differences(
+    tmp_path, model, names, derivative
+):
+    # Through the simulator: forward mode where the law is smooth (the
+    # sigmoid Coulomb), the central difference of forward-mode Jacobians
+    # where it has LuGre's |v| kink (docs/design.md).
+    from identification.design_families import family_of
+    from identification.pipeline import solver_from
+
+    path = tmp_path / "EXPERIMENTS.toml"
+    path.write_text(LINKAGE_TOML.format(model=model))
+    spec = load_experiments(path)
+    family = family_of(
+        design_families(spec)[0], names, spec.initial, solver_from(spec), derivative
+    )
+    settings = np.array([0.245, 0.6])
+
+    def value(s):
+        return design_criterion((family,), (jnp.asarray(s),), "D")
+
+    gradient = np.asarray(jax.jit(jax.grad(value))(jnp.asarray(settings)))
+    compiled = jax.jit(value)
+    h = 1e-4
+    reference = [
+        (float(compiled(settings + h * e)) - float(compiled(settings - h * e)))
+        / (2 * h)
+        for e in np.eye(2)
+    ]
+    np.testing.assert_allclose(gradient, reference, rtol=2e-2, atol=1e-3)
