@@ -275,10 +275,12 @@ def test_linkage_criterion_gradient_matches_central_differences(
 
     gradient = np.asarray(jax.jit(jax.grad(value))(jnp.asarray(settings)))
     compiled = jax.jit(value)
-    h = 1e-4
+    # The central difference is compared at its own steps (relative 1e-3):
+    # LuGre's criterion is not smooth at finer scales.
+    steps = 1e-3 * settings if derivative == "central" else np.full(2, 1e-4)
     reference = [
         (float(compiled(settings + h * e)) - float(compiled(settings - h * e)))
         / (2 * h)
-        for e in np.eye(2)
+        for h, e in zip(steps, np.eye(2))
     ]
-    np.testing.assert_allclose(gradient, reference, rtol=2e-2, atol=1e-3)
+    np.testing.assert_allclose(gradient, reference, rtol=1e-2)
