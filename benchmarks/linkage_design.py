@@ -12,7 +12,9 @@
    (`frictionjax.chapter_sweep`, Table 26.2 friction, linear release,
    k = 6600 N/m); the chapter's 20 release times at the fitted friction.
 4. Robustness: settling times of the optimum and of the best chapter release
-   time (fitted friction) over 100 friction draws (another seed).
+   time (fitted friction) over 100 friction draws (another seed), from the
+   fit's covariance and, as a sensitivity study, from covariances whose
+   standard deviations are `--robust-scales` times the fit's.
 5. A map of the settling time over release time and stiffness at the
    optimum's shape, for the figure of notebook 06.
 
@@ -37,6 +39,12 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=40)
     parser.add_argument("--learning-rate", type=float, default=0.01)
     parser.add_argument("--robust-draws", type=int, default=100)
+    parser.add_argument(
+        "--robust-scales",
+        default="1,30,100",
+        help="robustness also with the fit's standard deviations multiplied "
+        "by these factors (1: the fit's own covariance)",
+    )
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
 
@@ -96,18 +104,36 @@ def main() -> None:
     fitted_grid_t = ld.settling_times(chapter_designs, nominal, solver)
     grid_best = chapter_designs[int(np.nanargmin(fitted_grid_t))]
 
-    # Robustness over friction draws.
-    robust = ld.friction_draws(
-        prior.params, covariance, ld.DRAWN, args.robust_draws, seed=1
-    )
-    frictions = ld.batched_friction(nominal, robust)
+    # Robustness over friction draws: the fit's covariance, and wider ones.
     start = time.perf_counter()
-    robust_opt = ld.settling_times(
-        np.repeat(best[None], args.robust_draws, 0), frictions, solver
-    )
-    robust_grid = ld.settling_times(
-        np.repeat(grid_best[None], args.robust_draws, 0), frictions, solver
-    )
+    robustness = {}
+    for scale in [float(x) for x in args.robust_scales.split(",")]:
+        robust = ld.friction_draws(
+            prior.params, covariance * scale**2, ld.DRAWN, args.robust_draws, seed=1
+        )
+        frictions = ld.batched_friction(nominal, robust)
+        values = {}
+        for label, design in (("optimum", best), ("best_grid_point", grid_best)):
+            t = ld.settling_times(
+                np.repeat(design[None], args.robust_draws, 0), frictions, solver
+            )
+            values[label] = {
+                "mean_s": float(np.mean(t)),
+                "worst_s": float(np.max(t)),
+                "values_s": t.tolist(),
+            }
+        values["best_grid_point"]["design"] = dict(
+            zip(ld.DESIGN_NAMES, grid_best.tolist())
+        )
+        robustness[f"{scale:g}"] = {"draws": args.robust_draws, **values}
+        print(
+            "robust x",
+            scale,
+            values["optimum"]["mean_s"],
+            values["optimum"]["worst_s"],
+            values["best_grid_point"]["mean_s"],
+            values["best_grid_point"]["worst_s"],
+        )
     timings["robust_s"] = time.perf_counter() - start
 
     # The map for the figure.
@@ -135,6 +161,9 @@ def main() -> None:
             "designs": around.tolist(),
             "settling_time_s": around_t.tolist(),
             "min_s": float(np.nanmin(around_t)),
+            "best": dict(
+                zip(ld.DESIGN_NAMES, around[int(np.nanargmin(around_t))].tolist())
+            ),
         },
         "chapter_grid": {
             "runs": len(rows),
@@ -145,20 +174,8 @@ def main() -> None:
             "fitted_friction_best_release_time_s": float(grid_best[1]),
             "fitted_friction_min_s": float(np.nanmin(fitted_grid_t)),
         },
-        "robustness": {
-            "draws": args.robust_draws,
-            "optimum": {
-                "mean_s": float(np.mean(robust_opt)),
-                "worst_s": float(np.max(robust_opt)),
-                "values_s": robust_opt.tolist(),
-            },
-            "best_grid_point": {
-                "design": dict(zip(ld.DESIGN_NAMES, grid_best.tolist())),
-                "mean_s": float(np.mean(robust_grid)),
-                "worst_s": float(np.max(robust_grid)),
-                "values_s": robust_grid.tolist(),
-            },
-        },
+        "robustness": robustness["1"],
+        "robustness_wider": robustness,
         "map": {
             "release_time_s": map_tr.tolist(),
             "stiffness_N_per_m": map_k.tolist(),
@@ -177,13 +194,6 @@ def main() -> None:
         best_row["zeta"],
     )
     print("fitted-friction grid min", out["chapter_grid"]["fitted_friction_min_s"])
-    print(
-        "robust",
-        out["robustness"]["optimum"]["mean_s"],
-        out["robustness"]["optimum"]["worst_s"],
-        out["robustness"]["best_grid_point"]["mean_s"],
-        out["robustness"]["best_grid_point"]["worst_s"],
-    )
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=1) + "\n")
