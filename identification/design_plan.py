@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 
 from .design import CRITERIA, DesignResult, optimise_design, relative_standard_errors
@@ -86,6 +87,8 @@ class DesignReport:
         own_information: Fisher information of the file's own experiments.
         prior_information: information added from `--prior` (or None).
         wall_s: time of the design, s (compilation included).
+        point_source: where `point` came from (`[initial]` or `--prior`).
+        targets: the parameters `max-rse` counts (None: all).
     """
 
     spec: ExperimentFile
@@ -100,12 +103,16 @@ class DesignReport:
     prior_information: np.ndarray | None
     wall_s: float
     point_source: str = "[initial]"
+    targets: tuple | None = None
 
     def _summary(self, information) -> dict:
         from .design import criterion_value
 
         rse = relative_standard_errors(information)
-        value = float(criterion_value(np.asarray(information), self.criterion))
+        mask = None
+        if self.targets:
+            mask = jnp.asarray([1.0 if n in self.targets else 0.0 for n in self.names])
+        value = float(criterion_value(jnp.asarray(information), self.criterion, mask))
         return {
             "criterion_value": value,
             "relative_stderr": dict(zip(self.names, rse.tolist())),
@@ -268,4 +275,5 @@ def plan_design(
         prior_information=prior_information,
         wall_s=time.perf_counter() - start,
         point_source=point_source,
+        targets=tuple(targets) if targets else None,
     )
