@@ -11,6 +11,8 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from frictionjax import SolverConfig
+
 from .design import CRITERIA, DesignResult, optimise_design, relative_standard_errors
 from .design_families import (
     FamilySpec,
@@ -182,6 +184,7 @@ def plan_design(
     iterations: int = 40,
     learning_rate: float = 0.02,
     derivative: str = "central",
+    solver: SolverConfig | None = None,
     progress=None,
 ) -> DesignReport:
     """Choose `n` experiments of `spec`'s families that minimise `criterion`.
@@ -205,6 +208,8 @@ def plan_design(
         derivative: `"central"` (default) or `"forward"`: how each
             experiment's information is differentiated in its setting
             (`identification.design.Family`).
+        solver: integrator of every sensitivity (default the file's
+            `[solver]`, as for `fit`).
         progress: called with 1 after each gradient step.
 
     Raises:
@@ -244,7 +249,7 @@ def plan_design(
                 f"parameters ({', '.join(names)})"
             )
         target_mask = np.asarray([1.0 if n in targets else 0.0 for n in names])
-    solver = solver_from(spec)
+    solver = solver_from(spec) if solver is None else solver
     design = [family_of(f, names, point, solver, derivative) for f in chosen_families]
     result = optimise_design(
         tuple(design),
