@@ -224,6 +224,9 @@ def classify(system: str, systems, traj) -> dict:
         "counts": {name: int(np.sum(outcome == name)) for name in OUTCOMES},
         "flagged_runs_all_nan": flagged_nan,
         "worst_bound_ratio": float(np.max(bound_ratio[good])) if good.any() else None,
+        "worst_bound_ratio_finite": (
+            float(np.nanmax(bound_ratio)) if np.any(finite) else None
+        ),
         "worst_balance_residual": float(np.max(residual[good])) if good.any() else None,
         "most_steps": int(np.max(np.asarray(traj.steps))),
     }

@@ -38,8 +38,8 @@ from jax.sharding import PartitionSpec as P
 
 from ._exported import compile_flat
 from .forcing import LinearRelease
-from .friction import CoulombSigmoid, Dahl, LuGre
 from .metrics import METRIC_NAMES, trajectory_metrics
+from .models import FRICTION_MODELS, friction_parameters, make_friction
 from .simulate import simulate
 from .solver import SolverConfig
 from .systems import AbstractSystem, Linkage
@@ -405,8 +405,19 @@ CHAPTER_RELEASE_TIMES = tuple(float(t) for t in np.linspace(0.1, 2.0, 20))
 CHAPTER_ZETAS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
 """LuGre bristle damping ratios of figures 26.9-26.14."""
 
-CHAPTER_MODELS = ("lugre", "coulomb", "dahl")
-"""Friction models `chapter_sweep` knows; `lugre` is swept over zeta too."""
+CHAPTER_MODELS = tuple(name for name, law in FRICTION_MODELS.items() if law.continuous)
+"""Friction models `chapter_sweep` knows: every law of the registry a solver
+can step through (not the discontinuous Stribeck map); those with a bristle
+stiffness and damping (`zeta_swept`) are swept over zeta too."""
+
+
+def zeta_swept(model: str) -> bool:
+    """True where `chapter_sweep` sweeps `model` over the bristle damping
+    ratio as well: laws with `sigma0` and `sigma1` (LuGre, elasto-plastic),
+    where `sigma1 = 2*zeta*sqrt(sigma0*m)`."""
+    names = friction_parameters(model)
+    return "sigma0" in names and "sigma1" in names
+
 
 ROW_FIELDS = (
     ("model", "release_time", "zeta")
@@ -448,7 +459,7 @@ def row_key(model: str, release_time: float, zeta: float) -> tuple[str, str, str
     """The identity of a chapter-sweep run as text: `(model, tr, zeta)` with
     10 significant digits (as `sweep.csv` writes them), zeta empty for the
     models that do not use it. Used to skip runs already done."""
-    zeta_text = f"{zeta:.10g}" if model == "lugre" else ""
+    zeta_text = f"{zeta:.10g}" if zeta_swept(model) else ""
     return (model, f"{release_time:.10g}", zeta_text)
 
 
@@ -459,7 +470,7 @@ def chapter_row_keys(
     (per model; LuGre release time outer, zeta inner)."""
     keys = []
     for model in models:
-        if model == "lugre":
+        if zeta_swept(model):
             keys += [row_key(model, t, z) for t in release_times for z in zetas]
         else:
             keys += [row_key(model, t, math.nan) for t in release_times]
@@ -499,14 +510,15 @@ def chapter_sweep(
 ) -> tuple[list[dict], dict[str, SweepResult]]:
     """The linkage release-time sweep of figures 26.9-26.14 (Table 26.2).
 
-    LuGre runs every `(release_time, zeta)` pair with
-    `sigma1 = 2*zeta*sqrt(sigma0*m)`; Coulomb (sigmoid, n = 5000) and Dahl
-    run every release time (their `zeta` is NaN). Release time is the outer
-    loop, so each chunk holds runs of similar cost.
+    LuGre (and every law `zeta_swept`) runs every `(release_time, zeta)`
+    pair with `sigma1 = 2*zeta*sqrt(sigma0*m)`; Coulomb (sigmoid, n = 5000),
+    Dahl and the other laws run every release time (their `zeta` is NaN),
+    each with its Table 26.2 defaults (`frictionjax.models.make_friction`).
+    Release time is the outer loop, so each chunk holds runs of similar cost.
 
     Args:
         release_times: ramp durations `tr`, s.
-        zetas: bristle damping ratios (LuGre only).
+        zetas: bristle damping ratios (the `zeta_swept` laws only).
         models: any of `CHAPTER_MODELS`.
         solver, devices, progress: as for `sweep`.
         chunk_size: runs per compiled batch; default four release times'
@@ -531,21 +543,20 @@ def chapter_sweep(
     zetas = np.asarray(zetas, dtype=float)
     if release_times.size == 0 or not np.all(release_times > 0):
         raise ValueError("release_times must be > 0 (s), at least one")
-    if "lugre" in models and (zetas.size == 0 or not np.all(zetas >= 0)):
+    swept = any(zeta_swept(m) for m in models)
+    if swept and (zetas.size == 0 or not np.all(zetas >= 0)):
         raise ValueError("zetas must be >= 0, at least one")
     skip = set(skip)
     rows, results = [], {}
     for model in models:
-        if model == "lugre":
+        base = _chapter_linkage(make_friction(model))
+        if zeta_swept(model):
             mass = 1.0
-            base = _chapter_linkage(LuGre())
             points = grid(**{"forcing.release_time": release_times, "zeta": zetas})
             zeta_column = points.pop("zeta")
             sigma0 = float(base.friction.sigma0)
             points["friction.sigma1"] = 2.0 * zeta_column * np.sqrt(sigma0 * mass)
         else:
-            friction = CoulombSigmoid() if model == "coulomb" else Dahl()
-            base = _chapter_linkage(friction)
             points = {"forcing.release_time": release_times}
             zeta_column = np.full(release_times.size, np.nan)
         todo = np.array(
@@ -567,7 +578,7 @@ def chapter_sweep(
             base,
             points,
             solver=solver,
-            chunk_size=chunk_size or (4 * zetas.size if model == "lugre" else None),
+            chunk_size=chunk_size or (4 * zetas.size if zeta_swept(model) else None),
             devices=devices,
             progress=progress,
             description=model,

@@ -21,8 +21,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--model",
         default="lugre",
-        help="friction model: lugre, dahl, elastoplastic, gms, coulomb, "
-        "coulomb_viscous, viscous (default lugre)",
+        help="friction model by name: lugre, dahl, elastoplastic, gms, coulomb, "
+        "coulomb_viscous, coulomb_viscous_asymmetric, viscous (default lugre)",
     )
     parser.add_argument(
         "--release-time",

@@ -56,7 +56,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--models",
         default="lugre,coulomb",
-        help="comma list of lugre, coulomb, dahl (default lugre,coulomb)",
+        help="comma list of friction laws by name (lugre, coulomb, dahl, "
+        "elastoplastic, gms, ...; default lugre,coulomb)",
     )
     add_sweep_options(parser)
     parser.set_defaults(run=run)

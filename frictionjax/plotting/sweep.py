@@ -26,19 +26,32 @@ _MODEL_STYLE = {
         color="black", linestyle="--", marker="s", label="Coulomb (sigmoid)"
     ),
     "dahl": dict(color="tab:gray", linestyle=":", marker="^", label="Dahl"),
+    "gms": dict(color="tab:red", linestyle="-.", marker="v", label="GMS"),
 }
 
 
+#: Names of the zeta-swept laws in legends, and the colour map of each.
+_SWEPT_STYLE = {
+    "lugre": ("LuGre", plt.cm.viridis, "-"),
+    "elastoplastic": ("elasto-plastic", plt.cm.plasma, "-."),
+}
+
+
+def _is_nan(value) -> bool:
+    return isinstance(value, float) and math.isnan(value)
+
+
 def _series(rows, key):
-    """{label: (release_times, values, failed_release_times)} per curve."""
+    """{(model, zeta): (release_times, values, failed_release_times)} per
+    curve: one per zeta of a zeta-swept law, one per other law (zeta NaN)."""
     curves = {}
-    lugre = sorted({r["zeta"] for r in rows if r["model"] == "lugre"})
-    for zeta in lugre:
-        curves[("lugre", zeta)] = [
-            r for r in rows if r["model"] == "lugre" and r["zeta"] == zeta
-        ]
-    for model in dict.fromkeys(r["model"] for r in rows if r["model"] != "lugre"):
-        curves[(model, math.nan)] = [r for r in rows if r["model"] == model]
+    for model in dict.fromkeys(r["model"] for r in rows):
+        selected = [r for r in rows if r["model"] == model]
+        zetas = sorted({r["zeta"] for r in selected if not _is_nan(r["zeta"])})
+        if not zetas:
+            curves[(model, math.nan)] = selected
+        for zeta in zetas:
+            curves[(model, zeta)] = [r for r in selected if r["zeta"] == zeta]
     out = {}
     for (model, zeta), selected in curves.items():
         selected = sorted(selected, key=lambda r: r["release_time"])
@@ -52,18 +65,23 @@ def _series(rows, key):
 def _plot_metric(ax, rows, key, ylabel):
     scale = _SCALE.get(key, 1.0)
     series = _series(rows, key)
-    zetas = [z for (m, z) in series if m == "lugre"]
-    colours = plt.cm.viridis(np.linspace(0.0, 0.9, max(len(zetas), 1)))
-    colour_of = dict(zip(zetas, colours))
+    colour_of = {}
+    for model in dict.fromkeys(m for (m, z) in series if not _is_nan(z)):
+        zetas = [z for (m, z) in series if m == model]
+        cmap = _SWEPT_STYLE.get(model, (model, plt.cm.cividis, "-"))[1]
+        colours = cmap(np.linspace(0.0, 0.9, len(zetas)))
+        colour_of.update({(model, z): c for z, c in zip(zetas, colours)})
     any_failed = False
     for (model, zeta), (tr, value, failed) in series.items():
         value = np.where(failed, np.nan, value) * scale
-        if model == "lugre":
+        if (model, zeta) in colour_of:
+            name, _, linestyle = _SWEPT_STYLE.get(model, (model, None, "-"))
             style = dict(
-                color=colour_of[zeta],
+                color=colour_of[(model, zeta)],
+                linestyle=linestyle,
                 marker="o",
                 markersize=3,
-                label=f"LuGre $\\zeta$ = {zeta:g}",
+                label=f"{name} $\\zeta$ = {zeta:g}",
             )
         else:
             style = dict(_MODEL_STYLE.get(model, dict(label=model)), markersize=3)
