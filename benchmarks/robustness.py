@@ -230,9 +230,6 @@ def classify(system: str, systems, traj) -> dict:
         "worst_bound_ratio_finite": (
             float(np.nanmax(bound_ratio)) if np.any(finite) else None
         ),
-        "worst_bound_ratio_finite": (
-            float(np.nanmax(bound_ratio)) if np.any(finite) else None
-        ),
         "worst_balance_residual": float(np.max(residual[good])) if good.any() else None,
         "most_steps": int(np.max(np.asarray(traj.steps))),
     }
