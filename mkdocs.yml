@@ -94,6 +94,7 @@ nav:
       - Metrics: metrics.md
       - Identification: identification.md
       - Learned friction: learned-friction.md
+      - Design with gradients: design.md
       - Solvers and gradients: solvers.md
       - Corrections to the chapter: corrections.md
   - Command line:
@@ -105,6 +106,7 @@ nav:
       - frictionjax fit: commands/fit.md
       - frictionjax compare: commands/compare.md
       - frictionjax score: commands/score.md
+      - frictionjax design: commands/design.md
   - Files:
       - Experiments (TOML): experiments.md
       - File formats: file-formats.md
@@ -114,6 +116,7 @@ nav:
       - Batched sweeps: notebooks/03_batched_sweeps.ipynb
       - EMPS real data: notebooks/04_emps_real_data.ipynb
       - Learned friction: notebooks/05_learned_friction.ipynb
+      - Design with gradients: notebooks/06_design.ipynb
   - A reproduced run: report.md
   - API reference:
       - Friction models: api/friction.md
@@ -122,4 +125,5 @@ nav:
       - Sweeps and metrics: api/sweep.md
       - Closed-loop drives: api/controllers.md
       - Identification: api/identification.md
+      - Design: api/design.md
       - EMPS carriage: api/emps.md

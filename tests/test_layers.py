@@ -36,7 +36,7 @@ def test_every_command_module_is_short():
         *(ROOT / "frictionjax/cli").glob("*_cmd.py"),
         *(ROOT / "identification/cli").glob("*_cmd.py"),
     ]
-    assert len(commands) == 7
+    assert len(commands) == 8
     lengths = {p.name: len(p.read_text().splitlines()) for p in commands}
     assert max(lengths.values()) < 250, lengths
 
@@ -62,6 +62,7 @@ def test_python_m_frictionjax_lists_every_command_and_sets_checks_to_nan():
     )
     assert done.returncode == 0, done.stderr
     commands = ("simulate", "sweep", "reproduce", "synth", "fit", "compare", "score")
+    commands += ("design",)
     for command in commands:
         assert f"    {command}" in done.stdout
     assert "check returns nan" in done.stdout
