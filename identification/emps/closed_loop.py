@@ -27,7 +27,12 @@ from frictionjax.models import (
     friction_parameters,
 )
 
+from ..experiments import UNCONSTRAINED
 from .data import EMPSRecord
+
+
+def _has_unconstrained_fields(model: str) -> bool:
+    return any(name in UNCONSTRAINED for name in friction_parameters(model))
 
 
 def _carriage_parameters(model: str) -> tuple[str, ...]:
@@ -41,11 +46,13 @@ def _carriage_parameters(model: str) -> tuple[str, ...]:
 
 #: What a carriage fit of each friction law of the registry
 #: (`frictionjax.models.FRICTION_MODELS`) fits unless told, in report order.
-#: (`AbstractFriction.continuous` laws only: not the static Stribeck map.)
+#: (`AbstractFriction.continuous` laws only, not the static Stribeck map; and
+#: not the flexible laws, whose raw entries the carriage's log-space fit
+#: cannot take: `identification.experiments.UNCONSTRAINED`.)
 MODEL_PARAMETERS = {
     model: _carriage_parameters(model)
     for model, law in FRICTION_MODELS.items()
-    if law.continuous
+    if law.continuous and not _has_unconstrained_fields(model)
 }
 
 #: Parameters that may take either sign (all others are > 0, fitted in logs).
