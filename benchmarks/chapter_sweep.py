@@ -125,11 +125,11 @@ def time_project(cases, **kwargs):
 
 
 # ------------------------------------------------------------------ SciPy loops
-def time_scipy(cases, method):
+def time_scipy(cases, method, rtol: float = RTOL, atol: float = ATOL):
     t0 = time.perf_counter()
     xs, steps = [], []
     for case in cases:
-        ys, n, _ = C.solve_scipy(case, method, RTOL, ATOL)
+        ys, n, _ = C.solve_scipy(case, method, rtol, atol)
         xs.append(ys[:, 0])
         steps.append(n)
     return dict(
@@ -143,7 +143,7 @@ def time_scipy(cases, method):
 
 
 # ------------------------------------------------------------------ numbalsoda
-def time_numbalsoda(cases):
+def time_numbalsoda(cases, rtol: float = RTOL, atol: float = ATOL):
     import numba as nb
     from numbalsoda import lsoda, lsoda_sig
 
@@ -189,7 +189,7 @@ def time_numbalsoda(cases):
             # time within 1e-9 s of it (0.7 vs 0.7000000000000001) is the start
             first = 0 if ts[mask][0] - lo > 1e-9 else 1
             grid = np.concatenate([[lo], ts[mask][first:]])
-            usol, ok = lsoda(ptrs[case.model], y, grid, data=data, rtol=RTOL, atol=ATOL)
+            usol, ok = lsoda(ptrs[case.model], y, grid, data=data, rtol=rtol, atol=atol)
             if not ok:
                 raise RuntimeError(f"numbalsoda failed on {case.label}")
             out[mask] = usol[-mask.sum() :]
@@ -212,7 +212,7 @@ def time_numbalsoda(cases):
 
 
 # ------------------------------------------------------------------ CasADi
-def time_casadi(cases, rtol: float = RTOL):
+def time_casadi(cases, rtol: float = RTOL, atol: float | None = None):
     import casadi as ca
 
     t0 = time.perf_counter()
@@ -246,7 +246,11 @@ def time_casadi(cases, rtol: float = RTOL):
         "lugre": {"x": xl, "p": prm, "t": t, "ode": ode_l},
         "coulomb": {"x": xc, "p": prm, "t": t, "ode": ode_c},
     }
-    opts = {"abstol": rtol * 1e-3, "reltol": rtol, "max_num_steps": 200000}
+    opts = {
+        "abstol": rtol * 1e-3 if atol is None else atol,
+        "reltol": rtol,
+        "max_num_steps": 200000,
+    }
     # one integrator per model and piece, on a normalised grid: setup cost
     plans = []
     for case in cases:

@@ -1,0 +1,465 @@
+"""Work-precision benchmark of the chapter sweep: run time against accuracy.
+
+    python benchmarks/work_precision.py              # the 140 runs, every tool
+    python benchmarks/work_precision.py --quick      # 6 runs, short ladders
+    python benchmarks/work_precision.py --tools frictionjax,numbalsoda
+
+Each tool integrates the 140 chapter runs (benchmarks/cases.py) at a ladder
+of relative tolerances (atol = rtol/1000 m on position, scaled per state as
+`SolverConfig` does). For every rung it records the run time (compile or
+set-up apart), the achieved max |x - Radau(rtol 1e-10)| over all runs and
+samples, and the worst error of the section 4 metrics. The rungs are
+interleaved (rung 1 of every tool, then rung 2, ...) and the tool order
+rotates from rung to rung, so a change of machine load falls on every tool
+alike; the load average (`os.getloadavg`) is recorded with each row.
+
+Per core: frictionjax runs on one JAX CPU device in this process, a peer in
+one process. frictionjax is also run on 2 forced host devices
+(`XLA_FLAGS=--xla_force_host_platform_device_count=2`) in a fresh process.
+
+Tools are compared at matched accuracy: each tool's curve (log run time
+against log max |x| error) is interpolated at the `--targets` (default 2e-7 m
+and 2e-9 m). A target outside the errors a tool reached on its ladder is
+reported as not reached rather than extrapolated.
+
+Writes results/work_precision.json, results/work_precision.md (the tables)
+and results/work_precision.png (the diagram) and prints the tables.
+"""
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import cases as C  # noqa: E402
+import numpy as np  # noqa: E402
+
+OUT = HERE.parent / "results"
+LADDERS = {
+    "frictionjax": (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9),
+    "numbalsoda LSODA": (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11),
+    "CasADi CVODES": (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10),
+    "SciPy LSODA": (1e-5, 1e-7, 1e-9),
+}
+TOOL_KEYS = {
+    "frictionjax": "frictionjax",
+    "numbalsoda": "numbalsoda LSODA",
+    "casadi": "CasADi CVODES",
+    "scipy-lsoda": "SciPy LSODA",
+}
+METRICS = ("t_settle", "t_zc", "period", "max_amplitude")
+
+
+def quick_cases():
+    """Six runs spanning the sweep's cost range (as `run_all.py --quick`)."""
+    from run_all import quick_cases as quick
+
+    return quick()
+
+
+def load() -> float:
+    """One-minute load average of the machine (runnable processes)."""
+    return os.getloadavg()[0]
+
+
+# ------------------------------------------------------------------ accuracy
+class Accuracy:
+    """Errors against the Radau rtol 1e-10 references of `cases`.
+
+    The section 4 metrics of all runs are computed by one jitted vmap of
+    `frictionjax.metrics.trajectory_metrics` (the reference's once)."""
+
+    def __init__(self, cases):
+        import jax
+        import jax.numpy as jnp
+
+        from frictionjax.metrics import trajectory_metrics
+
+        ts = jnp.asarray(C.sample_times(cases[0]))
+        self._metrics = jax.jit(
+            jax.vmap(lambda x: trajectory_metrics(ts, x, -0.04), in_axes=0)
+        )
+        self.refs = np.stack([C.reference(c)[:, 0] for c in cases])
+        self._ref_metrics = self._host(self.refs)
+
+    def _host(self, xs):
+        m = self._metrics(np.asarray(xs))
+        return {name: np.asarray(getattr(m, name)) for name in METRICS}
+
+    def __call__(self, xs) -> tuple[float, dict]:
+        """(max |x error| over every run and sample, m; worst metric errors:
+        settling time, zero crossing and period in s, maximum amplitude as a
+        fraction of |x0| = 0.04 m, since max x can be near 0 m)."""
+        err = float(np.max(np.abs(np.asarray(xs) - self.refs)))
+        got = self._host(xs)
+        worst = {}
+        for name in METRICS:
+            a, b = got[name], self._ref_metrics[name]
+            both_nan = np.isnan(a) & np.isnan(b)
+            diff = np.where(both_nan, 0.0, np.abs(a - b))
+            diff = np.where(np.isfinite(diff), diff, np.inf)
+            worst[name] = float(np.max(diff))
+        worst["max_amplitude"] /= 0.04
+        return err, worst
+
+
+# ------------------------------------------------------------------ tools
+def project_rung(cases, rtol, repeats, devices=1):
+    """frictionjax at `rtol`: the grouped vmap of `simulate`
+    (`chapter_sweep.project_runner`), one call to compile, then the fastest
+    of `repeats` timed calls."""
+    from chapter_sweep import project_runner
+
+    run = project_runner(rtol=rtol, devices=devices)
+    start = time.perf_counter()
+    run(cases)
+    first = time.perf_counter() - start
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        xs, steps, rejected, results = run(cases)
+        times.append(time.perf_counter() - start)
+    return dict(
+        xs=xs,
+        run_s=min(times),
+        setup_s=max(first - min(times), 0.0),
+        steps_mean=float(np.mean(steps)),
+        failed=int(np.sum(results != 0)),
+    )
+
+
+def peer_rung(name, cases, rtol, repeats):
+    """A peer at `rtol` (atol rtol/1000 m): the fastest of `repeats` runs."""
+    from chapter_sweep import time_casadi, time_numbalsoda, time_scipy
+
+    atol = rtol * 1e-3
+    fn = {
+        "numbalsoda LSODA": lambda: time_numbalsoda(cases, rtol=rtol, atol=atol),
+        "CasADi CVODES": lambda: time_casadi(cases, rtol=rtol, atol=atol),
+        "SciPy LSODA": lambda: time_scipy(cases, "LSODA", rtol=rtol, atol=atol),
+    }[name]
+    best = None
+    for _ in range(repeats):
+        r = fn()
+        if best is None or r["run_s"] < best["run_s"]:
+            best = r
+    steps = best["steps"]
+    return dict(
+        xs=best["xs"],
+        run_s=best["run_s"],
+        setup_s=best["setup_s"],
+        steps_mean=None if steps is None else float(np.mean(steps)),
+        failed=best["failed"],
+    )
+
+
+def available(tool: str) -> bool:
+    import importlib.util
+
+    module = {
+        "frictionjax": "frictionjax",
+        "numbalsoda LSODA": "numbalsoda",
+        "CasADi CVODES": "casadi",
+        "SciPy LSODA": "scipy",
+    }[tool]
+    return importlib.util.find_spec(module) is not None
+
+
+def measure(tools, cases, repeats, accuracy, quick, devices=1, log=print):
+    """Every rung of every tool, interleaved; rows of the work-precision table."""
+    ladders = {t: LADDERS[t][1:4] if quick else LADDERS[t] for t in tools}
+    rows = []
+    depth = max(len(v) for v in ladders.values())
+    for k in range(depth):
+        order = tools[k % len(tools) :] + tools[: k % len(tools)]
+        for tool in order:
+            if k >= len(ladders[tool]):
+                continue
+            rtol = ladders[tool][k]
+            before = load()
+            try:
+                if tool == "frictionjax":
+                    r = project_rung(cases, rtol, repeats, devices)
+                else:
+                    r = peer_rung(tool, cases, rtol, repeats)
+            except Exception as exc:  # a peer that fails is reported, not fatal
+                rows.append(dict(tool=tool, rtol=rtol, status=f"failed: {exc}"))
+                log(f"{tool} rtol {rtol:g}: failed: {exc}")
+                continue
+            err, worst = accuracy(r.pop("xs"))
+            label = tool if devices == 1 else f"{tool} ({devices} devices)"
+            row = dict(
+                tool=label,
+                rtol=rtol,
+                atol=rtol * 1e-3,
+                status="ok",
+                runs=len(cases),
+                devices=devices,
+                max_x_error_m=err,
+                metric_error=worst,
+                load_before=before,
+                load_after=load(),
+                **r,
+            )
+            rows.append(row)
+            log(
+                f"{label:32s} rtol {rtol:7.0e}: run {r['run_s']:7.3f} s, "
+                f"setup {r['setup_s']:6.2f} s, max|dx| {err:.2e} m, "
+                f"load {before:.2f}"
+            )
+    return rows
+
+
+def device_rows(n_devices, cases_arg, repeats):
+    """The frictionjax ladder on `n_devices` forced host devices, run by this
+    script in a fresh process (`--child-devices`)."""
+    env = dict(os.environ, FRICTIONJAX_CACHE_DIR="off")
+    env["XLA_FLAGS"] = (
+        env.get("XLA_FLAGS", "")
+        + f" --xla_force_host_platform_device_count={n_devices}"
+    ).strip()
+    cmd = [
+        sys.executable,
+        __file__,
+        "--child-devices",
+        str(n_devices),
+        "--repeats",
+        str(repeats),
+    ] + (["--quick"] if cases_arg else [])
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    sys.stderr.write(proc.stderr)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+# ------------------------------------------------------------------ analysis
+def at_accuracy(rows, tool, target):
+    """Run time (s) of `tool` interpolated at max |x| error `target` (m),
+    linear in log time against log error between the two rungs whose errors
+    bracket it; `None` where no two rungs do."""
+    pts = sorted(
+        (r["max_x_error_m"], r["run_s"], r["rtol"])
+        for r in rows
+        if r["tool"] == tool and r["status"] == "ok" and r["max_x_error_m"] > 0
+    )
+    for (e0, t0, r0), (e1, t1, r1) in zip(pts, pts[1:], strict=False):
+        if e0 <= target <= e1:
+            if e1 == e0:
+                return dict(run_s=min(t0, t1), rtol=(r0, r1))
+            w = (math.log(target) - math.log(e0)) / (math.log(e1) - math.log(e0))
+            run_s = math.exp((1 - w) * math.log(t0) + w * math.log(t1))
+            return dict(run_s=run_s, rtol=(r0, r1))
+    return None
+
+
+def matched(rows, targets):
+    """`{target: {tool: interpolated point or None}}`."""
+    tools = list(dict.fromkeys(r["tool"] for r in rows if r["status"] == "ok"))
+    return {t: {tool: at_accuracy(rows, tool, t) for tool in tools} for t in targets}
+
+
+def tables(payload) -> str:
+    """The work-precision rows and the matched-accuracy comparison, Markdown."""
+    lines = [
+        f"chapter sweep, {payload['cases']} runs; run time after compile/setup; "
+        f"load average at start {payload['load_start']:.2f}, at end "
+        f"{payload['load_end']:.2f} ({payload['cpu_count']} CPUs)",
+        "",
+        "| tool | rtol | run s | setup s | steps/run | max abs x error, m | "
+        "settle s | t_zc s | period s | amplitude % x0 | load |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sorted(
+        (r for r in payload["rows"] if r["status"] == "ok"),
+        key=lambda r: (r["tool"], -r["rtol"]),
+    ):
+        m = r["metric_error"]
+        steps = "n/a" if r["steps_mean"] is None else f"{r['steps_mean']:.0f}"
+        lines.append(
+            f"| {r['tool']} | {r['rtol']:.0e} | {r['run_s']:.3f} | "
+            f"{r['setup_s']:.2f} | {steps} | {r['max_x_error_m']:.2e} | "
+            f"{m['t_settle']:.4f} | {m['t_zc']:.4f} | {m['period']:.4f} | "
+            f"{100 * m['max_amplitude']:.5f} | {r['load_before']:.2f} |"
+        )
+    for r in payload["rows"]:
+        if r["status"] != "ok":
+            lines.append(f"| {r['tool']} | {r['rtol']:.0e} | {r['status']} |")
+    lines += ["", "At matched accuracy (interpolated in log-log between rungs):", ""]
+    tools = list(next(iter(payload["matched"].values())))
+    ref = "frictionjax"
+    lines.append(
+        "| max abs x error, m | "
+        + " | ".join(f"{t} s" for t in tools)
+        + " | "
+        + " | ".join(f"{t} / {ref}" for t in tools if t != ref)
+        + " |"
+    )
+    lines.append("|---" * (2 * len(tools)) + "|")
+    for target, points in payload["matched"].items():
+        cells = []
+        for t in tools:
+            p = points[t]
+            cells.append(
+                "not reached"
+                if p is None
+                else f"{p['run_s']:.3f} (rtol {p['rtol'][0]:.0e}..{p['rtol'][1]:.0e})"
+            )
+        mine = points.get(ref)
+        ratios = []
+        for t in tools:
+            if t == ref:
+                continue
+            p = points[t]
+            if p is None or mine is None:
+                ratios.append("n/a")
+            else:
+                ratios.append(f"{p['run_s'] / mine['run_s']:.2f}")
+        lines.append(f"| {float(target):.0e} | " + " | ".join(cells + ratios) + " |")
+    lines.append("")
+    lines.append(
+        "(a ratio above 1: the peer takes longer than frictionjax on one device)"
+    )
+    return "\n".join(lines)
+
+
+def figure(payload, path: Path) -> None:
+    """The work-precision diagram: run time against max |x| error, log-log."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
+    tools = list(
+        dict.fromkeys(r["tool"] for r in payload["rows"] if r["status"] == "ok")
+    )
+    for tool in tools:
+        rows = sorted(
+            (r for r in payload["rows"] if r["tool"] == tool and r["status"] == "ok"),
+            key=lambda r: -r["rtol"],
+        )
+        err = [r["max_x_error_m"] for r in rows]
+        run = [r["run_s"] for r in rows]
+        worst = [max(r["metric_error"]["t_settle"], 1e-4) for r in rows]
+        (line,) = ax.loglog(err, run, "o-", label=tool)
+        bx.loglog(worst, run, "o-", color=line.get_color(), label=tool)
+        for r, e, t in zip(rows, err, run, strict=True):
+            ax.annotate(
+                f"{r['rtol']:.0e}",
+                (e, t),
+                fontsize=6,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
+    for target in payload["matched"]:
+        ax.axvline(float(target), color="0.6", lw=0.8, ls="--")
+    ax.set_xlabel("max |x - Radau(rtol 1e-10)| over all runs, m")
+    ax.set_ylabel("run time of the 140-run sweep, s")
+    ax.set_title("work-precision: position error")
+    bx.set_xlabel("worst settling-time error, s (floored at 1e-4 s)")
+    bx.set_ylabel("run time of the 140-run sweep, s")
+    bx.set_title("work-precision: settling-time error")
+    for a in (ax, bx):
+        a.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.suptitle(
+        f"chapter sweep, {payload['cases']} runs, one process per tool "
+        f"(load {payload['load_start']:.1f}-{payload['load_end']:.1f}, "
+        f"{payload['cpu_count']} CPUs); labels: rtol"
+    )
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="6 runs, 3 rungs per tool")
+    ap.add_argument(
+        "--tools",
+        default="frictionjax,numbalsoda,casadi",
+        help="comma list of frictionjax, numbalsoda, casadi, scipy-lsoda "
+        "(default: the first three)",
+    )
+    ap.add_argument("--repeats", type=int, default=2, help="timed runs per rung")
+    ap.add_argument(
+        "--targets", default="2e-7,2e-9", help="matched accuracies, max |x| error, m"
+    )
+    ap.add_argument("--no-devices", action="store_true", help="skip 2 devices")
+    ap.add_argument("--child-devices", type=int, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    cases = quick_cases() if args.quick else C.chapter_cases()
+    os.environ.setdefault("FRICTIONJAX_CACHE_DIR", "off")
+
+    if args.child_devices is not None:
+        rows = measure(
+            ["frictionjax"],
+            cases,
+            args.repeats,
+            Accuracy(cases),
+            args.quick,
+            devices=args.child_devices,
+            log=lambda text: print(text, file=sys.stderr, flush=True),
+        )
+        print(json.dumps(rows))
+        return 0
+
+    unknown = [t for t in args.tools.split(",") if t.strip() not in TOOL_KEYS]
+    if unknown:
+        ap.error(
+            f"--tools: unknown {','.join(unknown)}; choose from {','.join(TOOL_KEYS)}"
+        )
+    tools = [TOOL_KEYS[t.strip()] for t in args.tools.split(",") if t.strip()]
+    missing = [t for t in tools if not available(t)]
+    for t in missing:
+        print(f"{t}: not installed", flush=True)
+    tools = [t for t in tools if t not in missing]
+    targets = [float(t) for t in args.targets.split(",")]
+
+    start_load = load()
+    t0 = time.perf_counter()
+    accuracy = Accuracy(cases)
+    print(f"references ready ({time.perf_counter() - t0:.1f} s)", flush=True)
+    rows = measure(
+        tools,
+        cases,
+        args.repeats,
+        accuracy,
+        args.quick,
+        log=lambda s: print(s, flush=True),
+    )
+    if not args.no_devices and "frictionjax" in tools:
+        rows += device_rows(2, args.quick, args.repeats)
+    payload = dict(
+        cases=len(cases),
+        rows=rows,
+        matched={f"{t:g}": v for t, v in matched(rows, targets).items()},
+        load_start=start_load,
+        load_end=load(),
+        cpu_count=os.cpu_count(),
+        uptime=subprocess.run(
+            ["uptime"], capture_output=True, text=True
+        ).stdout.strip(),
+    )
+    OUT.mkdir(parents=True, exist_ok=True)
+    name = "work_precision_quick" if args.quick else "work_precision"
+    tmp = OUT / f"{name}.json.tmp"
+    tmp.write_text(json.dumps(payload, indent=1))
+    tmp.replace(OUT / f"{name}.json")
+    text = tables(payload)
+    (OUT / f"{name}.md").write_text(text + "\n")
+    figure(payload, OUT / f"{name}.png")
+    print()
+    print(payload["uptime"])
+    print(text)
+    print(f"\nwrote {OUT / name}.json, .md and .png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
