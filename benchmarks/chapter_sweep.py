@@ -188,11 +188,15 @@ def time_numbalsoda(cases, rtol: float = RTOL, atol: float = ATOL):
             # LSODA needs its first output time to be the start itself; a grid
             # time within 1e-9 s of it (0.7 vs 0.7000000000000001) is the start
             first = 0 if ts[mask][0] - lo > 1e-9 else 1
-            grid = np.concatenate([[lo], ts[mask][first:]])
+            # The piece ends at the kink itself, which need not be a grid
+            # time (0.7999999999999999 s lies between the samples 0.799 and
+            # 0.8): the next piece starts from the state there.
+            end = [hi] if hi - ts[mask][-1] > 1e-12 else []
+            grid = np.concatenate([[lo], ts[mask][first:], end])
             usol, ok = lsoda(ptrs[case.model], y, grid, data=data, rtol=rtol, atol=atol)
             if not ok:
                 raise RuntimeError(f"numbalsoda failed on {case.label}")
-            out[mask] = usol[-mask.sum() :]
+            out[mask] = usol[: usol.shape[0] - len(end)][-mask.sum() :]
             y = usol[-1].copy()
         return out[:, 0]
 
@@ -260,8 +264,11 @@ def time_casadi(cases, rtol: float = RTOL, atol: float | None = None):
             mask = (ts >= lo) & (ts <= hi)
             grid = ts[mask]
             grid = grid[grid > lo]
+            # end the piece at the kink itself (see time_numbalsoda)
+            end = [hi] if hi - grid[-1] > 1e-12 else []
+            grid = np.concatenate([grid, end])
             integ = ca.integrator("I", "cvodes", daes[case.model], lo, list(grid), opts)
-            pieces.append((integ, mask, grid.size, 1.0 if j == 0 else 0.0))
+            pieces.append((integ, mask, grid.size - len(end), 1.0 if j == 0 else 0.0))
         plans.append((case, pieces))
     setup = time.perf_counter() - t0
 
@@ -277,7 +284,7 @@ def time_casadi(cases, rtol: float = RTOL, atol: float | None = None):
             res = integ(x0=y, p=[case.release_time, 2 * case.zeta * math.sqrt(1e5), on])
             sol = np.asarray(res["xf"]).T
             idx = np.flatnonzero(mask)[-ngrid:]
-            out[idx] = sol
+            out[idx] = sol[:ngrid]
             y = sol[-1]
             st = integ.stats()
             nst += int(st.get("nsteps", 0))

@@ -120,11 +120,17 @@ def main() -> int:
     hlo = hlo_summary(compiled.as_text())
     run_s = timed(compiled, release)
     _, steps, accepted = map(np.asarray, compiled(release))
+    # The same batch of one run repeated (release time 0.1 s, the dearest):
+    # every run takes the same steps, so the loop body runs exactly `steps`
+    # times and the time per iteration is exact.
+    same = jnp.full(args.batch, 0.1)
+    same_s = timed(compiled, same)
+    same_steps = int(np.asarray(compiled(same)[1])[0])
     blocks = -(-8000 // solver.samples_per_chunk)
     # The batched loop body runs as often as the slowest run of each block
     # needs; at least the slowest run's total.
     loop_iterations = int(steps.max())
-    per_iteration = run_s / loop_iterations
+    per_iteration = same_s / same_steps
     per_run_step = run_s / steps.sum()
 
     # --- the parts, each in a fori_loop over the batch
@@ -204,6 +210,10 @@ def main() -> int:
         steps_max=loop_iterations,
         steps_mean=float(steps.mean()),
         blocks=blocks,
+        same_run_s=same_s,
+        same_steps=same_steps,
+        mixed_lower_bound_iterations=loop_iterations,
+        mixed_us_per_max_step=1e6 * run_s / loop_iterations,
         per_loop_iteration_us=1e6 * per_iteration,
         per_run_step_us=1e6 * per_run_step,
         parts_us={k: 1e6 * v for k, v in parts.items()},
@@ -215,8 +225,13 @@ def main() -> int:
     print(
         f"\nbatch {args.batch}, rtol {args.rtol:g}: run {run_s:.3f} s, compile "
         f"{compile_s:.1f} s; steps mean {steps.mean():.0f}, max {steps.max()}; "
-        f"{1e6 * per_iteration:.1f} us per batched loop iteration "
-        f"({1e6 * per_run_step:.2f} us per run-step)"
+        f"{1e6 * per_run_step:.2f} us per run-step; "
+        f"{1e6 * run_s / loop_iterations:.1f} us per step of the slowest run"
+    )
+    print(
+        f"same batch of {args.batch} copies of tr = 0.1 s: {same_s:.3f} s, "
+        f"{same_steps} steps each: {1e6 * per_iteration:.1f} us per batched "
+        f"loop iteration"
     )
     for k, v in parts.items():
         print(
