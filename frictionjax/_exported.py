@@ -19,17 +19,20 @@ import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import equinox as eqx
 import jax
 from jax import export
 
 _PACKAGES = ("jax", "jaxlib", "diffrax", "equinox", "lineax", "optimistix")
 
 
-@functools.lru_cache(maxsize=1)
-def source_digest() -> str:
-    """SHA-1 of this package's Python source and its key dependencies' versions."""
+@functools.lru_cache(maxsize=4)
+def source_digest(root: Path | None = None) -> str:
+    """SHA-1 of the Python source under `root` (default: this package) and
+    the key dependencies' versions. A package that stores programs of its
+    own functions (`compile_tree`) puts its digest into their key."""
     digest = hashlib.sha1()
-    root = Path(__file__).resolve().parent
+    root = Path(__file__).resolve().parent if root is None else Path(root)
     for path in sorted(root.rglob("*.py")):
         digest.update(str(path.relative_to(root)).encode())
         digest.update(path.read_bytes())
@@ -104,3 +107,45 @@ def compile_flat(
         except OSError:
             pass  # a read-only cache only costs the next start its tracing
     return jax.jit(exported.call).lower(*args).compile()
+
+
+def compile_tree(name: str, fn: Callable, args: tuple, key: str = "") -> Callable:
+    """`compile_flat` for a function of PyTrees (equinox Modules among them).
+
+    The array leaves of `args` become the program's arguments; everything
+    else (static fields, Python floats held static, tree structure) is part
+    of the program and of its key, by `repr`. So only pass `args` whose
+    non-array parts are values with a faithful `repr` (numbers, strings,
+    tuples, the static fields of this package's Modules).
+
+    Args:
+        name: a label for the file name.
+        fn: the function, called as `fn(*args)`.
+        args: example arguments.
+        key: further text the program depends on (e.g. the function's
+            module and name).
+
+    Returns:
+        A callable taking arguments of the same structure as `args` (new
+        array values, same shapes) and returning `fn`'s result.
+    """
+    dynamic, static = eqx.partition(args, eqx.is_array)
+    leaves, treedef = jax.tree.flatten(dynamic)
+    static_leaves, static_def = jax.tree.flatten(static)
+
+    def flat(*leaves):
+        return fn(*eqx.combine(jax.tree.unflatten(treedef, leaves), static))
+
+    program = compile_flat(
+        name,
+        flat,
+        leaves,
+        key="\n".join(
+            [key, repr(treedef), repr(static_def)] + [repr(s) for s in static_leaves]
+        ),
+    )
+
+    def call(*args):
+        return program(*jax.tree.leaves(eqx.filter(args, eqx.is_array)))
+
+    return call

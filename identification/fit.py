@@ -36,6 +36,7 @@ windows by a last output-error stage on the full records.
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import diffrax
 import equinox as eqx
@@ -46,6 +47,7 @@ import optax
 from jaxtyping import Array, Float
 
 from frictionjax import SolverConfig
+from frictionjax._exported import compile_tree, source_digest
 
 from .experiments import DEFAULT_WINDOW_SAMPLES, OPTIMIZER_NAMES, STRATEGIES
 from .levenberg_marquardt import MAX_LOG_STEP, StartFailed, levenberg_marquardt
@@ -141,6 +143,10 @@ def normal_equations(problem: Problem, theta: Float[Array, " p"], t_end=None):
     return _loss_of(r), jacobian.T @ r, jacobian.T @ jacobian, ok, r
 
 
+#: The functions `_Clock` compiles ahead of time, through stored programs.
+_STORED = (loss, normal_equations)
+
+
 @dataclass
 class StageLog:
     """What one stage of a fit did.
@@ -180,8 +186,10 @@ class FitResult:
         loss_evaluations: trial-step simulations over all stages.
         converged: the last stage met the convergence test.
         wall_s: time of the iterations, s (compilation excluded).
-        compile_s: tracing and compilation, s: the first call of each jitted
-            function less the time of a second, identical call.
+        compile_s: tracing (or loading a stored program) and compilation,
+            s: for `loss` and `normal_equations`, their ahead-of-time
+            compilation; for the other jitted functions, the first call less
+            the time of a second, identical call.
         stages: one `StageLog` per stage.
         history: loss after every accepted step.
         message: why the fit stopped.
@@ -304,13 +312,24 @@ class _Clock:
         self.compile_s = 0.0
         self.run_s = 0.0
         self.calls: dict = {}
+        self.programs: dict = {}
 
     def timed(self, fn, *args):
-        """`fn(*args)`, finished. The first call of each `fn` traces and
-        compiles; a second, identical call splits compilation from running
-        (and is not counted in `calls`)."""
+        """`fn(*args)`, finished. The output-error functions (`loss`,
+        `normal_equations`) are compiled ahead of their first call, through
+        a stored `jax.export` program where the persistent cache is on, so
+        a warm start skips tracing them (`_stored_program`). For any other
+        `fn`, the first call traces and compiles, and a second, identical
+        call splits compilation from running (and is not counted in
+        `calls`)."""
         name = getattr(fn, "__name__", type(fn).__name__)
         self.calls[name] = self.calls.get(name, 0) + 1
+        if fn in _STORED:
+            program = self._stored_program(fn, name, args)
+            start = time.perf_counter()
+            out = jax.block_until_ready(program(*args))
+            self.run_s += time.perf_counter() - start
+            return out
         start = time.perf_counter()
         out = jax.block_until_ready(fn(*args))
         first = time.perf_counter() - start
@@ -324,6 +343,29 @@ class _Clock:
         self.compile_s += max(first - second, 0.0)
         self.run_s += second
         return out
+
+    def _stored_program(self, fn, name, args):
+        """The compiled `fn` for arguments shaped like `args`, made once
+        per process (its time counted as compilation)."""
+        shapes = jax.tree.map(
+            lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype) if eqx.is_array(a) else a,
+            args,
+        )
+        key = (fn, repr(shapes))
+        if key not in self.programs:
+            start = time.perf_counter()
+            self.programs[key] = compile_tree(
+                f"fit_{name}",
+                fn,
+                args,
+                key=f"identification.fit.{name}\n{source_digest(_SOURCE)}",
+            )
+            self.compile_s += time.perf_counter() - start
+        return self.programs[key]
+
+
+#: Where `identification`'s source lies: its digest keys the stored programs.
+_SOURCE = Path(__file__).resolve().parent
 
 
 #: `auto` also leaves the continuation where a stage moves a parameter by more
