@@ -127,6 +127,7 @@ def time_project(cases, **kwargs):
 # ------------------------------------------------------------------ SciPy loops
 def time_scipy(cases, method, rtol: float = RTOL, atol: float = ATOL):
     t0 = time.perf_counter()
+    c0 = time.process_time()
     xs, steps = [], []
     for case in cases:
         ys, n, _ = C.solve_scipy(case, method, rtol, atol)
@@ -137,6 +138,7 @@ def time_scipy(cases, method, rtol: float = RTOL, atol: float = ATOL):
         steps=np.array(steps),
         rejected=None,
         run_s=time.perf_counter() - t0,
+        cpu_s=time.process_time() - c0,
         setup_s=0.0,
         failed=0,
     )
@@ -204,12 +206,14 @@ def time_numbalsoda(cases, rtol: float = RTOL, atol: float = ATOL):
     solve(cases[-1])  # compile both right-hand sides
     setup = time.perf_counter() - t0
     t0 = time.perf_counter()
+    c0 = time.process_time()
     xs = np.stack([solve(c) for c in cases])
     return dict(
         xs=xs,
         steps=None,
         rejected=None,
         run_s=time.perf_counter() - t0,
+        cpu_s=time.process_time() - c0,
         setup_s=setup,
         failed=0,
     )
@@ -273,6 +277,7 @@ def time_casadi(cases, rtol: float = RTOL, atol: float | None = None):
     setup = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    c0 = time.process_time()
     xs, steps, rejected = [], [], []
     for case, pieces in plans:
         ts = C.sample_times(case)
@@ -297,6 +302,7 @@ def time_casadi(cases, rtol: float = RTOL, atol: float | None = None):
         steps=np.array(steps),
         rejected=np.array(rejected),
         run_s=time.perf_counter() - t0,
+        cpu_s=time.process_time() - c0,
         setup_s=setup,
         failed=0,
     )

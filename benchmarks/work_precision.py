@@ -7,17 +7,20 @@
 Each tool integrates the 140 chapter runs (benchmarks/cases.py) at a ladder
 of relative tolerances (atol = rtol/1000 m on position, scaled per state as
 `SolverConfig` does). For every rung it records the run time (compile or
-set-up apart), the achieved max |x - Radau(rtol 1e-10)| over all runs and
-samples, and the worst error of the section 4 metrics. The rungs are
-interleaved (rung 1 of every tool, then rung 2, ...) and the tool order
-rotates from rung to rung, so a change of machine load falls on every tool
-alike; the load average (`os.getloadavg`) is recorded with each row.
+set-up apart) as the process's CPU time (`time.process_time`, the fairest
+per-core measure on a shared machine) and as wall time, the achieved max
+|x - Radau(rtol 1e-10)| over all runs and samples, and the worst error of
+the section 4 metrics. The rungs are interleaved (rung 1 of every tool,
+then rung 2, ...) and the tool order rotates from rung to rung, so a change
+of machine load falls on every tool alike; the load average
+(`os.getloadavg`) is recorded with each row.
 
 Per core: frictionjax runs on one JAX CPU device in this process, a peer in
-one process. frictionjax is also run on 2 forced host devices
-(`XLA_FLAGS=--xla_force_host_platform_device_count=2`) in a fresh process.
+one process; the diagram plots CPU time. frictionjax is also run on 2
+forced host devices (`XLA_FLAGS=--xla_force_host_platform_device_count=2`)
+in a fresh process.
 
-Tools are compared at matched accuracy: each tool's curve (log run time
+Tools are compared at matched accuracy: each tool's curve (log time
 against log max |x| error) is interpolated at the `--targets` (default 2e-7 m
 and 2e-9 m). A target outside the errors a tool reached on its ladder is
 reported as not reached rather than extrapolated.
@@ -121,14 +124,16 @@ def project_rung(cases, rtol, repeats, devices=1):
     start = time.perf_counter()
     run(cases)
     first = time.perf_counter() - start
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         xs, steps, rejected, results = run(cases)
         times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
     return dict(
         xs=xs,
         run_s=min(times),
+        cpu_s=min(cpu),
         setup_s=max(first - min(times), 0.0),
         steps_mean=float(np.mean(steps)),
         failed=int(np.sum(results != 0)),
@@ -145,15 +150,17 @@ def peer_rung(name, cases, rtol, repeats):
         "CasADi CVODES": lambda: time_casadi(cases, rtol=rtol, atol=atol),
         "SciPy LSODA": lambda: time_scipy(cases, "LSODA", rtol=rtol, atol=atol),
     }[name]
-    best = None
+    best, cpus = None, []
     for _ in range(repeats):
         r = fn()
+        cpus.append(r["cpu_s"])
         if best is None or r["run_s"] < best["run_s"]:
             best = r
     steps = best["steps"]
     return dict(
         xs=best["xs"],
         run_s=best["run_s"],
+        cpu_s=min(best["cpu_s"], *cpus),
         setup_s=best["setup_s"],
         steps_mean=None if steps is None else float(np.mean(steps)),
         failed=best["failed"],
@@ -210,7 +217,8 @@ def measure(tools, cases, repeats, accuracy, quick, devices=1, log=print):
             )
             rows.append(row)
             log(
-                f"{label:32s} rtol {rtol:7.0e}: run {r['run_s']:7.3f} s, "
+                f"{label:32s} rtol {rtol:7.0e}: cpu {r['cpu_s']:7.3f} s, "
+                f"wall {r['run_s']:7.3f} s, "
                 f"setup {r['setup_s']:6.2f} s, max|dx| {err:.2e} m, "
                 f"load {before:.2f}"
             )
@@ -239,29 +247,33 @@ def device_rows(n_devices, cases_arg, repeats):
 
 
 # ------------------------------------------------------------------ analysis
-def at_accuracy(rows, tool, target):
-    """Run time (s) of `tool` interpolated at max |x| error `target` (m),
-    linear in log time against log error between the two rungs whose errors
-    bracket it; `None` where no two rungs do."""
+def at_accuracy(rows, tool, target, key="cpu_s"):
+    """Time `key` (s: `cpu_s` CPU time of the process, `run_s` wall time) of
+    `tool` interpolated at max |x| error `target` (m), linear in log time
+    against log error between the two rungs whose errors bracket it; `None`
+    where no two rungs do."""
     pts = sorted(
-        (r["max_x_error_m"], r["run_s"], r["rtol"])
+        (r["max_x_error_m"], r[key], r["rtol"])
         for r in rows
         if r["tool"] == tool and r["status"] == "ok" and r["max_x_error_m"] > 0
     )
     for (e0, t0, r0), (e1, t1, r1) in zip(pts, pts[1:], strict=False):
         if e0 <= target <= e1:
             if e1 == e0:
-                return dict(run_s=min(t0, t1), rtol=(r0, r1))
+                return dict(time_s=min(t0, t1), rtol=(r0, r1))
             w = (math.log(target) - math.log(e0)) / (math.log(e1) - math.log(e0))
-            run_s = math.exp((1 - w) * math.log(t0) + w * math.log(t1))
-            return dict(run_s=run_s, rtol=(r0, r1))
+            time_s = math.exp((1 - w) * math.log(t0) + w * math.log(t1))
+            return dict(time_s=time_s, rtol=(r0, r1))
     return None
 
 
-def matched(rows, targets):
-    """`{target: {tool: interpolated point or None}}`."""
+def matched(rows, targets, key):
+    """`{target: {tool: interpolated point or None}}` for time `key`."""
     tools = list(dict.fromkeys(r["tool"] for r in rows if r["status"] == "ok"))
-    return {t: {tool: at_accuracy(rows, tool, t) for tool in tools} for t in targets}
+    return {
+        f"{t:g}": {tool: at_accuracy(rows, tool, t, key) for tool in tools}
+        for t in targets
+    }
 
 
 def tables(payload) -> str:
@@ -271,9 +283,9 @@ def tables(payload) -> str:
         f"load average at start {payload['load_start']:.2f}, at end "
         f"{payload['load_end']:.2f} ({payload['cpu_count']} CPUs)",
         "",
-        "| tool | rtol | run s | setup s | steps/run | max abs x error, m | "
+        "| tool | rtol | CPU s | wall s | setup s | steps/run | max abs x error, m | "
         "settle s | t_zc s | period s | amplitude % x0 | load |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sorted(
         (r for r in payload["rows"] if r["status"] == "ok"),
@@ -282,7 +294,7 @@ def tables(payload) -> str:
         m = r["metric_error"]
         steps = "n/a" if r["steps_mean"] is None else f"{r['steps_mean']:.0f}"
         lines.append(
-            f"| {r['tool']} | {r['rtol']:.0e} | {r['run_s']:.3f} | "
+            f"| {r['tool']} | {r['rtol']:.0e} | {r['cpu_s']:.3f} | {r['run_s']:.3f} | "
             f"{r['setup_s']:.2f} | {steps} | {r['max_x_error_m']:.2e} | "
             f"{m['t_settle']:.4f} | {m['t_zc']:.4f} | {m['period']:.4f} | "
             f"{100 * m['max_amplitude']:.5f} | {r['load_before']:.2f} |"
@@ -290,42 +302,45 @@ def tables(payload) -> str:
     for r in payload["rows"]:
         if r["status"] != "ok":
             lines.append(f"| {r['tool']} | {r['rtol']:.0e} | {r['status']} |")
-    lines += ["", "At matched accuracy (interpolated in log-log between rungs):", ""]
-    tools = list(next(iter(payload["matched"].values())))
-    ref = "frictionjax"
+    for key, label in (("cpu_s", "CPU time"), ("run_s", "wall time")):
+        lines += _matched_table(payload["matched"][key], label)
+    lines.append("")
     lines.append(
-        "| max abs x error, m | "
-        + " | ".join(f"{t} s" for t in tools)
-        + " | "
-        + " | ".join(f"{t} / {ref}" for t in tools if t != ref)
-        + " |"
+        "(a ratio above 1: the peer takes longer than frictionjax on one device)"
     )
-    lines.append("|---" * (2 * len(tools)) + "|")
-    for target, points in payload["matched"].items():
+    return "\n".join(lines)
+
+
+def _matched_table(points_by_target, label) -> list[str]:
+    tools = list(next(iter(points_by_target.values())))
+    ref = "frictionjax"
+    head = ["max abs x error, m"] + tools + [f"{t} / {ref}" for t in tools if t != ref]
+    lines = [
+        "",
+        f"At matched accuracy, {label} (s; interpolated in log-log between rungs):",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|---" * len(head) + "|",
+    ]
+    for target, points in points_by_target.items():
         cells = []
         for t in tools:
             p = points[t]
             cells.append(
                 "not reached"
                 if p is None
-                else f"{p['run_s']:.3f} (rtol {p['rtol'][0]:.0e}..{p['rtol'][1]:.0e})"
+                else f"{p['time_s']:.3f} (rtol {p['rtol'][0]:.0e}..{p['rtol'][1]:.0e})"
             )
         mine = points.get(ref)
-        ratios = []
-        for t in tools:
-            if t == ref:
-                continue
-            p = points[t]
-            if p is None or mine is None:
-                ratios.append("n/a")
-            else:
-                ratios.append(f"{p['run_s'] / mine['run_s']:.2f}")
+        ratios = [
+            "n/a"
+            if points[t] is None or mine is None
+            else f"{points[t]['time_s'] / mine['time_s']:.2f}"
+            for t in tools
+            if t != ref
+        ]
         lines.append(f"| {float(target):.0e} | " + " | ".join(cells + ratios) + " |")
-    lines.append("")
-    lines.append(
-        "(a ratio above 1: the peer takes longer than frictionjax on one device)"
-    )
-    return "\n".join(lines)
+    return lines
 
 
 def figure(payload, path: Path) -> None:
@@ -345,11 +360,11 @@ def figure(payload, path: Path) -> None:
             key=lambda r: -r["rtol"],
         )
         err = [r["max_x_error_m"] for r in rows]
-        run = [r["run_s"] for r in rows]
-        worst = [max(r["metric_error"]["t_settle"], 1e-4) for r in rows]
-        (line,) = ax.loglog(err, run, "o-", label=tool)
-        bx.loglog(worst, run, "o-", color=line.get_color(), label=tool)
-        for r, e, t in zip(rows, err, run, strict=True):
+        cpu = [r["cpu_s"] for r in rows]
+        wall = [r["run_s"] for r in rows]
+        (line,) = ax.loglog(err, cpu, "o-", label=tool)
+        bx.loglog(err, wall, "o-", color=line.get_color(), label=tool)
+        for r, e, t in zip(rows, err, cpu, strict=True):
             ax.annotate(
                 f"{r['rtol']:.0e}",
                 (e, t),
@@ -357,16 +372,16 @@ def figure(payload, path: Path) -> None:
                 xytext=(3, 3),
                 textcoords="offset points",
             )
-    for target in payload["matched"]:
-        ax.axvline(float(target), color="0.6", lw=0.8, ls="--")
-    ax.set_xlabel("max |x - Radau(rtol 1e-10)| over all runs, m")
-    ax.set_ylabel("run time of the 140-run sweep, s")
-    ax.set_title("work-precision: position error")
-    bx.set_xlabel("worst settling-time error, s (floored at 1e-4 s)")
-    bx.set_ylabel("run time of the 140-run sweep, s")
-    bx.set_title("work-precision: settling-time error")
-    for a in (ax, bx):
+    for target in payload["matched"]["cpu_s"]:
+        for a in (ax, bx):
+            a.axvline(float(target), color="0.6", lw=0.8, ls="--")
+    runs = payload["cases"]
+    for a, what in ((ax, "CPU time"), (bx, "wall time")):
+        a.set_xlabel("max |x - Radau(rtol 1e-10)| over all runs, m")
+        a.set_ylabel(f"{what} of the {runs}-run sweep, s")
         a.grid(True, which="both", alpha=0.3)
+    ax.set_title("work-precision, CPU time (per core)")
+    bx.set_title("work-precision, wall time (shared machine)")
     ax.legend(fontsize=8)
     fig.suptitle(
         f"chapter sweep, {payload['cases']} runs, one process per tool "
@@ -392,7 +407,25 @@ def main() -> int:
     )
     ap.add_argument("--no-devices", action="store_true", help="skip 2 devices")
     ap.add_argument("--child-devices", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--replot",
+        action="store_true",
+        help="redo the tables and diagram from the last results JSON",
+    )
     args = ap.parse_args()
+    if args.replot:
+        name = "work_precision_quick" if args.quick else "work_precision"
+        payload = json.loads((OUT / f"{name}.json").read_text())
+        targets = [float(t) for t in args.targets.split(",")]
+        payload["matched"] = {
+            key: matched(payload["rows"], targets, key) for key in ("cpu_s", "run_s")
+        }
+        text = tables(payload)
+        (OUT / f"{name}.md").write_text(text + "\n")
+        figure(payload, OUT / f"{name}.png")
+        print(payload["uptime"])
+        print(text)
+        return 0
     cases = quick_cases() if args.quick else C.chapter_cases()
     os.environ.setdefault("FRICTIONJAX_CACHE_DIR", "off")
 
@@ -438,7 +471,7 @@ def main() -> int:
     payload = dict(
         cases=len(cases),
         rows=rows,
-        matched={f"{t:g}": v for t, v in matched(rows, targets).items()},
+        matched={key: matched(rows, targets, key) for key in ("cpu_s", "run_s")},
         load_start=start_load,
         load_end=load(),
         cpu_count=os.cpu_count(),

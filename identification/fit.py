@@ -264,15 +264,36 @@ def _levenberg_marquardt_stage(
     "residuals"} at theta, converged, message). `stop` may end it early
     (`levenberg_marquardt`)."""
     t_arg = jnp.asarray(t_end, dtype=float)
+    # A trial that follows an accepted one is linearised at once: where it
+    # is accepted too (every trial of the joint example is), the
+    # Levenberg-Marquardt loop asks for that linearisation next and gets it
+    # without simulating the trial a second time. After a rejection, trials
+    # are simulated without tangents (`loss`) until one is accepted, so a
+    # run of rejections costs at most one Jacobian; the `loss` program is
+    # compiled only once a trial is rejected.
+    pending = {}
+    accepting = [True]
 
     def linearized(th):
-        out = checked_normal_equations(problem, th, t_arg, clock)
+        key = np.asarray(th).tobytes()
+        out = pending.pop(key, None)
+        pending.clear()
+        if out is None:
+            out = checked_normal_equations(problem, th, t_arg, clock)
+        accepting[0] = True
         if progress is not None:
             progress.update(1)
             progress.set_postfix(loss=f"{out[0]:.6g}", t_end=f"{t_end:.3g}s")
         return out
 
     def trial_loss(th):
+        pending.clear()
+        if accepting[0]:
+            out = checked_normal_equations(problem, th, t_arg, clock)
+            pending[np.asarray(th).tobytes()] = out
+            # rejected unless linearized() takes it up next
+            accepting[0] = False
+            return out[0], out[3]
         value, ok = clock.timed(loss, problem, jnp.asarray(th), t_arg)
         return float(value), bool(ok)
 
