@@ -8,7 +8,8 @@ passed in (`fit(..., optimizer=...)`):
   (`levenberg_marquardt.py`); each iteration takes one forward-mode Jacobian
   of the weighted residuals (`jax.jacfwd` through `diffeqsolve` with
   `diffrax.ForwardMode`), one step with Marquardt's diagonal scaling, and one
-  loss evaluation per trial step;
+  simulation per trial step (with its tangents where the last trial was
+  accepted, so an accepted trial is not simulated twice);
 - `"gauss-newton"`: optimistix's Gauss-Newton on the same Jacobians
   (`optimistix_stage.py`);
 - `"lbfgs"`, `"adam"` or any `optax.GradientTransformation`: optax on
