@@ -191,8 +191,10 @@ def fit_experiments(
     for batch, r in zip(batches, problem.split_residuals(result.residuals)):
         x_data = np.asarray(batch.x)
         x_model = x_data + r / np.asarray(batch.weight)[:, None]
+        # index on the host: indexing the JAX array compiles a gather per shape
+        ts = np.asarray(batch.ts)
         for i, name in enumerate(batch.names):
-            curves[name] = (np.asarray(batch.ts[i]), x_data[i], x_model[i])
+            curves[name] = (ts[i], x_data[i], x_model[i])
     curves = {e.name: curves[e.name] for e in spec.experiments}
     models = {e.model for e in spec.experiments}
     known = {
