@@ -209,14 +209,16 @@ def frictionjax_fit(cache: Path, out: Path) -> dict:
     env = dict(os.environ, FRICTIONJAX_CACHE_DIR=str(cache))
     exe = Path(sys.executable).with_name("frictionjax")
     cmd = [str(exe), "fit", str(EXAMPLE), "--out", str(out), "--no-progress"]
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _children_cpu()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
     total = time.perf_counter() - start
+    cpu = _children_cpu() - cpu
     if proc.returncode != 0:
         raise RuntimeError(f"frictionjax fit failed: {proc.stderr.strip()[-500:]}")
     report = json.loads((out / "fit.json").read_text())
     return dict(
         total_s=total,
+        cpu_s=cpu,
         params=report["params"],
         loss=report["loss"],
         iterations=report["iterations"],
@@ -226,16 +228,26 @@ def frictionjax_fit(cache: Path, out: Path) -> dict:
     )
 
 
+def _children_cpu() -> float:
+    """CPU time (user + system, s) of this process's finished children."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def casadi_child() -> dict:
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _children_cpu()
     proc = subprocess.run(
         [sys.executable, __file__, "--casadi"], capture_output=True, text=True
     )
     total = time.perf_counter() - start
+    cpu = _children_cpu() - cpu
     if proc.returncode != 0:
         raise RuntimeError(f"CasADi fit failed: {proc.stderr.strip()[-500:]}")
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     out["process_s"] = total
+    out["cpu_s"] = cpu
     return out
 
 
@@ -260,11 +272,11 @@ def main() -> int:
     uptime = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     print(uptime)
     print(
-        "| run | end to end s | iterations s | compile s | iterations | loss | "
+        "| run | end to end s | CPU s | iterations s | compile s | iterations | loss | "
         + " | ".join(NAMES)
         + " | max rel. difference to CasADi |"
     )
-    print("|---" * (7 + len(NAMES)) + "|")
+    print("|---" * (8 + len(NAMES)) + "|")
     for name, r in rows.items():
         diff = max(
             abs(r["params"][n] - peer["params"][n]) / peer["params"][n] for n in NAMES
@@ -282,16 +294,19 @@ def main() -> int:
                 r["total_s"],
             )
         print(
-            f"| {name} | {total:.1f} | {its_s:.1f} | {comp:.1f} | {its} | "
+            f"| {name} | {total:.1f} | {r['cpu_s']:.1f} | {its_s:.1f} | {comp:.1f} | "
+            f"{its} | "
             f"{r['loss']:.6g} | "
             + " | ".join(f"{r['params'][n]:.6g}" for n in NAMES)
             + f" | {diff:.2e} |"
         )
-    cold = rows["frictionjax cold"]["total_s"]
-    warm = rows["frictionjax warm"]["total_s"]
+    cold, warm = rows["frictionjax cold"], rows["frictionjax warm"]
     print(
-        f"\nCasADi / frictionjax end to end: cold {peer['process_s'] / cold:.2f}, "
-        f"warm {peer['process_s'] / warm:.2f} (targets 1.5 and 3); "
+        f"\nCasADi / frictionjax end to end, wall: cold "
+        f"{peer['process_s'] / cold['total_s']:.2f}, warm "
+        f"{peer['process_s'] / warm['total_s']:.2f}; CPU: cold "
+        f"{peer['cpu_s'] / cold['cpu_s']:.2f}, warm "
+        f"{peer['cpu_s'] / warm['cpu_s']:.2f} (targets 1.5 and 3); "
         f"load averages {', '.join(f'{x:.2f}' for x in loads)}"
     )
     OUT.parent.mkdir(parents=True, exist_ok=True)
