@@ -29,14 +29,14 @@ OUT = ROOT / "results" / "fit_startup.json"
 
 CHILD = r"""
 import json, sys, time
-clock = {}
-t = time.perf_counter()
-start = t
+clock, cpu = {}, {}
+t, c = time.perf_counter(), time.process_time()
+start, start_cpu = t, c
 def lap(name):
-    global t
-    now = time.perf_counter()
-    clock[name] = now - t
-    t = now
+    global t, c
+    now, now_cpu = time.perf_counter(), time.process_time()
+    clock[name], cpu[name] = now - t, now_cpu - c
+    t, c = now, now_cpu
 from frictionjax.cli.common import configure_runtime, enable_compilation_cache
 configure_runtime()
 import jax
@@ -55,11 +55,12 @@ lap("read file and records")
 report = fit_experiments(spec, solver=solver, progress=False, records=records,
                          optimizer=spec.optimizer)
 total_fit = time.perf_counter() - t
+cpu["fit (all)"] = time.process_time() - c
 r = report.result
 clock["fit: compile"] = r.compile_s
 clock["fit: iterations"] = r.wall_s
 clock["fit: rest (batches, uncertainty, curves)"] = total_fit - r.compile_s - r.wall_s
-t = time.perf_counter()
+t, c = time.perf_counter(), time.process_time()
 content = report.to_json()
 figure = fit_figure(report.curves, params=content["params"], title="fit")
 lap("figure: build")
@@ -69,7 +70,8 @@ lap("figure: save")
 open(sys.argv[2] + "/fit.json", "w").write(json.dumps(content))
 lap("fit.json")
 clock["total in process"] = time.perf_counter() - start
-print(json.dumps(dict(clock=clock, params=content["params"], loss=content["loss"],
+cpu["total in process"] = time.process_time() - start_cpu
+print(json.dumps(dict(clock=clock, cpu=cpu, params=content["params"], loss=content["loss"],
                       iterations=content["iterations"], calls=r.calls)))
 """
 
@@ -101,7 +103,13 @@ def run(tree: Path, cache: Path, out: Path) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--tree", action="append", default=[], type=Path)
+    ap.add_argument(
+        "--tree",
+        action="append",
+        default=[],
+        type=Path,
+        help="another checkout to time the same way (repeatable)",
+    )
     args = ap.parse_args()
     trees = [ROOT] + [t.resolve() for t in args.tree]
     rows = {}
@@ -125,6 +133,16 @@ def main() -> int:
         )
     print("| iterations | " + " | ".join(str(r["iterations"]) for r in rows.values()))
     print("| load | " + " | ".join(f"{r['load']:.1f}" for r in rows.values()))
+    cpu_phases = list(next(iter(rows.values()))["cpu"])
+    print("\nCPU time of the process (s; the fit's phases together):")
+    print("| phase, CPU s | " + " | ".join(rows) + " |")
+    print("|---" * (len(rows) + 1) + "|")
+    for phase in cpu_phases:
+        print(
+            f"| {phase} | "
+            + " | ".join(f"{r['cpu'][phase]:.2f}" for r in rows.values())
+            + " |"
+        )
     for name, r in rows.items():
         print(name, {k: f"{v:.6g}" for k, v in r["params"].items()}, r["loss"])
     OUT.parent.mkdir(parents=True, exist_ok=True)
