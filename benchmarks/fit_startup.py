@@ -71,8 +71,9 @@ open(sys.argv[2] + "/fit.json", "w").write(json.dumps(content))
 lap("fit.json")
 clock["total in process"] = time.perf_counter() - start
 cpu["total in process"] = time.process_time() - start_cpu
-print(json.dumps(dict(clock=clock, cpu=cpu, params=content["params"], loss=content["loss"],
-                      iterations=content["iterations"], calls=r.calls)))
+print(json.dumps(dict(clock=clock, cpu=cpu, params=content["params"],
+                      loss=content["loss"], iterations=content["iterations"],
+                      calls=r.calls)))
 """
 
 
