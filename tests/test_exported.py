@@ -50,3 +50,28 @@ def test_without_the_persistent_cache_nothing_is_written(tmp_path):
         jax.config.update("jax_compilation_cache_dir", before)
     np.testing.assert_array_equal(np.asarray(out), [3.0, 3.0])
     assert not (tmp_path / "frictionjax-exported").exists()
+
+
+def test_tree_program_keys_static_fields_and_takes_new_values(cache_dir):
+    """`compile_tree`: arrays of the Modules are arguments (new values, same
+    program), static fields are part of the program (another value, another
+    stored program)."""
+    import equinox as eqx
+
+    class Scaled(eqx.Module):
+        weight: jax.Array
+        power: int = eqx.field(static=True)
+
+    def f(m, x):
+        return m.weight * x**m.power
+
+    x = jnp.arange(4.0)
+    square = _exported.compile_tree("s", f, (Scaled(jnp.asarray(2.0), 2), x))
+    np.testing.assert_array_equal(
+        np.asarray(square(Scaled(jnp.asarray(3.0), 2), x)), 3.0 * np.arange(4.0) ** 2
+    )
+    cube = _exported.compile_tree("s", f, (Scaled(jnp.asarray(2.0), 3), x))
+    np.testing.assert_array_equal(
+        np.asarray(cube(Scaled(jnp.asarray(1.0), 3), x)), np.arange(4.0) ** 3
+    )
+    assert len(list((cache_dir / "frictionjax-exported").glob("s-*.jaxexport"))) == 2
