@@ -334,7 +334,6 @@ class _Clock:
         self.compile_s = 0.0
         self.run_s = 0.0
         self.calls: dict = {}
-        self.programs: dict = {}
 
     def timed(self, fn, *args):
         """`fn(*args)`, finished. The output-error functions (`loss`,
@@ -367,23 +366,33 @@ class _Clock:
         return out
 
     def _stored_program(self, fn, name, args):
-        """The compiled `fn` for arguments shaped like `args`, made once
-        per process (its time counted as compilation)."""
+        """The compiled `fn` for arguments shaped like `args`, made once per
+        process and kept for later fits of the same shapes (its making is
+        counted as compilation)."""
         shapes = jax.tree.map(
             lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype) if eqx.is_array(a) else a,
             args,
         )
         key = (fn, repr(shapes))
-        if key not in self.programs:
+        if key not in _PROGRAMS:
+            if len(_PROGRAMS) >= 16:
+                _PROGRAMS.pop(next(iter(_PROGRAMS)))
             start = time.perf_counter()
-            self.programs[key] = compile_tree(
+            _PROGRAMS[key] = compile_tree(
                 f"fit_{name}",
                 fn,
                 args,
                 key=f"identification.fit.{name}\n{source_digest(_SOURCE)}",
             )
             self.compile_s += time.perf_counter() - start
-        return self.programs[key]
+        return _PROGRAMS[key]
+
+
+#: Compiled `loss` and `normal_equations` programs of this process, by
+#: function and argument shapes (static fields included): a second fit of
+#: the same problem shapes compiles nothing, as the jitted functions' own
+#: caches did.
+_PROGRAMS: dict = {}
 
 
 #: Where `identification`'s source lies: its digest keys the stored programs.
