@@ -125,11 +125,12 @@ def time_project(cases, **kwargs):
 
 
 # ------------------------------------------------------------------ SciPy loops
-def time_scipy(cases, method):
+def time_scipy(cases, method, rtol: float = RTOL, atol: float = ATOL):
     t0 = time.perf_counter()
+    c0 = time.process_time()
     xs, steps = [], []
     for case in cases:
-        ys, n, _ = C.solve_scipy(case, method, RTOL, ATOL)
+        ys, n, _ = C.solve_scipy(case, method, rtol, atol)
         xs.append(ys[:, 0])
         steps.append(n)
     return dict(
@@ -137,13 +138,14 @@ def time_scipy(cases, method):
         steps=np.array(steps),
         rejected=None,
         run_s=time.perf_counter() - t0,
+        cpu_s=time.process_time() - c0,
         setup_s=0.0,
         failed=0,
     )
 
 
 # ------------------------------------------------------------------ numbalsoda
-def time_numbalsoda(cases):
+def time_numbalsoda(cases, rtol: float = RTOL, atol: float = ATOL):
     import numba as nb
     from numbalsoda import lsoda, lsoda_sig
 
@@ -188,11 +190,15 @@ def time_numbalsoda(cases):
             # LSODA needs its first output time to be the start itself; a grid
             # time within 1e-9 s of it (0.7 vs 0.7000000000000001) is the start
             first = 0 if ts[mask][0] - lo > 1e-9 else 1
-            grid = np.concatenate([[lo], ts[mask][first:]])
-            usol, ok = lsoda(ptrs[case.model], y, grid, data=data, rtol=RTOL, atol=ATOL)
+            # The piece ends at the kink itself, which need not be a grid
+            # time (0.7999999999999999 s lies between the samples 0.799 and
+            # 0.8): the next piece starts from the state there.
+            end = [hi] if hi - ts[mask][-1] > 1e-12 else []
+            grid = np.concatenate([[lo], ts[mask][first:], end])
+            usol, ok = lsoda(ptrs[case.model], y, grid, data=data, rtol=rtol, atol=atol)
             if not ok:
                 raise RuntimeError(f"numbalsoda failed on {case.label}")
-            out[mask] = usol[-mask.sum() :]
+            out[mask] = usol[: usol.shape[0] - len(end)][-mask.sum() :]
             y = usol[-1].copy()
         return out[:, 0]
 
@@ -200,19 +206,21 @@ def time_numbalsoda(cases):
     solve(cases[-1])  # compile both right-hand sides
     setup = time.perf_counter() - t0
     t0 = time.perf_counter()
+    c0 = time.process_time()
     xs = np.stack([solve(c) for c in cases])
     return dict(
         xs=xs,
         steps=None,
         rejected=None,
         run_s=time.perf_counter() - t0,
+        cpu_s=time.process_time() - c0,
         setup_s=setup,
         failed=0,
     )
 
 
 # ------------------------------------------------------------------ CasADi
-def time_casadi(cases, rtol: float = RTOL):
+def time_casadi(cases, rtol: float = RTOL, atol: float | None = None):
     import casadi as ca
 
     t0 = time.perf_counter()
@@ -246,7 +254,11 @@ def time_casadi(cases, rtol: float = RTOL):
         "lugre": {"x": xl, "p": prm, "t": t, "ode": ode_l},
         "coulomb": {"x": xc, "p": prm, "t": t, "ode": ode_c},
     }
-    opts = {"abstol": rtol * 1e-3, "reltol": rtol, "max_num_steps": 200000}
+    opts = {
+        "abstol": rtol * 1e-3 if atol is None else atol,
+        "reltol": rtol,
+        "max_num_steps": 200000,
+    }
     # one integrator per model and piece, on a normalised grid: setup cost
     plans = []
     for case in cases:
@@ -256,12 +268,16 @@ def time_casadi(cases, rtol: float = RTOL):
             mask = (ts >= lo) & (ts <= hi)
             grid = ts[mask]
             grid = grid[grid > lo]
+            # end the piece at the kink itself (see time_numbalsoda)
+            end = [hi] if hi - grid[-1] > 1e-12 else []
+            grid = np.concatenate([grid, end])
             integ = ca.integrator("I", "cvodes", daes[case.model], lo, list(grid), opts)
-            pieces.append((integ, mask, grid.size, 1.0 if j == 0 else 0.0))
+            pieces.append((integ, mask, grid.size - len(end), 1.0 if j == 0 else 0.0))
         plans.append((case, pieces))
     setup = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    c0 = time.process_time()
     xs, steps, rejected = [], [], []
     for case, pieces in plans:
         ts = C.sample_times(case)
@@ -273,7 +289,7 @@ def time_casadi(cases, rtol: float = RTOL):
             res = integ(x0=y, p=[case.release_time, 2 * case.zeta * math.sqrt(1e5), on])
             sol = np.asarray(res["xf"]).T
             idx = np.flatnonzero(mask)[-ngrid:]
-            out[idx] = sol
+            out[idx] = sol[:ngrid]
             y = sol[-1]
             st = integ.stats()
             nst += int(st.get("nsteps", 0))
@@ -286,6 +302,7 @@ def time_casadi(cases, rtol: float = RTOL):
         steps=np.array(steps),
         rejected=np.array(rejected),
         run_s=time.perf_counter() - t0,
+        cpu_s=time.process_time() - c0,
         setup_s=setup,
         failed=0,
     )

@@ -8,7 +8,8 @@ passed in (`fit(..., optimizer=...)`):
   (`levenberg_marquardt.py`); each iteration takes one forward-mode Jacobian
   of the weighted residuals (`jax.jacfwd` through `diffeqsolve` with
   `diffrax.ForwardMode`), one step with Marquardt's diagonal scaling, and one
-  loss evaluation per trial step;
+  simulation per trial step (with its tangents where the last trial was
+  accepted, so an accepted trial is not simulated twice);
 - `"gauss-newton"`: optimistix's Gauss-Newton on the same Jacobians
   (`optimistix_stage.py`);
 - `"lbfgs"`, `"adam"` or any `optax.GradientTransformation`: optax on
@@ -36,6 +37,7 @@ windows by a last output-error stage on the full records.
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import diffrax
 import equinox as eqx
@@ -46,6 +48,7 @@ import optax
 from jaxtyping import Array, Float
 
 from frictionjax import SolverConfig
+from frictionjax._exported import compile_tree, source_digest
 
 from .experiments import DEFAULT_WINDOW_SAMPLES, OPTIMIZER_NAMES, STRATEGIES
 from .levenberg_marquardt import MAX_LOG_STEP, StartFailed, levenberg_marquardt
@@ -141,6 +144,10 @@ def normal_equations(problem: Problem, theta: Float[Array, " p"], t_end=None):
     return _loss_of(r), jacobian.T @ r, jacobian.T @ jacobian, ok, r
 
 
+#: The functions `_Clock` compiles ahead of time, through stored programs.
+_STORED = (loss, normal_equations)
+
+
 @dataclass
 class StageLog:
     """What one stage of a fit did.
@@ -180,8 +187,10 @@ class FitResult:
         loss_evaluations: trial-step simulations over all stages.
         converged: the last stage met the convergence test.
         wall_s: time of the iterations, s (compilation excluded).
-        compile_s: tracing and compilation, s: the first call of each jitted
-            function less the time of a second, identical call.
+        compile_s: tracing (or loading a stored program) and compilation,
+            s: for `loss` and `normal_equations`, their ahead-of-time
+            compilation; for the other jitted functions, the first call less
+            the time of a second, identical call.
         stages: one `StageLog` per stage.
         history: loss after every accepted step.
         message: why the fit stopped.
@@ -256,15 +265,36 @@ def _levenberg_marquardt_stage(
     "residuals"} at theta, converged, message). `stop` may end it early
     (`levenberg_marquardt`)."""
     t_arg = jnp.asarray(t_end, dtype=float)
+    # A trial that follows an accepted one is linearised at once: where it
+    # is accepted too (every trial of the joint example is), the
+    # Levenberg-Marquardt loop asks for that linearisation next and gets it
+    # without simulating the trial a second time. After a rejection, trials
+    # are simulated without tangents (`loss`) until one is accepted, so a
+    # run of rejections costs at most one Jacobian; the `loss` program is
+    # compiled only once a trial is rejected.
+    pending = {}
+    accepting = [True]
 
     def linearized(th):
-        out = checked_normal_equations(problem, th, t_arg, clock)
+        key = np.asarray(th).tobytes()
+        out = pending.pop(key, None)
+        pending.clear()
+        if out is None:
+            out = checked_normal_equations(problem, th, t_arg, clock)
+        accepting[0] = True
         if progress is not None:
             progress.update(1)
             progress.set_postfix(loss=f"{out[0]:.6g}", t_end=f"{t_end:.3g}s")
         return out
 
     def trial_loss(th):
+        pending.clear()
+        if accepting[0]:
+            out = checked_normal_equations(problem, th, t_arg, clock)
+            pending[np.asarray(th).tobytes()] = out
+            # rejected unless linearized() takes it up next
+            accepting[0] = False
+            return out[0], out[3]
         value, ok = clock.timed(loss, problem, jnp.asarray(th), t_arg)
         return float(value), bool(ok)
 
@@ -306,11 +336,21 @@ class _Clock:
         self.calls: dict = {}
 
     def timed(self, fn, *args):
-        """`fn(*args)`, finished. The first call of each `fn` traces and
-        compiles; a second, identical call splits compilation from running
-        (and is not counted in `calls`)."""
+        """`fn(*args)`, finished. The output-error functions (`loss`,
+        `normal_equations`) are compiled ahead of their first call, through
+        a stored `jax.export` program where the persistent cache is on, so
+        a warm start skips tracing them (`_stored_program`). For any other
+        `fn`, the first call traces and compiles, and a second, identical
+        call splits compilation from running (and is not counted in
+        `calls`)."""
         name = getattr(fn, "__name__", type(fn).__name__)
         self.calls[name] = self.calls.get(name, 0) + 1
+        if fn in _STORED:
+            program = self._stored_program(fn, name, args)
+            start = time.perf_counter()
+            out = jax.block_until_ready(program(*args))
+            self.run_s += time.perf_counter() - start
+            return out
         start = time.perf_counter()
         out = jax.block_until_ready(fn(*args))
         first = time.perf_counter() - start
@@ -324,6 +364,39 @@ class _Clock:
         self.compile_s += max(first - second, 0.0)
         self.run_s += second
         return out
+
+    def _stored_program(self, fn, name, args):
+        """The compiled `fn` for arguments shaped like `args`, made once per
+        process and kept for later fits of the same shapes (its making is
+        counted as compilation)."""
+        shapes = jax.tree.map(
+            lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype) if eqx.is_array(a) else a,
+            args,
+        )
+        key = (fn, repr(shapes))
+        if key not in _PROGRAMS:
+            if len(_PROGRAMS) >= 16:
+                _PROGRAMS.pop(next(iter(_PROGRAMS)))
+            start = time.perf_counter()
+            _PROGRAMS[key] = compile_tree(
+                f"fit_{name}",
+                fn,
+                args,
+                key=f"identification.fit.{name}\n{source_digest(_SOURCE)}",
+            )
+            self.compile_s += time.perf_counter() - start
+        return _PROGRAMS[key]
+
+
+#: Compiled `loss` and `normal_equations` programs of this process, by
+#: function and argument shapes (static fields included): a second fit of
+#: the same problem shapes compiles nothing, as the jitted functions' own
+#: caches did.
+_PROGRAMS: dict = {}
+
+
+#: Where `identification`'s source lies: its digest keys the stored programs.
+_SOURCE = Path(__file__).resolve().parent
 
 
 #: `auto` also leaves the continuation where a stage moves a parameter by more
