@@ -13,8 +13,11 @@ import inspect
 import json
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 from scipy.integrate import solve_ivp
+
+from frictionjax import AbstractFriction
 
 G = 9.81
 
@@ -283,6 +286,36 @@ def write_records(spec, records) -> None:
         experiment.data.parent.mkdir(parents=True, exist_ok=True)
         record = records[experiment.name]
         experiment.data.write_text(record_csv(record.t, record.x))
+
+
+# --- Friction laws side by side ----------------------------------------------
+
+
+class Parallel(AbstractFriction):
+    """Friction laws acting side by side; the state is theirs, concatenated."""
+
+    laws: tuple
+
+    @property
+    def state_size(self) -> int:
+        return sum(law.state_size for law in self.laws)
+
+    def _parts(self):
+        start = 0
+        for law in self.laws:
+            yield law, slice(start, start + law.state_size)
+            start += law.state_size
+
+    def force(self, v, z):
+        return sum(law.force(v, z[part]) for law, part in self._parts())
+
+    def state_rhs(self, v, z):
+        return jnp.concatenate(
+            [law.state_rhs(v, z[part]) for law, part in self._parts()]
+        )
+
+    def state_scale(self):
+        return jnp.concatenate([law.state_scale() for law in self.laws])
 
 
 # --- Reference cache ----------------------------------------------------------

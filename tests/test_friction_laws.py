@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import linkage_angular_acceleration, release_force_np
+from helpers import Parallel, linkage_angular_acceleration, release_force_np
 from jaxtyping import Array, Float
 from scipy.integrate import solve_ivp
 
@@ -453,33 +453,6 @@ def test_curve_derivatives_are_finite_at_zero_velocity(delta):
 
 
 # --- Gradients through the solver ----------------------------------------------
-
-
-class Parallel(fj.AbstractFriction):
-    """Friction laws acting side by side; the state is theirs, concatenated."""
-
-    laws: tuple
-
-    @property
-    def state_size(self) -> int:
-        return sum(law.state_size for law in self.laws)
-
-    def _parts(self):
-        start = 0
-        for law in self.laws:
-            yield law, slice(start, start + law.state_size)
-            start += law.state_size
-
-    def force(self, v, z):
-        return sum(law.force(v, z[part]) for law, part in self._parts())
-
-    def state_rhs(self, v, z):
-        return jnp.concatenate(
-            [law.state_rhs(v, z[part]) for law, part in self._parts()]
-        )
-
-    def state_scale(self):
-        return jnp.concatenate([law.state_scale() for law in self.laws])
 
 
 def _loss(log_scales, friction, reference, adjoint):

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import Parallel
 
 import frictionjax as fj
 from identification.experiments import INITIAL_VALUES, Experiment, Record
@@ -22,33 +23,6 @@ from identification.learned import (
     unconstrained,
 )
 from identification.model import make_batches
-
-
-class Parallel(fj.AbstractFriction):
-    """Friction laws acting side by side; the state is theirs, concatenated."""
-
-    laws: tuple
-
-    @property
-    def state_size(self) -> int:
-        return sum(law.state_size for law in self.laws)
-
-    def _parts(self):
-        start = 0
-        for law in self.laws:
-            yield law, slice(start, start + law.state_size)
-            start += law.state_size
-
-    def force(self, v, z):
-        return sum(law.force(v, z[part]) for law, part in self._parts())
-
-    def state_rhs(self, v, z):
-        return jnp.concatenate(
-            [law.state_rhs(v, z[part]) for law, part in self._parts()]
-        )
-
-    def state_scale(self):
-        return jnp.concatenate([law.state_scale() for law in self.laws])
 
 
 def _experiment(name, **fields):
