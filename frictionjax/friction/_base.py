@@ -77,6 +77,15 @@ def check_positive_or_zero(name: str, value) -> None:
         raise ValueError(f"{name} must be >= 0, got {value!r}")
 
 
+def check_bristles(law) -> None:
+    """Raise `ValueError` unless `law`'s bristle stiffness `sigma0` is > 0 and
+    its damping `sigma1` and viscous coefficient `sigma2` are >= 0 (where
+    concrete): the checks every LuGre-type law shares."""
+    check_positive("sigma0", law.sigma0)
+    check_positive_or_zero("sigma1", law.sigma1)
+    check_positive_or_zero("sigma2", law.sigma2)
+
+
 def _to_float_array(value):
     if value is None or isinstance(value, jax.core.Tracer):
         return value

@@ -5,8 +5,8 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._base import (
     AbstractFriction,
+    check_bristles,
     check_positive,
-    check_positive_or_zero,
     is_concrete,
     parameter,
 )
@@ -83,9 +83,7 @@ class ElastoPlastic(AbstractFriction):
     state_size = 1
 
     def __check_init__(self):
-        check_positive("sigma0", self.sigma0)
-        check_positive_or_zero("sigma1", self.sigma1)
-        check_positive_or_zero("sigma2", self.sigma2)
+        check_bristles(self)
         check_positive("Fc", self.Fc)
         check_positive("Fs", self.Fs)
         check_positive("Vs", self.Vs)

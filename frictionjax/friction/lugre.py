@@ -5,7 +5,12 @@ import math
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import AbstractFriction, check_positive, check_positive_or_zero, parameter
+from ._base import (
+    AbstractFriction,
+    check_bristles,
+    check_positive,
+    parameter,
+)
 from .coulomb import STANDARD_GRAVITY
 from .stribeck import stribeck_curve, stribeck_exponent
 
@@ -46,9 +51,7 @@ class LuGre(AbstractFriction):
     state_size = 1
 
     def __check_init__(self):
-        check_positive("sigma0", self.sigma0)
-        check_positive_or_zero("sigma1", self.sigma1)
-        check_positive_or_zero("sigma2", self.sigma2)
+        check_bristles(self)
         check_positive("Fc", self.Fc)
         check_positive("Fs", self.Fs)
         check_positive("Vs", self.Vs)

@@ -10,9 +10,9 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._base import (
     AbstractFriction,
+    check_bristles,
     check_finite,
     check_positive,
-    check_positive_or_zero,
     parameter,
 )
 from .coulomb import STANDARD_GRAVITY
@@ -214,9 +214,7 @@ class SplineLuGre(AbstractSplineLuGre):
     knots: tuple[float, ...] = eqx.field(static=True, default=DEFAULT_KNOTS)
 
     def __check_init__(self):
-        check_positive("sigma0", self.sigma0)
-        check_positive_or_zero("sigma1", self.sigma1)
-        check_positive_or_zero("sigma2", self.sigma2)
+        check_bristles(self)
         check_positive("Fc", self.Fc)
         check_finite("increments", self.increments)
         _check_knots(self.knots, ("increments", self.increments))
@@ -292,9 +290,7 @@ class AsymmetricSplineLuGre(AbstractSplineLuGre):
     knots: tuple[float, ...] = eqx.field(static=True, default=DEFAULT_KNOTS)
 
     def __check_init__(self):
-        check_positive("sigma0", self.sigma0)
-        check_positive_or_zero("sigma1", self.sigma1)
-        check_positive_or_zero("sigma2", self.sigma2)
+        check_bristles(self)
         check_positive("Fc_pos", self.Fc_pos)
         check_positive("Fc_neg", self.Fc_neg)
         check_finite("increments_pos", self.increments_pos)
