@@ -108,9 +108,26 @@ def test_spline_curve_is_positive_and_monotone_for_any_parameters(steps, data, f
         for sign in (1.0, -1.0):
             # v = -0.0 is on the v >= 0 branch: the negative side starts after.
             g = np.asarray(law.stribeck(sign * speeds))[(sign < 0) :]
-            assert np.all(np.isfinite(g)) and np.all(g >= floor * (1 - 1e-12))
+            # Rounding in the cubic scales with the curve's largest value.
+            tolerance = 1e-12 * np.max(g)
+            assert np.all(np.isfinite(g)) and np.all(g >= floor - tolerance)
             rise = np.diff(g)  # g must not increase with |v|
-            assert np.all(rise <= 1e-12 * np.max(g)), f"rises by {np.max(rise):.3g} N"
+            assert np.all(rise <= tolerance), f"rises by {np.max(rise):.3g} N"
+
+
+def test_spline_curve_stays_on_its_floor_near_a_close_last_knot():
+    # A 5 N step onto a 1 mN floor just before a close last knot: the cubic's
+    # rounding is relative to 5 N, never a dip below the floor beyond it.
+    law = fj.AsymmetricSplineLuGre(
+        Fc_pos=1e-3,
+        Fc_neg=1e-3,
+        increments_pos=np.zeros(2),
+        increments_neg=np.array([0.0, 5.0]),
+        knots=(0.0, 0.015625, 0.016625),
+    )
+    g = np.asarray(law.stribeck(-jnp.linspace(1e-9, 0.02, 997)))
+    assert np.min(g) >= 1e-3 - 1e-15 * np.max(g)
+    assert np.max(np.diff(g)) <= 1e-15 * np.max(g)
 
 
 def test_spline_slopes_are_scipys_pchip_slopes_with_zero_ends():
