@@ -205,6 +205,7 @@ def simulate_closed_loop(
     initial_outputs: Float[ArrayLike, " delay"] | None = None,
     substeps: int = 2,
     integrator: str = "rk4",
+    disturbance: Float[ArrayLike, " n"] | None = None,
 ) -> SampledRecord:
     """Simulate the carriage under the sampled position loop.
 
@@ -225,9 +226,15 @@ def simulate_closed_loop(
         substeps: integrator steps per sample period.
         integrator: `"rk4"` (classic RK4) or `"rodas5p"` (Rodas5P, for stiff
             friction states; module docstring).
+        disturbance: a known force added to the controller's output after
+            its saturation, N, one per sample (`None`: none): the output at
+            sample k becomes `sat(...) + disturbance(k)/gain` and goes to
+            the motor with the same delay (the EMPS validation record's
+            force pulses, which its recorded `vir` includes).
 
     Returns:
-        A `SampledRecord`; `voltage` is the simulated counterpart of `vir`.
+        A `SampledRecord`; `voltage` is the simulated counterpart of `vir`
+        (the disturbance included).
     """
     _check_substeps(substeps, integrator)
     dt = controller.dt
@@ -242,10 +249,17 @@ def simulate_closed_loop(
     else:
         pending = jnp.asarray(initial_outputs, dtype=float).reshape((size,))
 
-    def period(carry, qg):
+    if disturbance is None:
+        extra = jnp.zeros_like(reference)
+    else:
+        extra = jnp.asarray(disturbance, dtype=float) / carriage.gain
+
+    def period(carry, inputs):
+        qg, added = inputs
         y, q_prev, q_prev2, pending = carry
         q = y[0]
         u = controller.law(qg, q, controller.velocity_estimate(q, q_prev, q_prev2))
+        u = u + added
         # outputs[0] is on the motor at t_k; outputs[1] replaces it `latency`
         # seconds later.
         outputs = jnp.concatenate([pending, u[None]])
@@ -269,7 +283,7 @@ def simulate_closed_loop(
         return (y_next, q, q_prev, pending), (y, u, applied)
 
     carry = (carriage.initial_state(), history[1], history[0], pending)
-    _, (ys, voltage, applied) = jax.lax.scan(period, carry, reference)
+    _, (ys, voltage, applied) = jax.lax.scan(period, carry, (reference, extra))
     return _record(carriage, ys, voltage, applied, dt)
 
 

@@ -34,6 +34,7 @@ one compiled gradient serves every stage.
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import diffrax
 import equinox as eqx
@@ -181,12 +182,14 @@ class LearnedObjective(eqx.Module):
 
 
 @eqx.filter_jit
-def _value_and_grad(objective: LearnedObjective, u, t_end):
+def _value_and_grad(objective: "EarlyStoppingObjective", u, t_end):
     return jax.value_and_grad(objective.loss)(u, t_end)
 
 
 @eqx.filter_jit
-def _update(objective: LearnedObjective, optimizer, u, state, value, grad, t_end):
+def _update(
+    objective: "EarlyStoppingObjective", optimizer, u, state, value, grad, t_end
+):
     def value_fn(params):
         return objective.loss(params, t_end)
 
@@ -204,7 +207,7 @@ def _update(objective: LearnedObjective, optimizer, u, state, value, grad, t_end
 
 
 @eqx.filter_jit
-def _scores(objective: LearnedObjective, u):
+def _scores(objective: "EarlyStoppingObjective", u):
     return objective.scores(u)
 
 
@@ -282,7 +285,6 @@ def fit_learned(
     """
     if not 0.0 < holdout < 1.0:
         raise ValueError(f"holdout must be between 0 and 1, got {holdout!r}")
-    optimizer = optax.lbfgs() if optimizer is None else optimizer
     objective = LearnedObjective(
         batches=list(batches),
         law=law,
@@ -291,7 +293,91 @@ def fit_learned(
         holdout=float(holdout),
     )
     fitted_end = max(float(np.max(b.ts)) for b in batches) * (1.0 - holdout)
-    u = unconstrained(law, fields)
+    run = minimize_with_early_stopping(
+        objective,
+        unconstrained(law, fields),
+        fitted_end,
+        optimizer=optimizer,
+        stages=stages,
+        max_iterations=max_iterations,
+        check_every=check_every,
+        patience=patience,
+        loss_rtol=loss_rtol,
+    )
+    return LearnedFit(
+        law=constrained(law, run.u),
+        fields=tuple(fields),
+        train_rms=run.train,
+        holdout_rms=run.held,
+        iterations=run.iterations,
+        best_iteration=run.best_iteration,
+        message=run.message,
+        wall_s=run.wall_s,
+        compile_s=run.compile_s,
+        history=run.history,
+        checks=run.checks,
+    )
+
+
+class EarlyStoppingObjective(Protocol):
+    """What `minimize_with_early_stopping` needs of an objective (an
+    `eqx.Module`, so that it passes through `eqx.filter_jit`).
+
+    `loss(u, t_end)` is the scalar minimized over the fitted samples up to
+    the window end `t_end` (s, a traced value, so one compiled gradient
+    serves every stage), infinite where a simulation failed; `scores(u)` is
+    `(fitted, held_out)`, the scores of the fitted and of the held-out
+    samples (lower is better; the held-out one chooses the parameters).
+    """
+
+    def loss(self, u, t_end) -> Float[Array, ""]: ...
+
+    def scores(self, u) -> tuple[Float[Array, ""], Float[Array, ""]]: ...
+
+
+@dataclass
+class EarlyStoppingRun:
+    """Outcome of `minimize_with_early_stopping` (`LearnedFit`'s fields,
+    with the coordinates `u` of the chosen parameters)."""
+
+    u: object
+    train: float
+    held: float
+    iterations: int
+    best_iteration: int
+    message: str
+    wall_s: float
+    compile_s: float
+    history: list
+    checks: list
+
+
+def minimize_with_early_stopping(
+    objective: EarlyStoppingObjective,
+    u,
+    fitted_end: float,
+    optimizer: optax.GradientTransformation | None = None,
+    stages: Sequence[float] = DEFAULT_STAGES,
+    max_iterations: int = 100,
+    check_every: int = 5,
+    patience: int = 4,
+    loss_rtol: float = 1e-9,
+) -> EarlyStoppingRun:
+    """Minimize `objective.loss` from the coordinates `u` (a pytree) by
+    `optimizer` as a continuation in record length, keeping the parameters of
+    the best held-out score.
+
+    Args:
+        objective: the loss and the scores (`EarlyStoppingObjective`).
+        u: the starting coordinates.
+        fitted_end: the end of the fitted samples, s; stage `i` fits up to
+            `stages[i]*fitted_end`.
+        optimizer: any optax transformation (default `optax.lbfgs()`, with
+            its zoom line search).
+        stages, max_iterations, check_every, patience, loss_rtol: as
+            `fit_learned`'s.
+    """
+    optimizer = optax.lbfgs() if optimizer is None else optimizer
     clock = _Clock()
     history, checks = [], []
     iterations, best_iteration = 0, 0
@@ -338,11 +424,10 @@ def fit_learned(
     if held < best_holdout:
         best_u, best_holdout, best_iteration = u, held, iterations
     train, held = (float(s) for s in clock.timed(_scores, objective, best_u))
-    return LearnedFit(
-        law=constrained(law, best_u),
-        fields=tuple(fields),
-        train_rms=train,
-        holdout_rms=held,
+    return EarlyStoppingRun(
+        u=best_u,
+        train=train,
+        held=held,
         iterations=iterations,
         best_iteration=best_iteration,
         message=message,

@@ -207,10 +207,52 @@ def simulate_from(
         substeps: integrator steps per period (default `default_substeps`;
             the integrator is `default_integrator`'s).
     """
-    controller = build_controller(values, delay=delay, dt=start.dt)
-    carriage = build_carriage(model, values, x0=start.x0, v0=start.v0)
     if substeps is None:
         substeps = default_substeps(model)
+    return simulate_law(
+        build_friction(model, values),
+        values,
+        start,
+        delay,
+        substeps,
+        default_integrator(model),
+    )
+
+
+def simulate_law(
+    law: AbstractFriction,
+    values: dict,
+    start: LoopStart,
+    delay: int = 1,
+    substeps: int = 8,
+    integrator: str = "rk4",
+    pulses: Float[Array, " n"] | None = None,
+) -> SampledRecord:
+    """Simulate the closed loop from `start` with the friction law `law`
+    itself (any `AbstractFriction`, the flexible laws included).
+
+    Args:
+        law: the carriage's friction law.
+        values: `M`, `offset`, `gtau`, `kp`, `kv`, `vmax` and optionally
+            `latency` (s), floats or JAX scalars.
+        start: reference and starting conditions (`LoopStart.from_record`).
+        delay: controller output delay, samples.
+        substeps: integrator steps per period.
+        integrator: `"rk4"` or `"rodas5p"` (`frictionjax.controllers`).
+        pulses: a known force added to the motor after the controller's
+            saturation, N, one per sample (held like the output); `None`
+            for none. The returned `voltage` then includes `pulses/gtau`,
+            as a record's `vir` does.
+    """
+    controller = build_controller(values, delay=delay, dt=start.dt)
+    carriage = Carriage(
+        friction=law,
+        mass=_scalar(values["M"]),
+        gain=_scalar(values["gtau"]),
+        offset=_scalar(values["offset"]),
+        x0=start.x0,
+        v0=start.v0,
+    )
     return simulate_closed_loop(
         carriage,
         controller,
@@ -218,7 +260,8 @@ def simulate_from(
         start.history,
         start.initial_outputs,
         substeps=substeps,
-        integrator=default_integrator(model),
+        integrator=integrator,
+        disturbance=pulses,
     )
 
 
