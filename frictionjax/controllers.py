@@ -253,6 +253,11 @@ def simulate_closed_loop(
         extra = jnp.zeros_like(reference)
     else:
         extra = jnp.asarray(disturbance, dtype=float) / carriage.gain
+        if extra.shape != reference.shape:
+            raise ValueError(
+                f"disturbance must have the reference's shape {reference.shape}, "
+                f"got {extra.shape}"
+            )
 
     def period(carry, inputs):
         qg, added = inputs

@@ -60,6 +60,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.rtol is not None and not 0 < args.rtol < 1:
         raise UserError(f"--rtol must be in (0, 1), got {args.rtol}")
+    from identification.emps import is_carriage_file
+
+    if is_carriage_file(args.experiments):
+        return run_carriage(args)
     try:
         spec = load_experiments(args.experiments)
         params = read_fit_params(args.params)
@@ -75,6 +79,41 @@ def run(args: argparse.Namespace) -> int:
     table = score_table(scores)
     write_text_atomic(out / "score.md", table)
     content = score_json(scores, args.params)
+    write_text_atomic(out / "score.json", json.dumps(content, indent=2) + "\n")
+    print(table, end="")
+    print(f"wrote {out / 'score.json'}, {out / 'score.md'}, {out / 'score.png'}")
+    return 0
+
+
+def run_carriage(args: argparse.Namespace) -> int:
+    """`score` on a `system = "carriage"` file: the closed loop of its record
+    with the fit.json's parameters (`identification.emps.score`)."""
+    from identification.emps.data import EMPSDataError
+    from identification.emps.experiment import load_carriage_experiment
+    from identification.emps.plots import closed_loop_figure
+    from identification.emps.score import (
+        carriage_score_json,
+        carriage_score_table,
+        score_carriage,
+    )
+
+    try:
+        experiment = load_carriage_experiment(args.experiments)
+        out = prepare_out_dir(args.out)
+        score = score_carriage(experiment, args.params)
+    except EMPSDataError as error:
+        raise UserError(str(error))
+    figure = closed_loop_figure(
+        score.record,
+        score.simulated,
+        score.gain,
+        title=f"{experiment.name} ({score.model}) with {args.params.name}: force "
+        f"error {score.errors['force']:.3g} %",
+    )
+    save_figure_atomic(figure, out / "score.png", dpi=110)
+    table = carriage_score_table(score)
+    write_text_atomic(out / "score.md", table)
+    content = carriage_score_json(score, args.params)
     write_text_atomic(out / "score.json", json.dumps(content, indent=2) + "\n")
     print(table, end="")
     print(f"wrote {out / 'score.json'}, {out / 'score.md'}, {out / 'score.png'}")

@@ -173,9 +173,14 @@ class LoopStart(eqx.Module):
 
     @classmethod
     def from_record(cls, record: EMPSRecord, values: dict, delay: int = 1):
-        """The start of `record` for the loop with gains from `values`."""
+        """The start of `record` for the loop with gains from `values` (and
+        `gtau`, where the record has `pulses`: the controller's own outputs
+        are `vir - pulses/gtau`)."""
         controller = build_controller(values, delay=delay, dt=record.dt)
-        history = controller.history_from_record(record.qm, record.qg, record.vir)
+        outputs = record.vir
+        if record.pulses is not None:
+            outputs = record.vir - record.pulses / float(values["gtau"])
+        history = controller.history_from_record(record.qm, record.qg, outputs)
         velocity = controller.velocity_estimate(record.qm[0], history[1], history[0])
         return cls(
             reference=jnp.asarray(record.qg),
@@ -195,6 +200,7 @@ def simulate_from(
     start: LoopStart,
     delay: int = 1,
     substeps: int | None = None,
+    pulses=None,
 ) -> SampledRecord:
     """Simulate the closed loop from `start` with parameters `values`.
 
@@ -206,6 +212,8 @@ def simulate_from(
         delay: controller output delay, samples (the README's loop: 1).
         substeps: integrator steps per period (default `default_substeps`;
             the integrator is `default_integrator`'s).
+        pulses: a known force added after the controller's saturation, N,
+            one per sample, or `None` (`simulate_law`).
     """
     if substeps is None:
         substeps = default_substeps(model)
@@ -216,6 +224,7 @@ def simulate_from(
         delay,
         substeps,
         default_integrator(model),
+        pulses,
     )
 
 
@@ -274,11 +283,14 @@ def simulate_record(
 ) -> SampledRecord:
     """Simulate the closed loop over `record` (its `qg`) with `values`.
 
-    `values` completes from `EMPS_CONSTANTS`; see `simulate_from`.
+    `values` completes from `EMPS_CONSTANTS`; see `simulate_from`. A
+    record's `pulses` (N) are added to the motor and to the simulated
+    voltage.
     """
     values = {**EMPS_CONSTANTS, **values}
     start = LoopStart.from_record(record, values, delay)
-    return simulate_from(model, values, start, delay, substeps)
+    pulses = None if record.pulses is None else jnp.asarray(record.pulses)
+    return simulate_from(model, values, start, delay, substeps, pulses)
 
 
 def relative_error(measured, simulated) -> float:

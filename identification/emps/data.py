@@ -16,6 +16,11 @@ from ..records import DataError, read_columns
 #: Columns the record must have, in any order.
 COLUMNS = ("t", "qm", "qg", "vir")
 
+#: An optional column: a known force added to the motor after the
+#: controller's saturation, N, already included in `vir` (the benchmark's
+#: validation record with force pulses).
+PULSES = "pulses_N"
+
 #: Environment variable naming the data file (or its folder).
 DATA_ENV = "FRICTIONJAX_EMPS_DATA"
 
@@ -44,6 +49,9 @@ class EMPSRecord:
         vir: controller output (motor voltage), V.
         dt: the sample period, s (the median spacing of `t`).
         path: the file it was read from.
+        pulses: the `pulses_N` column, N, or `None` where the record has
+            none: a force added after the controller's saturation, so
+            `vir = sat(controller) + pulses/gtau`.
     """
 
     t: np.ndarray
@@ -52,6 +60,7 @@ class EMPSRecord:
     vir: np.ndarray
     dt: float
     path: Path | None = None
+    pulses: np.ndarray | None = None
 
     def __len__(self) -> int:
         return self.t.size
@@ -65,11 +74,13 @@ class EMPSRecord:
             vir=self.vir[start:stop],
             dt=self.dt,
             path=self.path,
+            pulses=None if self.pulses is None else self.pulses[start:stop],
         )
 
 
 def load_emps(path: str | Path) -> EMPSRecord:
-    """Read an EMPS CSV with header `t,qm,qg,vir` (extra columns ignored).
+    """Read an EMPS CSV with header `t,qm,qg,vir` and, if the header has it,
+    the `pulses_N` column (other columns ignored).
 
     Raises:
         EMPSDataError: what `identification.records.read_columns` rejects
@@ -80,7 +91,8 @@ def load_emps(path: str | Path) -> EMPSRecord:
     """
     path = Path(path)
     try:
-        columns = read_columns(path, COLUMNS, MIN_ROWS)
+        names = COLUMNS + ((PULSES,) if _header_has(path, PULSES) else ())
+        columns = read_columns(path, names, MIN_ROWS)
     except DataError as error:
         raise EMPSDataError(f"data: {error}") from None
     t = columns["t"]
@@ -95,8 +107,23 @@ def load_emps(path: str | Path) -> EMPSRecord:
             "model needs one sample per period"
         )
     return EMPSRecord(
-        t=t, qm=columns["qm"], qg=columns["qg"], vir=columns["vir"], dt=dt, path=path
+        t=t,
+        qm=columns["qm"],
+        qg=columns["qg"],
+        vir=columns["vir"],
+        dt=dt,
+        path=path,
+        pulses=columns.get(PULSES),
     )
+
+
+def _header_has(path: Path, column: str) -> bool:
+    try:
+        with open(path, newline="") as handle:
+            header = handle.readline()
+    except (OSError, UnicodeDecodeError):
+        return False  # read_columns reports the file
+    return column in [name.strip() for name in header.split(",")]
 
 
 def _repo_root() -> Path:

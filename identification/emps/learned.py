@@ -24,9 +24,10 @@ Every fit starts from the LuGre + latency carriage fit of the same rows
 (`start_law`): M, offset and latency from it, and fitted again with the law
 (reverse mode makes them free, and a new friction curve moves the offset and
 the mass it trades against); the grey-box law is that LuGre exactly (zero
-output layer); the spline law goes through its Stribeck curve at the knots,
-unless that curve rises (`Fs < Fc`, as on this record), which a
-non-increasing spline cannot follow: it then starts nearly flat at `Fc`.
+output layer); the spline law goes through its Stribeck curve at the knots
+(drops of at least `MIN_DROP`), unless that curve rises (`Fs < Fc`, as on
+this record), which a non-increasing spline cannot follow: it then starts
+nearly flat at `Fc`.
 
     python -m identification.emps.learned --out results/emps_learned [--data PATH]
 """
@@ -69,6 +70,10 @@ CARRIAGE_KNOTS = (0.0, 0.005, 0.01, 0.02, 0.03, 0.045, 0.065, 0.09, 0.13, 0.2)
 #: small against Fc (about 20 N), but with `softplus' = 0.05` its increments
 #: still receive a gradient (an exactly flat curve has none).
 FLAT_DROP = 0.05
+
+#: The least drop between knots of a start through a LuGre curve, N (where
+#: the curve is flat to rounding, beyond a few Vs).
+MIN_DROP = 1e-3
 
 #: Velocity scale of the grey-box network's first input, m/s (the record
 #: moves at up to about 0.2 m/s).
@@ -117,11 +122,14 @@ REGULARIZATION = {
 def _curve_increments(lugre: dict, knots) -> tuple[tuple[float, ...], float, str]:
     # The increments and floor of a spline through LuGre's curve, or of a
     # nearly flat curve at Fc where that curve rises.
-    law = LuGre(**{k: float(lugre[k]) for k in LUGRE_NAMES})
     if float(lugre["Fs"]) > float(lugre["Fc"]):
-        spline = SplineLuGre.from_lugre(law, knots)
-        increments = tuple(float(x) for x in spline.increments)
-        return increments, float(spline.Fc), "through the LuGre Stribeck curve"
+        law = LuGre(**{k: float(lugre[k]) for k in LUGRE_NAMES})
+        g = np.asarray(law.stribeck(jnp.asarray(knots, dtype=float)))
+        # The Gaussian curve is flat to rounding a few Vs out: a drop of
+        # MIN_DROP keeps a gradient on those knots' increments.
+        drops = np.maximum(g[:-1] - g[1:], MIN_DROP)
+        increments = tuple(float(x) for x in inverse_softplus(drops))
+        return increments, float(g[-1]), "through the LuGre Stribeck curve"
     flat = float(inverse_softplus(FLAT_DROP))
     return (
         (flat,) * (len(knots) - 1),
