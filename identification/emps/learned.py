@@ -670,7 +670,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--models", nargs="+", default=list(LEARNED_MODELS), choices=LEARNED_MODELS
     )
-    parser.add_argument("--max-iterations", type=int, default=40)
+    parser.add_argument("--max-iterations", type=int, default=60)
     args = parser.parse_args(argv)
     path = find_emps_data(args.data)
     try:

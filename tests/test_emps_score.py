@@ -1,0 +1,255 @@
+"""`frictionjax score` on `system = "carriage"` files: a record with a
+`pulses_N` column (a known force added after the controller's saturation)
+made by the closed loop with known parameters scores ~0 % at them and more
+at others; the pulses enter the motor force as an independent SciPy
+integration of the loop says; bad input is one line and exit status 2."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from frictionjax import Viscous
+from frictionjax.cli.main import main
+from frictionjax.models import parameter_values
+from identification.emps.closed_loop import (
+    EMPS_CONSTANTS,
+    LoopStart,
+    simulate_from,
+    simulate_law,
+)
+from identification.emps.data import EMPSRecord, load_emps
+from identification.emps.learned import start_law, structure
+
+ROWS, DT = 1200, 1e-3
+#: The loop that made the record (a smooth Coulomb-viscous carriage).
+TRUE = {"M": 95.0, "Fv": 200.0, "Fc": 20.0, "offset": -3.0, "n": 800.0}
+LUGRE = {
+    "M": 95.0,
+    "offset": -3.0,
+    "sigma0": 1.5e6,
+    "sigma1": 2800.0,
+    "sigma2": 190.0,
+    "Fc": 21.9,
+    "Fs": 12.6,
+    "Vs": 0.0135,
+}
+
+TOML = """
+[[experiment]]
+name = "pulses"
+system = "carriage"
+model = "coulomb_viscous"
+data = "{data}"
+[experiment.controller]
+kp = 160.18
+kv = 243.45
+gtau = 35.15065188
+vmax = 10
+delay = 1
+"""
+
+
+@pytest.fixture(autouse=True)
+def no_persistent_cache(monkeypatch):
+    monkeypatch.setenv("FRICTIONJAX_CACHE_DIR", "off")
+
+
+def _pulses(t):
+    """+-30 N pulses of 50 ms, N."""
+    return 30.0 * (((t > 0.3) & (t < 0.35)) * 1.0 - ((t > 0.8) & (t < 0.85)) * 1.0)
+
+
+def _write(tmp_path, model, values, pulses=True, columns=("t", "qm", "qg", "vir")):
+    """A record made by the project's closed loop with `values` and the
+    force pulses, as CSV with `pulses_N`, and its TOML."""
+    t = DT * np.arange(ROWS)
+    qg = 0.01 * (1.0 - np.cos(2 * np.pi * t / (ROWS * DT)))
+    values = {**EMPS_CONSTANTS, **values}
+    rest = EMPSRecord(t=t, qm=np.zeros(ROWS), qg=qg, vir=np.zeros(ROWS), dt=DT)
+    start = LoopStart.from_record(rest, values, delay=1)
+    force = _pulses(t) if pulses else np.zeros(ROWS)
+    simulated = simulate_from(model, values, start, 1, pulses=force)
+    table = {
+        "t": t,
+        "qm": np.asarray(simulated.position),
+        "qg": qg,
+        "vir": np.asarray(simulated.voltage),
+        "pulses_N": force,
+    }
+    names = list(columns) + (["pulses_N"] if pulses else [])
+    data = tmp_path / "record.csv"
+    np.savetxt(
+        data,
+        np.column_stack([table[n] for n in names]),
+        delimiter=",",
+        header=",".join(names),
+        comments="",
+    )
+    toml = tmp_path / "EXPERIMENTS.toml"
+    toml.write_text(TOML.format(data=data.name))
+    return toml
+
+
+def _fit(tmp_path, content, name="fit.json"):
+    path = tmp_path / name
+    path.write_text(json.dumps(content))
+    return path
+
+
+def _score(tmp_path, capsys, toml, fit):
+    out = tmp_path / "out"
+    status = main(["score", str(toml), "--params", str(fit), "--out", str(out)])
+    return status, capsys.readouterr(), out
+
+
+def _errors(out):
+    content = json.loads((out / "score.json").read_text())
+    return content["experiments"]["pulses"]
+
+
+def test_true_parameters_score_zero_and_wrong_ones_do_not(tmp_path, capsys):
+    toml = _write(tmp_path, "coulomb_viscous", TRUE)
+    truth = _fit(
+        tmp_path, {"model": "coulomb_viscous", "params": TRUE, "delay_samples": 1}
+    )
+    status, captured, out = _score(tmp_path, capsys, toml, truth)
+    assert status == 0, captured.err
+    scored = _errors(out)
+    assert scored["pulses"] is True
+    for signal, error in scored["relative_error_percent"].items():
+        assert error < 1e-8, signal
+    assert (out / "score.png").stat().st_size > 0
+    assert "coulomb_viscous" in (out / "score.md").read_text()
+    wrong = _fit(
+        tmp_path,
+        {
+            "model": "coulomb_viscous",
+            "params": {**TRUE, "Fc": 25.0},
+            "delay_samples": 1,
+        },
+        "wrong.json",
+    )
+    status, captured, out = _score(tmp_path, capsys, toml, wrong)
+    assert status == 0, captured.err
+    assert _errors(out)["relative_error_percent"]["force"] > 1.0
+
+
+def test_the_pulses_column_is_what_makes_the_score_zero(tmp_path, capsys):
+    toml = _write(tmp_path, "coulomb_viscous", TRUE)
+    record = load_emps(tmp_path / "record.csv")
+    assert record.pulses is not None and np.max(np.abs(record.pulses)) == 30.0
+    # the same record with its pulses column dropped scores far worse
+    data = np.loadtxt(tmp_path / "record.csv", delimiter=",", skiprows=1)
+    np.savetxt(
+        tmp_path / "record.csv",
+        data[:, :4],
+        delimiter=",",
+        header="t,qm,qg,vir",
+        comments="",
+    )
+    truth = _fit(
+        tmp_path, {"model": "coulomb_viscous", "params": TRUE, "delay_samples": 1}
+    )
+    status, captured, out = _score(tmp_path, capsys, toml, truth)
+    assert status == 0, captured.err
+    assert _errors(out)["relative_error_percent"]["force"] > 5.0
+
+
+def test_a_flexible_fit_json_scores_like_its_physical_counterpart(tmp_path, capsys):
+    toml = _write(tmp_path, "lugre", {**LUGRE, "latency": 2.7e-4})
+    law, _ = start_law("greybox_lugre", LUGRE)
+    carriage = {"M": LUGRE["M"], "offset": LUGRE["offset"], "latency": 2.7e-4}
+    greybox = _fit(
+        tmp_path,
+        {
+            "model": "greybox_lugre",
+            "params": {**parameter_values(law), **carriage},
+            "structure": structure(law),
+            "delay_samples": 1,
+        },
+    )
+    status, captured, out = _score(tmp_path, capsys, toml, greybox)
+    assert status == 0, captured.err
+    errors = _errors(out)
+    assert errors["model"] == "greybox_lugre"
+    for signal, error in errors["relative_error_percent"].items():
+        assert error < 1e-8, signal
+
+
+def test_the_pulses_enter_the_motor_force():
+    """Zero reference, a viscous carriage: the loop reacts to the pulses
+    only. An independent loop in NumPy with SciPy's solve_ivp between
+    samples gives the same positions and outputs."""
+    rows, gtau, kp, kv = 300, 35.15065188, 160.18, 243.45
+    t = DT * np.arange(rows)
+    force = _pulses(3 * t)  # pulses within the 0.3 s
+    values = {**EMPS_CONSTANTS, "M": 95.0, "offset": -3.0}
+    start = LoopStart(
+        reference=np.zeros(rows),
+        history=np.zeros(2),
+        initial_outputs=np.zeros(1),
+        x0=np.asarray(0.0),
+        v0=np.asarray(0.0),
+        dt=DT,
+    )
+    simulated = simulate_law(Viscous(sigma2=200.0), values, start, 1, 8, "rk4", force)
+    q, v = 0.0, 0.0
+    q_prev = q_prev2 = 0.0
+    pending = 0.0
+    position, voltage = [], []
+    for k in range(rows):
+        estimate = (0.5 * q + 0.5 * q_prev - 0.5 * q_prev - 0.5 * q_prev2) / DT
+        u = np.clip(kv * (kp * (0.0 - q) - estimate), -10, 10) + force[k] / gtau
+        position.append(q)
+        voltage.append(u)
+        applied, pending = pending, u
+
+        def rates(_, y, applied=applied):
+            return [y[1], (gtau * applied - 200.0 * y[1] + 3.0) / 95.0]
+
+        y = solve_ivp(rates, (0, DT), [q, v], rtol=1e-12, atol=1e-15).y[:, -1]
+        q_prev2, q_prev = q_prev, q
+        q, v = y
+    position, voltage = np.asarray(position), np.asarray(voltage)
+    assert np.max(np.abs(position)) > 1e-5  # the pulses and offset move it
+    np.testing.assert_allclose(
+        simulated.position, position, rtol=0, atol=1e-9 * np.max(np.abs(position))
+    )
+    np.testing.assert_allclose(simulated.voltage, voltage, rtol=0, atol=1e-7)
+    # the simulated voltage holds the pulses, as a recorded vir does
+    assert np.max(np.abs(np.asarray(simulated.voltage))) > 0.5 * 30.0 / gtau
+
+
+@pytest.mark.parametrize(
+    "content, expected",
+    [
+        ({"model": "coulomb_viscous", "params": {**TRUE, "Fz": 1.0}}, "params.Fz"),
+        ({"model": "coulomb_viscous", "params": {"Fc": 20.0}}, "params.M"),
+        ({"model": "coulomb_viscous", "params": {**TRUE, "Fc": "x"}}, "params.Fc"),
+        ({"model": "nonsense", "params": TRUE}, "model"),
+        (
+            {"model": "greybox_lugre", "params": {"M": 95.0, "correction_999": 1.0}},
+            "params.correction_999",
+        ),
+    ],
+)
+def test_a_bad_fit_json_is_one_line_and_exit_2(tmp_path, capsys, content, expected):
+    toml = _write(tmp_path, "coulomb_viscous", TRUE)
+    status, captured, out = _score(tmp_path, capsys, toml, _fit(tmp_path, content))
+    assert status == 2
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0], captured.err
+    assert "Traceback" not in captured.err
+
+
+def test_a_record_without_vir_is_one_line_and_exit_2(tmp_path, capsys):
+    toml = _write(
+        tmp_path, "coulomb_viscous", TRUE, pulses=False, columns=("t", "qm", "qg")
+    )
+    truth = _fit(tmp_path, {"model": "coulomb_viscous", "params": TRUE})
+    status, captured, _ = _score(tmp_path, capsys, toml, truth)
+    assert status == 2
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and "vir" in lines[0], captured.err
