@@ -3,7 +3,11 @@
 Load the record (`load_emps`), get a cheap start by the inverse-model linear
 least squares (`idim_ls`, the published method), and improve it by fitting
 the closed-loop simulation to the record (`fit_closed_loop`, input or output
-error, Levenberg-Marquardt with standard errors).
+error, Levenberg-Marquardt with standard errors). The flexible friction laws
+(a spline Stribeck curve, LuGre plus a network) are fitted through the same
+closed loop by optax in reverse mode (`fit_learned_carriage`), and any fit is
+scored on another record, one with known force pulses included
+(`score_carriage`).
 
 Reference: A. Janot, M. Gautier, M. Brunot, "Data Set and Reference Models of
 EMPS", Workshop on Nonlinear System Identification Benchmarks, 2019.
@@ -17,6 +21,7 @@ from .closed_loop import LoopStart as LoopStart
 from .closed_loop import build_carriage as build_carriage
 from .closed_loop import relative_error as relative_error
 from .closed_loop import simulate_from as simulate_from
+from .closed_loop import simulate_law as simulate_law
 from .closed_loop import simulate_record as simulate_record
 from .closed_loop import simulation_errors as simulation_errors
 from .data import EMPSDataError as EMPSDataError
@@ -34,6 +39,14 @@ from .fit import initial_guess as initial_guess
 from .idim import FilterSettings as FilterSettings
 from .idim import IDIMResult as IDIMResult
 from .idim import idim_ls as idim_ls
+from .learned import CarriageLearnedFit as CarriageLearnedFit
+from .learned import CarriageObjective as CarriageObjective
+from .learned import carriage_objective as carriage_objective
+from .learned import fit_learned_carriage as fit_learned_carriage
+from .learned import start_law as start_law
+from .score import CarriageFit as CarriageFit
+from .score import read_carriage_fit as read_carriage_fit
+from .score import score_carriage as score_carriage
 
 #: The published IDIM-LS reference (data README; Janot et al. 2019).
 PUBLISHED = {
