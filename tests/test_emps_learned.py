@@ -123,7 +123,7 @@ def test_a_rising_lugre_curve_starts_the_spline_nearly_flat_at_fc():
 
 @pytest.mark.parametrize("model", ["spline_lugre", "greybox_lugre"])
 def test_reverse_mode_equals_forward_mode(model):
-    record = _record(FALLING, rows=150)
+    record = _record(FALLING, rows=80)
     law, _ = start_law(model, FALLING)
     if isinstance(law, GreyBoxLuGre):  # away from the zero output layer
         shape = law.correction.layers[-1].weight.shape
@@ -137,7 +137,7 @@ def test_reverse_mode_equals_forward_mode(model):
         validation=0.25,
         regularization=0.1,
     )
-    t_end = jnp.asarray(0.12)
+    t_end = jnp.asarray(0.05)  # inside the fitted 60 rows: a window end
     reverse = jax.grad(objective.loss)(u, t_end)
     forward = jax.jacfwd(objective.loss)(u, t_end)
     a, b = ravel_pytree(reverse)[0], ravel_pytree(forward)[0]
@@ -153,7 +153,7 @@ def _replace_last(law, weight):
 
 
 def test_the_validation_rows_are_not_fitted():
-    record = _record(FALLING, rows=200)
+    record = _record(FALLING, rows=120)
     law, _ = start_law("spline_lugre", FALLING)
     fields = LAW_FIELDS["spline_lugre"], CARRIAGE_FIELDS["spline_lugre"]
     objective, u = carriage_objective(record, law, FALLING, *fields, validation=0.25)
@@ -161,7 +161,7 @@ def test_the_validation_rows_are_not_fitted():
         t=record.t,
         qm=record.qm,
         qg=record.qg,
-        vir=np.where(np.arange(200) >= 150, record.vir + 1.0, record.vir),
+        vir=np.where(np.arange(120) >= 90, record.vir + 1.0, record.vir),
         dt=record.dt,
     )
     other, _ = carriage_objective(changed, law, FALLING, *fields, validation=0.25)
