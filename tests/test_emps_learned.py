@@ -205,3 +205,14 @@ def test_on_the_record_the_start_is_lugre_and_a_few_steps_improve_the_fit():
     assert fit.run.iterations >= 1
     assert fit.scores[0] < fit.start_scores[0]
     assert np.isfinite(fit.errors["force"])
+
+
+def test_the_command_without_the_record_is_one_line_and_exit_2(
+    tmp_path, monkeypatch, capsys
+):
+    from identification.emps.learned import main
+
+    monkeypatch.setenv("FRICTIONJAX_EMPS_DATA", str(tmp_path))
+    assert main(["--out", str(tmp_path / "out")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "data:" in lines[0]
