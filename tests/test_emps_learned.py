@@ -216,3 +216,14 @@ def test_the_command_without_the_record_is_one_line_and_exit_2(
     assert main(["--out", str(tmp_path / "out")]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and "data:" in lines[0]
+
+
+def test_without_validation_rows_the_fitted_error_chooses():
+    record = _record(FALLING, rows=60)
+    law, _ = start_law("greybox_lugre", FALLING)
+    fields = LAW_FIELDS["greybox_lugre"], CARRIAGE_FIELDS["greybox_lugre"]
+    objective, u = carriage_objective(
+        record, law, {**FALLING, "M": 97.0}, *fields, validation=0.0
+    )
+    fitted, held = (float(s) for s in objective.scores(u))
+    assert np.isfinite(fitted) and fitted > 0 and held == fitted

@@ -261,7 +261,9 @@ class CarriageObjective(eqx.Module):
         return jnp.where(jnp.isfinite(value), value, jnp.inf)
 
     def scores(self, u: dict) -> tuple[Float[Array, ""], Float[Array, ""]]:
-        """The force errors (percent) of the fitted and validation rows."""
+        """The force errors (percent) of the fitted and validation rows;
+        without validation rows (`split` infinite) the fitted rows' twice,
+        so that the fitted error picks the parameters."""
         simulated = self.simulate(u)
         fitted = self.ts < self.split
         out = []
@@ -269,6 +271,8 @@ class CarriageObjective(eqx.Module):
             r = jnp.where(mask, self.vir - simulated.voltage, 0.0)
             reference = jnp.sum(jnp.where(mask, jnp.square(self.vir), 0.0))
             out.append(100.0 * jnp.sqrt(jnp.sum(jnp.square(r)) / reference))
+        if not np.isfinite(self.split):
+            out[1] = out[0]
         return tuple(jnp.where(jnp.isfinite(s), s, jnp.nan) for s in out)
 
 
