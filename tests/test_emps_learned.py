@@ -4,6 +4,7 @@ reverse-mode gradient equals forward mode, the validation rows are not
 fitted, and a fit.json rebuilds the law. Synthetic loops here; the record's
 own tests are marked `needs_emps_data`."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -138,17 +139,24 @@ def test_reverse_mode_equals_forward_mode(model):
         regularization=0.1,
     )
     t_end = jnp.asarray(0.05)  # inside the fitted 60 rows: a window end
-    reverse = jax.grad(objective.loss)(u, t_end)
-    forward = jax.jacfwd(objective.loss)(u, t_end)
+    reverse, forward = _reverse(objective, u, t_end), _forward(objective, u, t_end)
     a, b = ravel_pytree(reverse)[0], ravel_pytree(forward)[0]
     assert a.size == b.size > 10
     assert float(jnp.linalg.norm(a)) > 0
     np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-8 * float(jnp.max(jnp.abs(b))))
 
 
-def _replace_last(law, weight):
-    import equinox as eqx
+@eqx.filter_jit
+def _reverse(objective, u, t_end):
+    return jax.grad(objective.loss)(u, t_end)
 
+
+@eqx.filter_jit
+def _forward(objective, u, t_end):
+    return jax.jacfwd(objective.loss)(u, t_end)
+
+
+def _replace_last(law, weight):
     return eqx.tree_at(lambda m: m.correction.layers[-1].weight, law, weight)
 
 
