@@ -48,6 +48,7 @@ from frictionjax.friction import AsymmetricSplineLuGre, GreyBoxLuGre, SplineLuGr
 
 from .fit import _Clock
 from .model import ExperimentBatch, batch_axis, solve_at
+from .optax_stage import init_state, strongly_typed
 
 #: Continuation stages: fractions of the fitted part of the records.
 DEFAULT_STAGES = (0.25, 0.5, 1.0)
@@ -291,7 +292,7 @@ def fit_learned(
         holdout=float(holdout),
     )
     fitted_end = max(float(np.max(b.ts)) for b in batches) * (1.0 - holdout)
-    u = unconstrained(law, fields)
+    u = strongly_typed(unconstrained(law, fields))
     clock = _Clock()
     history, checks = [], []
     iterations, best_iteration = 0, 0
@@ -300,8 +301,7 @@ def fit_learned(
     for index, fraction in enumerate(stages):
         last = index == len(stages) - 1
         t_end = jnp.asarray(fraction * fitted_end, dtype=float)
-        with jax.numpy_dtype_promotion("standard"):
-            state = optimizer.init(u)
+        state = init_state(optimizer, u)
         value, grad = clock.timed(_value_and_grad, objective, u, t_end)
         stale, message = 0, "maximum iterations reached"
         for step in range(1, max_iterations + 1):

@@ -52,6 +52,31 @@ def named_optimizer(name: str) -> optax.GradientTransformation:
     return OPTAX_OPTIMIZERS[name]()
 
 
+def strongly_typed(tree):
+    """`tree` with every array leaf strongly typed (same dtype and values).
+
+    A weakly typed array (`jnp.asarray(0.0)`, or anything computed only
+    from Python scalars) and its strongly typed twin are different input
+    types to `jax.jit`, so a jitted step fed a weak value and then its own
+    strong output compiles twice."""
+    return jax.tree.map(
+        lambda leaf: jnp.asarray(leaf, dtype=leaf.dtype) if eqx.is_array(leaf) else leaf,
+        tree,
+    )
+
+
+def init_state(optimizer: optax.GradientTransformation, params):
+    """`optimizer.init(params)`, strongly typed (`strongly_typed`).
+
+    optax starts some counters and scalars of its states weakly typed (L-BFGS'
+    line-search value and step size, for example) and its `update` returns
+    them strongly typed: without this a jitted update step compiles a second
+    time at its second call, a minute for a fit through the stiff solver."""
+    # optax mixes int32 and int64 counters, which strict promotion refuses.
+    with jax.numpy_dtype_promotion("standard"):
+        return strongly_typed(optimizer.init(strongly_typed(params)))
+
+
 class _Preconditioned(eqx.Module):
     """The loss in coordinates `u` with `theta = theta0 + P u`, where
     `P = L^-T` and `L L^T` is the Gauss-Newton matrix at `theta0`: there the
@@ -152,18 +177,17 @@ def optax_stage(
     transform = _transform(hessian) if precondition else np.eye(theta.size)
     objective = _Preconditioned(
         problem=problem,
-        theta0=jnp.asarray(theta),
-        transform=jnp.asarray(transform),
+        theta0=jnp.asarray(theta, dtype=float),
+        transform=jnp.asarray(transform, dtype=float),
         t_end=jnp.asarray(t_end, dtype=float),
     )
-    u = jnp.zeros_like(objective.theta0)
-    with jax.numpy_dtype_promotion("standard"):
-        opt_state = optimizer.init(u)
+    u = jnp.zeros(objective.theta0.shape, dtype=float)
+    opt_state = init_state(optimizer, u)
     # The stage's start: the loss and the gradient in u (g_u = P^T g_theta)
     # from the linearisation already taken, so no reverse pass is compiled
     # for it.
-    value = jnp.asarray(value)
-    grad = jnp.asarray(transform.T @ gradient)
+    value = jnp.asarray(value, dtype=float)
+    grad = jnp.asarray(transform.T @ gradient, dtype=float)
     iterations, evaluations, scale = 1, 0, 1.0
     message, converged = "maximum iterations reached", False
     while True:
