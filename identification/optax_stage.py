@@ -59,10 +59,11 @@ def strongly_typed(tree):
     from Python scalars) and its strongly typed twin are different input
     types to `jax.jit`, so a jitted step fed a weak value and then its own
     strong output compiles twice."""
-    return jax.tree.map(
-        lambda leaf: jnp.asarray(leaf, dtype=leaf.dtype) if eqx.is_array(leaf) else leaf,
-        tree,
-    )
+
+    def strong(leaf):
+        return jnp.asarray(leaf, dtype=leaf.dtype) if eqx.is_array(leaf) else leaf
+
+    return jax.tree.map(strong, tree)
 
 
 def init_state(optimizer: optax.GradientTransformation, params):
