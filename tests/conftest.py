@@ -8,3 +8,12 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
+
+from hypothesis import settings  # noqa: E402
+
+# The property tests draw the same examples on every run ("ci", the default),
+# so a result depends on the code alone; `--hypothesis-profile explore` draws
+# new ones each run to search further.
+settings.register_profile("ci", derandomize=True, database=None)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile("ci")
