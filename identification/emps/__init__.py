@@ -5,9 +5,9 @@ least squares (`idim_ls`, the published method), and improve it by fitting
 the closed-loop simulation to the record (`fit_closed_loop`, input or output
 error, Levenberg-Marquardt with standard errors). The flexible friction laws
 (a spline Stribeck curve, LuGre plus a network) are fitted through the same
-closed loop by optax in reverse mode (`fit_learned_carriage`), and any fit is
-scored on another record, one with known force pulses included
-(`score_carriage`).
+closed loop by optax in reverse mode (`identification.emps.learned`), and any
+fit is scored on another record, one with known force pulses included
+(`identification.emps.score`).
 
 Reference: A. Janot, M. Gautier, M. Brunot, "Data Set and Reference Models of
 EMPS", Workshop on Nonlinear System Identification Benchmarks, 2019.
@@ -39,14 +39,6 @@ from .fit import initial_guess as initial_guess
 from .idim import FilterSettings as FilterSettings
 from .idim import IDIMResult as IDIMResult
 from .idim import idim_ls as idim_ls
-from .learned import CarriageLearnedFit as CarriageLearnedFit
-from .learned import CarriageObjective as CarriageObjective
-from .learned import carriage_objective as carriage_objective
-from .learned import fit_learned_carriage as fit_learned_carriage
-from .learned import start_law as start_law
-from .score import CarriageFit as CarriageFit
-from .score import read_carriage_fit as read_carriage_fit
-from .score import score_carriage as score_carriage
 
 #: The published IDIM-LS reference (data README; Janot et al. 2019).
 PUBLISHED = {
