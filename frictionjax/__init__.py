@@ -61,6 +61,7 @@ _EXPORTS = {
     "chapter_sweep": ".sweep",
     "grid": ".sweep",
     "sweep": ".sweep",
+    "clear_caches": "._exported",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -13,10 +13,12 @@ replaced.
 """
 
 import functools
+import gc
 import hashlib
 import importlib.metadata
 import os
-from collections.abc import Callable, Sequence
+import weakref
+from collections.abc import Callable, Hashable, Sequence
 from pathlib import Path
 
 import equinox as eqx
@@ -149,3 +151,48 @@ def compile_tree(name: str, fn: Callable, args: tuple, key: str = "") -> Callabl
         return program(*jax.tree.leaves(eqx.filter(args, eqx.is_array)))
 
     return call
+
+
+class ProgramCache:
+    """Compiled programs kept in this process, by key: at most `size`, the
+    oldest dropped first. Every instance is emptied by `clear_caches`."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self._programs: dict = {}
+        _CACHES.add(self)
+
+    def get(self, key: Hashable, build: Callable[[], Callable]) -> Callable:
+        """The program under `key`, made by `build()` if it is not kept."""
+        if key not in self._programs:
+            if len(self._programs) >= self.size:
+                self._programs.pop(next(iter(self._programs)))
+            self._programs[key] = build()
+        return self._programs[key]
+
+    def __contains__(self, key: Hashable) -> bool:
+        return key in self._programs
+
+    def clear(self) -> None:
+        """Drop every kept program."""
+        self._programs.clear()
+
+
+_CACHES: "weakref.WeakSet[ProgramCache]" = weakref.WeakSet()
+
+
+def clear_caches() -> None:
+    """Release every compiled program this process holds: this package's
+    (the sweep's and the fit's `ProgramCache`s) and JAX's own caches
+    (`jax.clear_caches`).
+
+    Each XLA CPU executable holds memory mappings of its machine code (about
+    400 for one `simulate`), and Linux allows a process 65,530 by default
+    (`vm.max_map_count`): a long session that compiles hundreds of different
+    programs runs out of them, and XLA's compiler then crashes the process.
+    The next call of anything recompiles it (or loads it from the persistent
+    cache)."""
+    for cache in list(_CACHES):
+        cache.clear()
+    jax.clear_caches()
+    gc.collect()

@@ -36,7 +36,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from ._exported import compile_flat
+from ._exported import ProgramCache, compile_flat
 from .forcing import LinearRelease
 from .metrics import METRIC_NAMES, trajectory_metrics
 from .models import FRICTION_MODELS, friction_parameters, make_friction
@@ -187,7 +187,7 @@ def _batch_function(mesh: Mesh, paths, duration, dt):
 
 
 _BATCH_KEYS: dict = {}
-_COMPILED: dict = {}
+_COMPILED = ProgramCache(16)
 
 
 def _compiled(run_chunk, system, solver, values):
@@ -210,10 +210,8 @@ def _compiled(run_chunk, system, solver, values):
         hash(key)
     except TypeError:
         return run_chunk.lower(system, solver, values).compile()
-    if key not in _COMPILED:
-        if len(_COMPILED) >= 16:
-            _COMPILED.pop(next(iter(_COMPILED)))
 
+    def build():
         def flat(values, *leaves):
             system, solver = eqx.combine(jax.tree.unflatten(treedef, leaves), static)
             return run_chunk(system, solver, values)
@@ -228,12 +226,13 @@ def _compiled(run_chunk, system, solver, values):
             ),
         )
 
-        def call(system, solver, values, program=program):
+        def call(system, solver, values):
             arrays = jax.tree.leaves(eqx.filter((system, solver), eqx.is_array))
             return program(values, *arrays)
 
-        _COMPILED[key] = call
-    return _COMPILED[key]
+        return call
+
+    return _COMPILED.get(key, build)
 
 
 def _to_host(leaf):

@@ -48,7 +48,7 @@ import optax
 from jaxtyping import Array, Float
 
 from frictionjax import SolverConfig
-from frictionjax._exported import compile_tree, source_digest
+from frictionjax._exported import ProgramCache, compile_tree, source_digest
 
 from .experiments import DEFAULT_WINDOW_SAMPLES, OPTIMIZER_NAMES, STRATEGIES
 from .levenberg_marquardt import MAX_LOG_STEP, StartFailed, levenberg_marquardt
@@ -374,25 +374,27 @@ class _Clock:
             args,
         )
         key = (fn, repr(shapes))
-        if key not in _PROGRAMS:
-            if len(_PROGRAMS) >= 16:
-                _PROGRAMS.pop(next(iter(_PROGRAMS)))
-            start = time.perf_counter()
-            _PROGRAMS[key] = compile_tree(
+        kept = key in _PROGRAMS
+        start = time.perf_counter()
+        program = _PROGRAMS.get(
+            key,
+            lambda: compile_tree(
                 f"fit_{name}",
                 fn,
                 args,
                 key=f"identification.fit.{name}\n{source_digest(_SOURCE)}",
-            )
+            ),
+        )
+        if not kept:
             self.compile_s += time.perf_counter() - start
-        return _PROGRAMS[key]
+        return program
 
 
 #: Compiled `loss` and `normal_equations` programs of this process, by
 #: function and argument shapes (static fields included): a second fit of
 #: the same problem shapes compiles nothing, as the jitted functions' own
-#: caches did.
-_PROGRAMS: dict = {}
+#: caches did (`frictionjax.clear_caches` empties it).
+_PROGRAMS = ProgramCache(16)
 
 
 #: Where `identification`'s source lies: its digest keys the stored programs.

@@ -1,7 +1,6 @@
 """Test configuration: float64 and strict dtype promotion, headless plotting,
 reproducible property tests, compiled programs released after each file."""
 
-import gc
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -24,18 +23,11 @@ settings.load_profile("ci")
 
 @pytest.fixture(autouse=True, scope="module")
 def release_compiled_programs():
-    """Drop every compiled program after each test file.
-
-    Each XLA CPU executable holds memory mappings (about 400 for one
-    `simulate`), and Linux allows a process 65,530 (`vm.max_map_count`): a
-    single process running the whole suite kept every program it compiled
-    and crashed inside XLA's compiler once the mappings ran out. JAX's caches
-    and the programs this project keeps per process are released here."""
+    """Release every compiled program after each test file
+    (`frictionjax.clear_caches`): a single process running the whole suite
+    kept them all and crashed inside XLA's compiler once their memory
+    mappings reached Linux's limit per process (`vm.max_map_count`)."""
     yield
-    from frictionjax.sweep import _compiled
-    from identification.fit import _PROGRAMS
+    import frictionjax
 
-    _compiled.cache_clear()
-    _PROGRAMS.clear()
-    jax.clear_caches()
-    gc.collect()
+    frictionjax.clear_caches()

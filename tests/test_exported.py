@@ -1,12 +1,17 @@
 """Stored traced programs (`frictionjax._exported`): written where the
-persistent cache is on, loaded instead of tracing, and ignored when damaged."""
+persistent cache is on, loaded instead of tracing, and ignored when damaged;
+the programs kept in memory, and their release."""
+
+import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import frictionjax as fj
 from frictionjax import _exported
+from frictionjax._exported import ProgramCache
 
 
 @pytest.fixture
@@ -75,3 +80,26 @@ def test_tree_program_keys_static_fields_and_takes_new_values(cache_dir):
         np.asarray(cube(Scaled(jnp.asarray(1.0), 3), x)), np.arange(4.0) ** 3
     )
     assert len(list((cache_dir / "frictionjax-exported").glob("s-*.jaxexport"))) == 2
+
+
+def _memory_mappings() -> int:
+    with open(f"/proc/{os.getpid()}/maps") as maps:
+        return sum(1 for _ in maps)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/maps"), reason="Linux only")
+def test_clear_caches_releases_the_programs_and_their_memory_mappings():
+    kept = ProgramCache(4)
+    built = []
+    program = kept.get("a", lambda: built.append(1) or (lambda: 1))
+    assert kept.get("a", lambda: built.append(2)) is program and built == [1]
+    # The mappings of a simulation's executables go with JAX's caches.
+    fj.clear_caches()
+    before = _memory_mappings()
+    fj.simulate(fj.Linkage(), duration=0.05).x.block_until_ready()
+    compiled = _memory_mappings()
+    fj.clear_caches()
+    assert "a" not in kept
+    released = _memory_mappings()
+    assert compiled - before > 50, (before, compiled)
+    assert released - before < 0.5 * (compiled - before), (before, compiled, released)
