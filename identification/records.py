@@ -7,6 +7,7 @@ and the column, which neither does.
 """
 
 import csv
+import json
 import math
 import os
 from pathlib import Path
@@ -16,6 +17,29 @@ import numpy as np
 
 class DataError(ValueError):
     """A bad experiment file or record; the message names file, row and field."""
+
+
+def read_json_object(
+    path: str | os.PathLike, error: type[DataError] = DataError, what: str = "file"
+) -> dict:
+    """The JSON object in the file `path` (`what` it is, for the messages).
+
+    Raises:
+        error: a missing or unreadable file, invalid JSON, or JSON that is not
+            an object; one line naming the file.
+    """
+    path = Path(path)
+    try:
+        content = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{path}: {what} not found") from None
+    except (OSError, UnicodeDecodeError) as reason:
+        raise error(f"{path}: cannot read: {reason}") from None
+    except json.JSONDecodeError as reason:
+        raise error(f"{path}: not valid JSON: {reason}") from None
+    if not isinstance(content, dict):
+        raise error(f"{path}: expected a JSON object")
+    return content
 
 
 def read_columns(

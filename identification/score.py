@@ -9,7 +9,6 @@ benchmark (Janot et al. 2019) and of `frictionjax compare`'s hold-out error.
 """
 
 import csv
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +21,7 @@ from frictionjax import SolverConfig
 
 from .experiments import INITIAL_VALUES, ExperimentFile, read_record
 from .model import ExperimentBatch, batch_axis, make_batches, solve_states
-from .records import DataError, read_columns
+from .records import DataError, read_columns, read_json_object
 
 
 def read_fit_params(path: str | Path) -> dict[str, float]:
@@ -35,15 +34,7 @@ def read_fit_params(path: str | Path) -> dict[str, float]:
             message names the file and the field.
     """
     path = Path(path)
-    try:
-        content = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DataError(f"{path}: fit file not found") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise DataError(f"{path}: cannot read: {error}") from None
-    except json.JSONDecodeError as error:
-        raise DataError(f"{path}: not valid JSON: {error}") from None
-    params = content.get("params") if isinstance(content, dict) else None
+    params = read_json_object(path, what="fit file").get("params")
     if not isinstance(params, dict) or not params:
         raise DataError(f"{path}: params: expected a table of parameter values")
     out = {}

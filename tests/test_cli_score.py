@@ -98,7 +98,8 @@ def test_wrong_parameters_score_worse(tmp_path, capsys, record):
 
 BAD_FITS = [
     (None, "fit file not found"),
-    ("[1, 2]", "params: expected a table"),
+    ("[1, 2]", "expected a JSON object"),
+    ('{"params": [1, 2]}', "params: expected a table"),
     ('{"params": {"mu": 0.1}}', "params.mu: not a friction parameter"),
     ('{"params": {"Fs": "big"}}', "params.Fs: must be a finite number"),
     ('{"params": {"Fs": NaN}}', "params.Fs: must be a finite number"),

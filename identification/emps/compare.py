@@ -209,9 +209,9 @@ def main(argv=None) -> int:
     import json
     import sys
 
-    from frictionjax.cli.common import prepare_out_dir, write_text_atomic
+    from frictionjax.cli.common import write_text_atomic
 
-    from .data import DATA_ENV, EMPSDataError, find_emps_data, load_emps
+    from .data import DATA_ENV, record_and_output
 
     parser = argparse.ArgumentParser(
         prog="python -m identification.emps.compare",
@@ -222,14 +222,8 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="results/emps", help="output directory")
     parser.add_argument("--no-holdout", action="store_true", help="skip hold-out fits")
     args = parser.parse_args(argv)
-    path = find_emps_data(args.data)
     try:
-        if path is None:
-            raise EMPSDataError(
-                f"data: no EMPS data file found (give --data or {DATA_ENV})"
-            )
-        record = load_emps(path)
-        out = prepare_out_dir(args.out)
+        record, path, out = record_and_output(args.data, args.out)
     except ValueError as error:
         print(f"identification.emps.compare: error: {error}", file=sys.stderr)
         return 2

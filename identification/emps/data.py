@@ -153,3 +153,26 @@ def find_emps_data(path: str | Path | None = None) -> Path | None:
         if candidate.is_file():
             return candidate
     return None
+
+
+def record_and_output(data: str | Path | None, out: str | Path):
+    """What an EMPS script starts from: the record (`data`, else as
+    `find_emps_data` finds it), its path, and the output directory, made
+    ready (`frictionjax.cli.common.prepare_out_dir`).
+
+    Returns:
+        `(record, path, out_dir)`.
+
+    Raises:
+        ValueError: no data file, a bad record, or an unusable output
+            directory; the message names which.
+    """
+    from frictionjax.cli.common import prepare_out_dir
+
+    path = find_emps_data(data)
+    if path is None:
+        raise EMPSDataError(
+            f"data: no EMPS data file found (give --data or {DATA_ENV})"
+        )
+    record = load_emps(path)
+    return record, path, prepare_out_dir(out)

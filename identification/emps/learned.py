@@ -657,9 +657,9 @@ def main(argv=None) -> int:
     import json
     import sys
 
-    from frictionjax.cli.common import prepare_out_dir, write_text_atomic
+    from frictionjax.cli.common import write_text_atomic
 
-    from .data import DATA_ENV, EMPSDataError, find_emps_data, load_emps
+    from .data import DATA_ENV, record_and_output
     from .fit import holdout_split
 
     parser = argparse.ArgumentParser(
@@ -676,14 +676,8 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--max-iterations", type=int, default=60)
     args = parser.parse_args(argv)
-    path = find_emps_data(args.data)
     try:
-        if path is None:
-            raise EMPSDataError(
-                f"data: no EMPS data file found (give --data or {DATA_ENV})"
-            )
-        record = load_emps(path)
-        out = prepare_out_dir(args.out)
+        record, path, out = record_and_output(args.data, args.out)
     except ValueError as error:
         print(f"identification.emps.learned: error: {error}", file=sys.stderr)
         return 2

@@ -10,7 +10,6 @@ after the controller's saturation, already in its `vir`) has the pulses added
 to the simulated motor force and voltage alike.
 """
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +19,7 @@ import numpy as np
 from frictionjax import SampledRecord
 from frictionjax.models import parameter_values, replace_parameters
 
+from ..records import read_json_object
 from .closed_loop import (
     EMPS_CONSTANTS,
     MODEL_PARAMETERS,
@@ -80,16 +80,7 @@ def read_carriage_fit(path: str | Path, experiment: CarriageExperiment) -> Carri
             the message names the file and the field.
     """
     path = Path(path)
-    try:
-        content = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise EMPSDataError(f"{path}: fit file not found") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise EMPSDataError(f"{path}: cannot read: {error}") from None
-    except json.JSONDecodeError as error:
-        raise EMPSDataError(f"{path}: not valid JSON: {error}") from None
-    if not isinstance(content, dict):
-        raise EMPSDataError(f"{path}: expected a JSON object")
+    content = read_json_object(path, EMPSDataError, "fit file")
     model = content.get("model", experiment.model)
     if model not in MODEL_PARAMETERS and model not in LEARNED_MODELS:
         raise EMPSDataError(
