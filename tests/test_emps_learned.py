@@ -226,6 +226,19 @@ def test_the_command_without_the_record_is_one_line_and_exit_2(
     assert len(lines) == 1 and "data:" in lines[0]
 
 
+def test_a_mistyped_data_path_is_reported_not_replaced(tmp_path, capsys):
+    # (even where the record exists in its default place)
+    from identification.emps.compare import main as compare_main
+    from identification.emps.learned import main
+
+    missing = tmp_path / "DATA_EMPS_typo.csv"
+    for command in (main, compare_main):
+        assert command(["--data", str(missing), "--out", str(tmp_path / "o")]) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and f"--data: no DATA_EMPS.csv at {missing}" in lines[0]
+    assert not (tmp_path / "o").exists()
+
+
 def test_without_validation_rows_the_fitted_error_chooses():
     record = _record(FALLING, rows=60)
     law, _ = start_law("greybox_lugre", FALLING)

@@ -133,26 +133,23 @@ def _repo_root() -> Path:
 def find_emps_data(path: str | Path | None = None) -> Path | None:
     """The EMPS data file to use, or `None` if there is none.
 
-    Looks at, in order: `path` (a file, or a folder holding `DATA_EMPS.csv`),
-    then the environment variable `FRICTIONJAX_EMPS_DATA` (same) if it is
-    set, else `../shared/data/emps/DATA_EMPS.csv` relative to the repository
-    root. A variable that names no file means no data (it is not passed over
-    for the default place), so setting it to an empty folder runs everything
-    as on a machine without the record.
+    Looks at `path` (a file, or a folder holding `DATA_EMPS.csv`) if it is
+    given, else the environment variable `FRICTIONJAX_EMPS_DATA` (same) if it
+    is set, else `../shared/data/emps/DATA_EMPS.csv` relative to the
+    repository root. A path or variable that names no file means no data (it
+    is not passed over for the next place), so a mistyped `--data` is
+    reported rather than replaced, and setting the variable to an empty
+    folder runs everything as on a machine without the record.
     """
-    candidates = []
     if path is not None:
-        candidates.append(Path(path))
-    if os.environ.get(DATA_ENV):
-        candidates.append(Path(os.environ[DATA_ENV]))
+        candidate = Path(path)
+    elif os.environ.get(DATA_ENV):
+        candidate = Path(os.environ[DATA_ENV])
     else:
-        candidates.append(_repo_root().parent / "shared" / "data" / "emps")
-    for candidate in candidates:
-        if candidate.is_dir():
-            candidate = candidate / DATA_NAME
-        if candidate.is_file():
-            return candidate
-    return None
+        candidate = _repo_root().parent / "shared" / "data" / "emps"
+    if candidate.is_dir():
+        candidate = candidate / DATA_NAME
+    return candidate if candidate.is_file() else None
 
 
 def record_and_output(data: str | Path | None, out: str | Path):
@@ -170,6 +167,8 @@ def record_and_output(data: str | Path | None, out: str | Path):
     from frictionjax.cli.common import prepare_out_dir
 
     path = find_emps_data(data)
+    if path is None and data is not None:
+        raise EMPSDataError(f"--data: no {DATA_NAME} at {data}")
     if path is None:
         raise EMPSDataError(
             f"data: no EMPS data file found (give --data or {DATA_ENV})"
