@@ -75,10 +75,15 @@ def run(args: argparse.Namespace) -> int:
     except DataError as error:
         raise UserError(str(error))
     figure = score_figure(scores, title=f"{spec.path.name} with {args.params.name}")
+    return _write_outputs(
+        out, figure, score_table(scores), score_json(scores, args.params)
+    )
+
+
+def _write_outputs(out, figure, table: str, content: dict) -> int:
+    """Write score.png, score.md and score.json into `out`; print the table."""
     save_figure_atomic(figure, out / "score.png", dpi=110)
-    table = score_table(scores)
     write_text_atomic(out / "score.md", table)
-    content = score_json(scores, args.params)
     write_text_atomic(out / "score.json", json.dumps(content, indent=2) + "\n")
     print(table, end="")
     print(f"wrote {out / 'score.json'}, {out / 'score.md'}, {out / 'score.png'}")
@@ -110,11 +115,5 @@ def run_carriage(args: argparse.Namespace) -> int:
         title=f"{experiment.name} ({score.model}) with {args.params.name}: force "
         f"error {score.errors['force']:.3g} %",
     )
-    save_figure_atomic(figure, out / "score.png", dpi=110)
     table = carriage_score_table(score)
-    write_text_atomic(out / "score.md", table)
-    content = carriage_score_json(score, args.params)
-    write_text_atomic(out / "score.json", json.dumps(content, indent=2) + "\n")
-    print(table, end="")
-    print(f"wrote {out / 'score.json'}, {out / 'score.md'}, {out / 'score.png'}")
-    return 0
+    return _write_outputs(out, figure, table, carriage_score_json(score, args.params))
