@@ -128,8 +128,15 @@ def build_friction(model: str, values: dict) -> AbstractFriction:
 
 def build_carriage(model: str, values: dict, x0=0.0, v0=0.0) -> Carriage:
     """The carriage of `model`: mass `M`, gain `gtau`, `offset` from `values`."""
+    return carriage_with(build_friction(model, values), values, x0, v0)
+
+
+def carriage_with(law: AbstractFriction, values: dict, x0=0.0, v0=0.0) -> Carriage:
+    """The carriage with the friction law `law` (any `AbstractFriction`):
+    mass `M` (kg), gain `gtau` (N/V), `offset` (N) from `values`; starting
+    position `x0` (m) and velocity `v0` (m/s)."""
     return Carriage(
-        friction=build_friction(model, values),
+        friction=law,
         mass=_scalar(values["M"]),
         gain=_scalar(values["gtau"]),
         offset=_scalar(values["offset"]),
@@ -254,14 +261,7 @@ def simulate_law(
             as a record's `vir` does.
     """
     controller = build_controller(values, delay=delay, dt=start.dt)
-    carriage = Carriage(
-        friction=law,
-        mass=_scalar(values["M"]),
-        gain=_scalar(values["gtau"]),
-        offset=_scalar(values["offset"]),
-        x0=start.x0,
-        v0=start.v0,
-    )
+    carriage = carriage_with(law, values, x0=start.x0, v0=start.v0)
     return simulate_closed_loop(
         carriage,
         controller,
@@ -324,3 +324,17 @@ def simulation_errors(record: EMPSRecord, position, voltage, gain: float) -> dic
         ),
         "force": relative_error(gain * record.vir, gain * np.asarray(voltage)),
     }
+
+
+def window_errors(
+    record: EMPSRecord, simulated: SampledRecord, gain: float, rows=slice(None)
+) -> dict:
+    """`simulation_errors` of the rows `rows` (a slice of `record`'s rows) of
+    a closed-loop simulation `simulated` of the whole record, percent."""
+    part = record.window(rows.start or 0, rows.stop or len(record))
+    return simulation_errors(
+        part,
+        np.asarray(simulated.position)[rows],
+        np.asarray(simulated.voltage)[rows],
+        gain,
+    )

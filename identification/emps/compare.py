@@ -11,10 +11,8 @@ and scored there (hold-out).
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
 from . import PUBLISHED
-from .closed_loop import EMPS_CONSTANTS, simulate_record, simulation_errors
+from .closed_loop import EMPS_CONSTANTS, simulate_record, window_errors
 from .data import EMPSRecord
 from .fit import fit_closed_loop, holdout_split
 from .idim import idim_ls
@@ -81,13 +79,7 @@ VARIANTS = (
 
 def _errors(model, values, record, delay, rows=slice(None)):
     simulated = simulate_record(model, values, record, delay)
-    part = record.window(rows.start or 0, rows.stop or len(record))
-    return simulation_errors(
-        part,
-        np.asarray(simulated.position)[rows],
-        np.asarray(simulated.voltage)[rows],
-        values["gtau"],
-    )
+    return window_errors(record, simulated, values["gtau"], rows)
 
 
 def comparison(record: EMPSRecord, variants=VARIANTS, holdout: bool = True) -> list:

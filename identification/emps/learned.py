@@ -58,6 +58,7 @@ from .closed_loop import (
     LoopStart,
     simulate_law,
     simulation_errors,
+    window_errors,
 )
 from .data import EMPSRecord
 from .fit import _from_theta, _kind, _to_theta
@@ -246,17 +247,18 @@ class CarriageObjective(eqx.Module):
             law, self.values(u), self.start, self.delay, self.substeps, self.integrator
         )
 
-    def _squared_error(self, u: dict, mask) -> Float[Array, ""]:
-        simulated = self.simulate(u)
-        r = jnp.where(mask, self.vir - simulated.voltage, 0.0)
+    def _squared_fraction(self, voltage, mask) -> Float[Array, ""]:
+        # ||vir - voltage||^2/||vir||^2 over the rows of `mask`.
+        r = jnp.where(mask, self.vir - voltage, 0.0)
         reference = jnp.sum(jnp.where(mask, jnp.square(self.vir), 0.0))
-        return 1e4 * jnp.sum(jnp.square(r)) / reference
+        return jnp.sum(jnp.square(r)) / reference
 
     def loss(self, u: dict, t_end) -> Float[Array, ""]:
         """`0.5*(force error %)^2` over the fitted rows up to `t_end` (s from
         the first row) plus the penalty; infinite where the loop diverged."""
         mask = (self.ts <= t_end) & (self.ts < self.split)
-        value = 0.5 * self._squared_error(u, mask)
+        voltage = self.simulate(u).voltage
+        value = 0.5 * 1e4 * self._squared_fraction(voltage, mask)
         value = value + self.regularization * roughness(constrained(self.law, u["law"]))
         return jnp.where(jnp.isfinite(value), value, jnp.inf)
 
@@ -264,13 +266,12 @@ class CarriageObjective(eqx.Module):
         """The force errors (percent) of the fitted and validation rows;
         without validation rows (`split` infinite) the fitted rows' twice,
         so that the fitted error picks the parameters."""
-        simulated = self.simulate(u)
+        voltage = self.simulate(u).voltage
         fitted = self.ts < self.split
-        out = []
-        for mask in (fitted, ~fitted):
-            r = jnp.where(mask, self.vir - simulated.voltage, 0.0)
-            reference = jnp.sum(jnp.where(mask, jnp.square(self.vir), 0.0))
-            out.append(100.0 * jnp.sqrt(jnp.sum(jnp.square(r)) / reference))
+        out = [
+            100.0 * jnp.sqrt(self._squared_fraction(voltage, mask))
+            for mask in (fitted, ~fitted)
+        ]
         if not np.isfinite(self.split):
             out[1] = out[0]
         return tuple(jnp.where(jnp.isfinite(s), s, jnp.nan) for s in out)
@@ -550,16 +551,6 @@ def fit_json(fit: CarriageLearnedFit, holdout: dict | None = None) -> dict:
     }
 
 
-def _window_errors(record, simulated, gain, rows: slice) -> dict:
-    part = record.window(rows.start or 0, rows.stop or len(record))
-    return simulation_errors(
-        part,
-        np.asarray(simulated.position)[rows],
-        np.asarray(simulated.voltage)[rows],
-        gain,
-    )
-
-
 def holdout_row(record: EMPSRecord, models=LEARNED_MODELS, **options) -> list[dict]:
     """The hold-out rows of the comparison table for the flexible laws.
 
@@ -599,10 +590,10 @@ def holdout_row(record: EMPSRecord, models=LEARNED_MODELS, **options) -> list[di
             fit.options["integrator"],
         )
         gain = fit.values["gtau"]
-        held = _window_errors(record, whole, gain, tail)
+        held = window_errors(record, whole, gain, tail)
         holdout = {
             "first_row": row,
-            "errors_percent_fit_part": _window_errors(record, whole, gain, head),
+            "errors_percent_fit_part": window_errors(record, whole, gain, head),
             "errors_percent_held_out": held,
             "errors_percent_whole_record": simulation_errors(
                 record, whole.position, whole.voltage, gain
