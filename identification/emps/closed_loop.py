@@ -169,6 +169,8 @@ class LoopStart(eqx.Module):
         x0: measured position at the start, m.
         v0: the controller's velocity estimate at the start, m/s.
         dt: sample period, s.
+        pulses: the record's known force added after the controller's
+            saturation, N, one per sample (`None`: the record has none).
     """
 
     reference: Float[Array, " n"]
@@ -177,6 +179,7 @@ class LoopStart(eqx.Module):
     x0: Float[Array, ""]
     v0: Float[Array, ""]
     dt: float = eqx.field(static=True)
+    pulses: Float[Array, " n"] | None = None
 
     @classmethod
     def from_record(cls, record: EMPSRecord, values: dict, delay: int = 1):
@@ -198,6 +201,7 @@ class LoopStart(eqx.Module):
             x0=jnp.asarray(record.qm[0]),
             v0=jnp.asarray(velocity),
             dt=record.dt,
+            pulses=None if record.pulses is None else jnp.asarray(record.pulses),
         )
 
 
@@ -220,7 +224,7 @@ def simulate_from(
         substeps: integrator steps per period (default `default_substeps`;
             the integrator is `default_integrator`'s).
         pulses: a known force added after the controller's saturation, N,
-            one per sample, or `None` (`simulate_law`).
+            one per sample, or `None` for the start's (`simulate_law`).
     """
     if substeps is None:
         substeps = default_substeps(model)
@@ -257,11 +261,13 @@ def simulate_law(
         integrator: `"rk4"` or `"rodas5p"` (`frictionjax.controllers`).
         pulses: a known force added to the motor after the controller's
             saturation, N, one per sample (held like the output); `None`
-            for none. The returned `voltage` then includes `pulses/gtau`,
-            as a record's `vir` does.
+            for the start's (`LoopStart.pulses`, the record's). The returned
+            `voltage` then includes `pulses/gtau`, as a record's `vir` does.
     """
     controller = build_controller(values, delay=delay, dt=start.dt)
     carriage = carriage_with(law, values, x0=start.x0, v0=start.v0)
+    if pulses is None:
+        pulses = start.pulses
     return simulate_closed_loop(
         carriage,
         controller,
@@ -289,8 +295,7 @@ def simulate_record(
     """
     values = {**EMPS_CONSTANTS, **values}
     start = LoopStart.from_record(record, values, delay)
-    pulses = None if record.pulses is None else jnp.asarray(record.pulses)
-    return simulate_from(model, values, start, delay, substeps, pulses)
+    return simulate_from(model, values, start, delay, substeps)
 
 
 def relative_error(measured, simulated) -> float:

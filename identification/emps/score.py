@@ -144,7 +144,6 @@ def simulate_fit(fit: CarriageFit, record: EMPSRecord, rig: dict) -> SampledReco
     template = template_law(fit.model, fit.structure)
     names = [n for n in parameter_values(template) if n in values]
     law = replace_parameters(template, names, [values[n] for n in names])
-    pulses = None if record.pulses is None else np.asarray(record.pulses)
     return simulate_law(
         law,
         values,
@@ -152,7 +151,6 @@ def simulate_fit(fit: CarriageFit, record: EMPSRecord, rig: dict) -> SampledReco
         fit.delay,
         fit.substeps,
         fit.integrator,
-        pulses,
     )
 
 
