@@ -208,7 +208,9 @@ def _update(
 
 
 @eqx.filter_jit
-def _scores(objective: "EarlyStoppingObjective", u):
+def scores(objective: "EarlyStoppingObjective", u):
+    """`objective.scores(u)`, compiled once per objective structure: the
+    fitted and held-out scores that `minimize_with_early_stopping` checks."""
     return objective.scores(u)
 
 
@@ -403,7 +405,7 @@ def minimize_with_early_stopping(
             iterations += 1
             history.append((iterations, float(t_end), float(value)))
             if last and (step % check_every == 0 or step == max_iterations):
-                train, held = (float(s) for s in clock.timed(_scores, objective, u))
+                train, held = (float(s) for s in clock.timed(scores, objective, u))
                 checks.append((iterations, train, held))
                 if held < best_holdout:
                     best_u, best_holdout, best_iteration, stale = (
@@ -420,11 +422,11 @@ def minimize_with_early_stopping(
             if 0 <= improvement <= loss_rtol * abs(float(value)):
                 message = "objective stalled"
                 break
-    train, held = (float(s) for s in clock.timed(_scores, objective, u))
+    train, held = (float(s) for s in clock.timed(scores, objective, u))
     checks.append((iterations, train, held))
     if held < best_holdout:
         best_u, best_holdout, best_iteration = u, held, iterations
-    train, held = (float(s) for s in clock.timed(_scores, objective, best_u))
+    train, held = (float(s) for s in clock.timed(scores, objective, best_u))
     return EarlyStoppingRun(
         u=best_u,
         train=train,

@@ -51,6 +51,7 @@ from ..learned import (
     constrained,
     minimize_with_early_stopping,
     roughness,
+    scores,
     unconstrained,
 )
 from .closed_loop import (
@@ -427,7 +428,8 @@ def fit_learned_carriage(
         substeps,
         integrator,
     )
-    start_scores = tuple(float(s) for s in _scores(objective, u))
+    # (the loop's own compiled scores: the start costs no second compile)
+    start_scores = tuple(float(s) for s in scores(objective, u))
     fitted_end = float(objective.ts[-1]) if not validation else objective.split
     run = minimize_with_early_stopping(
         objective,
@@ -466,11 +468,6 @@ def fit_learned_carriage(
             "stages": list(stages),
         },
     )
-
-
-@eqx.filter_jit
-def _scores(objective: CarriageObjective, u):
-    return objective.scores(u)
 
 
 def structure(law: AbstractFriction) -> dict:
