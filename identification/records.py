@@ -42,6 +42,17 @@ def read_json_object(
     return content
 
 
+def has_column(path: str | os.PathLike, column: str) -> bool:
+    """Whether the header line of the CSV file `path` names `column` (False
+    for a file that cannot be read: `read_columns` reports it)."""
+    try:
+        with open(path, newline="") as handle:
+            header = next(csv.reader(handle), [])
+    except (OSError, UnicodeDecodeError):
+        return False
+    return column in [name.strip() for name in header]
+
+
 def read_columns(
     path: str | os.PathLike,
     columns: tuple[str, ...],

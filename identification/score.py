@@ -8,7 +8,6 @@ velocity `v` where the CSV has a `v` column) is `100*||y - y_sim||/||y||`
 benchmark (Janot et al. 2019) and of `frictionjax compare`'s hold-out error.
 """
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +20,7 @@ from frictionjax import SolverConfig
 
 from .experiments import INITIAL_VALUES, ExperimentFile, read_record
 from .model import ExperimentBatch, batch_axis, make_batches, solve_states
-from .records import DataError, read_columns, read_json_object
+from .records import DataError, has_column, read_columns, read_json_object
 
 
 def read_fit_params(path: str | Path) -> dict[str, float]:
@@ -51,12 +50,6 @@ def read_fit_params(path: str | Path) -> dict[str, float]:
             )
         out[name] = float(value)
     return out
-
-
-def _has_column(path: Path, column: str) -> bool:
-    with open(path, newline="") as handle:
-        header = next(csv.reader(handle), [])
-    return column in [name.strip() for name in header]
 
 
 @eqx.filter_jit
@@ -122,7 +115,7 @@ def score_experiments(
     records = [read_record(e.data) for e in spec.experiments]
     velocities = {}
     for experiment in spec.experiments:
-        if _has_column(experiment.data, "v"):
+        if has_column(experiment.data, "v"):
             columns = read_columns(experiment.data, ("t", "v"), 1)
             velocities[experiment.name] = columns["v"]
     by_name = {e.name: (e, r) for e, r in zip(spec.experiments, records)}

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..records import DataError, read_columns
+from ..records import DataError, has_column, read_columns
 
 #: Columns the record must have, in any order.
 COLUMNS = ("t", "qm", "qg", "vir")
@@ -91,7 +91,7 @@ def load_emps(path: str | Path) -> EMPSRecord:
     """
     path = Path(path)
     try:
-        names = COLUMNS + ((PULSES,) if _header_has(path, PULSES) else ())
+        names = COLUMNS + ((PULSES,) if has_column(path, PULSES) else ())
         columns = read_columns(path, names, MIN_ROWS)
     except DataError as error:
         raise EMPSDataError(f"data: {error}") from None
@@ -115,15 +115,6 @@ def load_emps(path: str | Path) -> EMPSRecord:
         path=path,
         pulses=columns.get(PULSES),
     )
-
-
-def _header_has(path: Path, column: str) -> bool:
-    try:
-        with open(path, newline="") as handle:
-            header = handle.readline()
-    except (OSError, UnicodeDecodeError):
-        return False  # read_columns reports the file
-    return column in [name.strip() for name in header.split(",")]
 
 
 def _repo_root() -> Path:
