@@ -45,6 +45,7 @@ _EXPORTS = {
     "coulomb_exact": ".friction",
     "stribeck_curve": ".friction",
     "AbstractFriction": ".friction",
+    "simulate_exact_coulomb": ".set_valued",
     "Trajectory": ".simulate",
     "sample_times": ".simulate",
     "simulate": ".simulate",
@@ -124,6 +125,7 @@ if TYPE_CHECKING:
     from .friction import stribeck_curve as stribeck_curve
     from .metrics import Metrics as Metrics
     from .metrics import trajectory_metrics as trajectory_metrics
+    from .set_valued import simulate_exact_coulomb as simulate_exact_coulomb
     from .simulate import Trajectory as Trajectory
     from .simulate import sample_times as sample_times
     from .simulate import simulate as simulate
