@@ -14,19 +14,33 @@ from dataclasses import dataclass
 from . import PUBLISHED
 from .closed_loop import EMPS_CONSTANTS, simulate_record, window_errors
 from .data import EMPSRecord
-from .fit import fit_closed_loop, holdout_split
+from .fit import FitResult, fit_closed_loop, holdout_split, nested_start
 from .idim import idim_ls
 
 
 @dataclass(frozen=True)
 class Variant:
-    """One row: a model, its fitted names and the loop timing."""
+    """One row: a model, its fitted names and the loop timing.
+
+    Attributes:
+        label: the row's name.
+        model: the carriage model (`MODEL_PARAMETERS`).
+        names: the fitted parameters.
+        delay: controller output delay, samples.
+        latency: whether the loop latency is fitted.
+        start_from: the label of the variant (of `VARIANTS`) whose fit of the
+            same rows the fit starts from (`nested_start`); `None`: from
+            `initial_guess`.
+        max_iterations: Levenberg-Marquardt iteration limit.
+    """
 
     label: str
     model: str
     names: tuple
     delay: int
     latency: bool
+    start_from: str | None = None
+    max_iterations: int = 40
 
 
 #: The fitted rows of the table.
@@ -67,14 +81,56 @@ VARIANTS = (
         True,
     ),
     Variant(
-        "GMS (3 elements) + latency",
+        "GMS (3 elements) + latency, from the LuGre fit",
         "gms",
         ("M", "k_1", "k_2", "k_3", "sigma1", "sigma2", "Fc", "Fs", "Vs", "offset")
         + ("latency",),
         0,
         True,
+        start_from="LuGre + latency",
+        max_iterations=60,
     ),
 )
+
+
+def variant(label: str) -> Variant:
+    """The variant of `VARIANTS` called `label`."""
+    for candidate in VARIANTS:
+        if candidate.label == label:
+            return candidate
+    raise ValueError(
+        f"variant: expected one of {[v.label for v in VARIANTS]}, got {label!r}"
+    )
+
+
+def fit_variant(record: EMPSRecord, row: Variant, fitted: dict | None = None):
+    """Fit the variant `row` to `record` (`fit_closed_loop`).
+
+    A variant with `start_from` starts from the fit of that variant of the
+    same rows (`nested_start`): taken from `fitted` (fits of `record` by
+    label) if there, else fitted here first. Every fit made is added to
+    `fitted`.
+
+    Returns:
+        The `FitResult`.
+    """
+    fitted = {} if fitted is None else fitted
+    initial = None
+    if row.start_from is not None:
+        parent = fitted.get(row.start_from)
+        if parent is None:
+            parent = fit_variant(record, variant(row.start_from), fitted)
+        initial = nested_start(row.model, parent.params)
+    result = fit_closed_loop(
+        record,
+        model=row.model,
+        names=row.names,
+        delay=row.delay,
+        initial=initial,
+        max_iterations=row.max_iterations,
+    )
+    fitted[row.label] = result
+    return result
 
 
 def _errors(model, values, record, delay, rows=slice(None)):
@@ -130,9 +186,12 @@ def comparison(record: EMPSRecord, variants=VARIANTS, holdout: bool = True) -> l
             entry["holdout_errors"] = _errors(model, early_values, record, 1, tail)
         entry["wall_s"] = time.perf_counter() - started
         rows.append(entry)
+    # Fits by label, of the whole record and of its first two thirds: a
+    # variant's `start_from` fit is made once and shared.
+    whole: dict[str, FitResult] = {}
+    early_fits: dict[str, FitResult] = {}
     for variant in variants:
-        options = dict(model=variant.model, names=variant.names, delay=variant.delay)
-        result = fit_closed_loop(record, **options)
+        result = whole.get(variant.label) or fit_variant(record, variant, whole)
         entry = {
             "label": variant.label,
             "params": {n: result.params[n] for n in variant.names},
@@ -143,8 +202,13 @@ def comparison(record: EMPSRecord, variants=VARIANTS, holdout: bool = True) -> l
             "converged": result.converged,
             "wall_s": result.wall_s,
         }
+        if variant.start_from is not None:
+            entry["start_from"] = variant.start_from
+            entry["initial"] = {n: result.initial[n] for n in variant.names}
         if holdout:
-            early = fit_closed_loop(record.window(0, row), **options)
+            early = early_fits.get(variant.label) or fit_variant(
+                record.window(0, row), variant, early_fits
+            )
             entry["holdout_params"] = {n: early.params[n] for n in variant.names}
             entry["holdout_errors"] = _errors(
                 variant.model, early.params, record, variant.delay, tail
@@ -153,6 +217,8 @@ def comparison(record: EMPSRecord, variants=VARIANTS, holdout: bool = True) -> l
                 variant.model, early.params, record, variant.delay, head
             )
             entry["holdout_wall_s"] = early.wall_s
+            entry["holdout_iterations"] = early.iterations
+            entry["holdout_converged"] = early.converged
         rows.append(entry)
     return rows
 

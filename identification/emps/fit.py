@@ -183,6 +183,43 @@ def initial_guess(record: EMPSRecord, model: str, gain: float) -> dict:
     return {name: value for name, value in start.items() if name in allowed}
 
 
+def nested_start(model: str, values: dict) -> dict:
+    """A start for `model` from the fit of a law it contains (`values`, a
+    `FitResult.params`), the continuation the flexible laws also start from
+    (`identification.emps.learned`): every name `model` may fit
+    (`fittable`) that `values` has (M, offset, latency and the shared
+    friction parameters), and for GMS the element stiffnesses
+    `k_i = alpha_i*sigma0` from a LuGre (or elasto-plastic) fit.
+
+    Why GMS from LuGre: with `k_i = alpha_i*sigma0` and fractions summing to
+    1, the elements' total stiffness `sum(k_i)` is LuGre's bristle stiffness
+    and the shared damper `sigma1` LuGre's, so the presliding contact (an
+    exact spring and damper while the elements stick) is LuGre's; `sigma2`,
+    `Fc`, `Fs`, `Vs` give the same Stribeck map, and every element slips at
+    LuGre's steady deflection `g(v)/sigma0`. The three elements then act as
+    one (to first order the `k_i` are seen only through their sum), and the
+    fit starts where the nested law's fit ended instead of at bristles
+    fourteen times softer (the class defaults sum to 1e5 N/m).
+
+    Args:
+        model: the law to start (a carriage model).
+        values: the fitted values of the nested law's carriage fit.
+
+    Returns:
+        Starting values by name, for `fit_closed_loop`'s `initial`.
+    """
+    check_model(model)
+    allowed = fittable(model)
+    start = {name: float(values[name]) for name in allowed if name in values}
+    if model == "gms":
+        defaults = default_parameters(model)
+        elements = [name for name in allowed if name.startswith("k_")]
+        for i, name in enumerate(elements, start=1):
+            alpha = float(values.get(f"alpha_{i}", defaults[f"alpha_{i}"]))
+            start[name] = alpha * float(values["sigma0"])
+    return start
+
+
 class _Problem(eqx.Module):
     """The residual of one fit as a function of the transformed parameters."""
 

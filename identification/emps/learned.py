@@ -81,6 +81,10 @@ MIN_DROP = 1e-3
 #: moves at up to about 0.2 m/s).
 VELOCITY_SCALE = 0.1
 
+#: The comparison row (`identification.emps.compare.VARIANTS`) whose fit of
+#: the same rows every start is made from.
+LUGRE_VARIANT = "LuGre + latency"
+
 #: The LuGre values a start is made from.
 LUGRE_NAMES = ("sigma0", "sigma1", "sigma2", "Fc", "Fs", "Vs")
 
@@ -561,17 +565,14 @@ def holdout_row(record: EMPSRecord, models=LEARNED_MODELS, **options) -> list[di
         One dict per model (label, size, errors, holdout_errors, times,
         the fit.json contents) after the LuGre start's.
     """
-    from .compare import VARIANTS
-    from .fit import fit_closed_loop, holdout_split
+    from .compare import fit_variant, variant
+    from .fit import holdout_split
 
-    lugre_variant = next(v for v in VARIANTS if v.model == "lugre")
     row = holdout_split(record)
     head, tail = slice(0, row), slice(row, None)
     part = record.window(0, row)
     started = time.perf_counter()
-    lugre = fit_closed_loop(
-        part, model="lugre", names=lugre_variant.names, delay=lugre_variant.delay
-    )
+    lugre = fit_variant(part, variant(LUGRE_VARIANT))
     lugre_s = time.perf_counter() - started
     rows = []
     for model in models:
