@@ -13,6 +13,7 @@ from helpers import finite_difference_grad
 from scipy.integrate import solve_ivp
 
 import frictionjax as fj
+from frictionjax.models import default_parameters
 from identification.emps import (
     PUBLISHED,
     EMPSDataError,
@@ -26,12 +27,15 @@ from identification.emps import (
 )
 from identification.emps.closed_loop import (
     EMPS_CONSTANTS,
+    MODEL_PARAMETERS,
     LoopStart,
     build_carriage,
+    build_friction,
     default_integrator,
     default_substeps,
     simulate_from,
 )
+from identification.emps.fit import nested_start
 
 DATA = find_emps_data()
 
@@ -476,3 +480,66 @@ def test_fit_improves_closed_loop_errors(record):
     assert all(np.isfinite(v) and v > 0 for v in result.stderr.values())
     assert 0 < result.params["latency"] < record.dt
     assert result.params["M"] == pytest.approx(95.1, rel=0.02)
+
+
+# --- nested starts -------------------------------------------------------------
+
+LUGRE_FIT = {
+    "M": 94.98,
+    "sigma0": 1.37e6,
+    "sigma1": 2973.0,
+    "sigma2": 193.3,
+    "Fc": 21.58,
+    "Fs": 12.36,
+    "Vs": 0.01322,
+    "offset": -3.174,
+    "latency": 2.67e-4,
+    **EMPS_CONSTANTS,
+}
+
+
+def test_gms_starts_as_the_lugre_contact_it_contains():
+    start = nested_start("gms", LUGRE_FIT)
+    alpha = np.asarray([default_parameters("gms")[f"alpha_{i}"] for i in (1, 2, 3)])
+    k = np.asarray([start[f"k_{i}"] for i in (1, 2, 3)])
+    np.testing.assert_allclose(k, alpha * LUGRE_FIT["sigma0"], rtol=1e-12)
+    assert set(start) == set(MODEL_PARAMETERS["gms"]) | {"latency"}
+    for name in ("M", "sigma1", "sigma2", "Fc", "Fs", "Vs", "offset", "latency"):
+        assert start[name] == LUGRE_FIT[name]
+    gms = build_friction("gms", start)
+    lugre = build_friction("lugre", LUGRE_FIT)
+    # presliding: the same spring and damper; sliding: the same map, and
+    # every element slips at LuGre's steady deflection g(v)/sigma0
+    assert float(jnp.sum(gms.k)) == pytest.approx(LUGRE_FIT["sigma0"], rel=1e-12)
+    for v in (-0.1, -1e-3, 2e-4, 0.05):
+        assert float(gms.force(v, jnp.zeros(3))) == pytest.approx(
+            float(lugre.force(v, jnp.zeros(1))), rel=1e-12
+        )
+        assert float(gms.steady_state_force(v)) == pytest.approx(
+            float(lugre.steady_state_force(v)), rel=1e-12
+        )
+        slip = gms.alpha * gms.stribeck(v) / gms.k
+        np.testing.assert_allclose(slip, lugre.stribeck(v) / LUGRE_FIT["sigma0"])
+
+
+def test_a_variant_starts_from_the_fit_of_its_start_from_variant(monkeypatch):
+    from identification.emps import compare
+
+    calls = []
+
+    def fake_fit(record, model, names, delay, initial, max_iterations):
+        calls.append((model, initial, max_iterations))
+        params = dict(LUGRE_FIT) if model == "lugre" else {}
+        return type("Fit", (), {"params": params})()
+
+    monkeypatch.setattr(compare, "fit_closed_loop", fake_fit)
+    gms = next(v for v in compare.VARIANTS if v.model == "gms")
+    fitted = {}
+    compare.fit_variant(None, gms, fitted)
+    assert [c[0] for c in calls] == ["lugre", "gms"]
+    assert calls[0][1] is None
+    assert calls[1][1] == nested_start("gms", LUGRE_FIT)
+    assert calls[1][2] == gms.max_iterations
+    assert set(fitted) == {gms.label, gms.start_from}
+    compare.fit_variant(None, gms, fitted)  # the start's fit is made once
+    assert [c[0] for c in calls] == ["lugre", "gms", "gms"]
