@@ -36,6 +36,7 @@ from .fit import FitResult as FitResult
 from .fit import fit_closed_loop as fit_closed_loop
 from .fit import holdout_split as holdout_split
 from .fit import initial_guess as initial_guess
+from .fit import nested_start as nested_start
 from .idim import FilterSettings as FilterSettings
 from .idim import IDIMResult as IDIMResult
 from .idim import idim_ls as idim_ls

@@ -163,8 +163,9 @@ def initial_guess(record: EMPSRecord, model: str, gain: float) -> dict:
     `sigma2 = Fv`, `Fs = 1.2*Fc`, `Vs = 10 mm/s` and soft bristles,
     `sigma0 = 1e5 N/m` (about 0.2 mm of presliding at Fc), damped at 0.1 of
     critical against the mass (`sigma1 = 0.2*sqrt(sigma0*M)`). GMS's element
-    stiffnesses keep their defaults, which sum to the same 1e5 N/m. Other
-    parameters keep the law's defaults.
+    stiffnesses keep their defaults, which sum to the same 1e5 N/m (the
+    comparison table starts GMS from the LuGre fit instead, `nested_start`).
+    Other parameters keep the law's defaults.
     """
     check_model(model)
     if FRICTION_MODELS[model].direction_dependent:
@@ -196,10 +197,13 @@ def nested_start(model: str, values: dict) -> dict:
     and the shared damper `sigma1` LuGre's, so the presliding contact (an
     exact spring and damper while the elements stick) is LuGre's; `sigma2`,
     `Fc`, `Fs`, `Vs` give the same Stribeck map, and every element slips at
-    LuGre's steady deflection `g(v)/sigma0`. The three elements then act as
-    one (to first order the `k_i` are seen only through their sum), and the
-    fit starts where the nested law's fit ended instead of at bristles
-    fourteen times softer (the class defaults sum to 1e5 N/m).
+    LuGre's steady deflection `g(v)/sigma0`. The fit thus starts where the
+    nested law's fit ended (a force error within a few thousandths of a
+    percent of LuGre's on the EMPS record), not at `initial_guess`'s
+    element stiffnesses (the class defaults, summing to 1e5 N/m against the
+    EMPS LuGre fit's 1.37e6 N/m). At this start the three elements act as
+    one (each `k_i` is seen, to first order, only through their sum), so
+    its Jacobian is singular there; the damped steps leave that line.
 
     Args:
         model: the law to start (a carriage model).
