@@ -163,8 +163,9 @@ def initial_guess(record: EMPSRecord, model: str, gain: float) -> dict:
     `sigma2 = Fv`, `Fs = 1.2*Fc`, `Vs = 10 mm/s` and soft bristles,
     `sigma0 = 1e5 N/m` (about 0.2 mm of presliding at Fc), damped at 0.1 of
     critical against the mass (`sigma1 = 0.2*sqrt(sigma0*M)`). GMS's element
-    stiffnesses keep their defaults, which sum to the same 1e5 N/m. Other
-    parameters keep the law's defaults.
+    stiffnesses keep their defaults, which sum to the same 1e5 N/m (the
+    comparison table starts GMS from the LuGre fit instead, `nested_start`).
+    Other parameters keep the law's defaults.
     """
     check_model(model)
     if FRICTION_MODELS[model].direction_dependent:
@@ -181,6 +182,46 @@ def initial_guess(record: EMPSRecord, model: str, gain: float) -> dict:
     }
     allowed = set(MODEL_PARAMETERS[model]) | {"M", "offset"}
     return {name: value for name, value in start.items() if name in allowed}
+
+
+def nested_start(model: str, values: dict) -> dict:
+    """A start for `model` from the fit of a law it contains (`values`, a
+    `FitResult.params`), the continuation the flexible laws also start from
+    (`identification.emps.learned`): every name `model` may fit
+    (`fittable`) that `values` has (M, offset, latency and the shared
+    friction parameters), and for GMS the element stiffnesses
+    `k_i = alpha_i*sigma0` from a LuGre (or elasto-plastic) fit.
+
+    Why GMS from LuGre: with `k_i = alpha_i*sigma0` and fractions summing to
+    1, the elements' total stiffness `sum(k_i)` is LuGre's bristle stiffness
+    and the shared damper `sigma1` LuGre's, so the presliding contact (an
+    exact spring and damper while the elements stick) is LuGre's; `sigma2`,
+    `Fc`, `Fs`, `Vs` give the same Stribeck map, and every element slips at
+    LuGre's steady deflection `g(v)/sigma0`. The fit thus starts where the
+    nested law's fit ended (a force error within a few thousandths of a
+    percent of LuGre's on the EMPS record), not at `initial_guess`'s
+    element stiffnesses (the class defaults, summing to 1e5 N/m against the
+    EMPS LuGre fit's 1.37e6 N/m). At this start the three elements act as
+    one (each `k_i` is seen, to first order, only through their sum), so
+    its Jacobian is singular there; the damped steps leave that line.
+
+    Args:
+        model: the law to start (a carriage model).
+        values: the fitted values of the nested law's carriage fit.
+
+    Returns:
+        Starting values by name, for `fit_closed_loop`'s `initial`.
+    """
+    check_model(model)
+    allowed = fittable(model)
+    start = {name: float(values[name]) for name in allowed if name in values}
+    if model == "gms":
+        defaults = default_parameters(model)
+        elements = [name for name in allowed if name.startswith("k_")]
+        for i, name in enumerate(elements, start=1):
+            alpha = float(values.get(f"alpha_{i}", defaults[f"alpha_{i}"]))
+            start[name] = alpha * float(values["sigma0"])
+    return start
 
 
 class _Problem(eqx.Module):
