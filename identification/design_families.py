@@ -4,15 +4,20 @@ TOML of a chosen design.
 
 A family is a template experiment of the file with one continuous setting
 free within bounds: a linkage's `release_time` (s) or a drag's `u` (m/s).
-Everything else (friction model, release profile, record length, sample
-interval, noise, known parameters) is the template's. Without a `[design]`
-table, each system of the file is one family (named after it), its template
-the file's first experiment of that system, with `DEFAULT_BOUNDS`.
+Everything else (friction model, release profile, sample interval, noise,
+known parameters) is the template's; so is the record length, unless a
+rig-time budget makes it a design variable too (`frictionjax design
+--budget`, `identification.design_budget`), within the family's `duration`
+bounds (default: a tenth of the template's length to its whole length).
+Without a `[design]` table, each system of the file is one family (named
+after it), its template the file's first experiment of that system, with
+`DEFAULT_BOUNDS`.
 
     [[design.family]]
     name = "release"            # the name --families selects
     template = "release_0.1s"   # an experiment of this file
     release_time = [0.05, 2.0]  # bounds of its setting (u = [...] for drag)
+    duration = [0.5, 3.0]       # bounds of its record length, s (--budget)
 """
 
 import math
@@ -51,12 +56,24 @@ class FamilySpec:
         name: the name `--families` selects.
         template: the experiment whose every key but the setting is copied.
         lower, upper: bounds of the setting (s or m/s).
+        duration_bounds: bounds of the record length, s (`None`: default).
     """
 
     name: str
     template: Experiment
     lower: float
     upper: float
+    duration_bounds: tuple[float, float] | None = None
+
+    @property
+    def durations(self) -> tuple[float, float]:
+        """Bounds of the record length, s, where a budget makes it free:
+        `duration_bounds`, else a tenth of the template's (at least
+        `shortest_record`) to its whole."""
+        if self.duration_bounds is not None:
+            return self.duration_bounds
+        whole = self.template.duration
+        return (min(max(0.1 * whole, shortest_record(self.template)), whole), whole)
 
     @property
     def setting(self) -> str:
@@ -89,6 +106,11 @@ def _bounds(value, where, key) -> tuple[float, float]:
             f"(lower {lower!r} >= upper {upper!r})"
         )
     return lower, upper
+
+
+def shortest_record(experiment: Experiment) -> float:
+    """The shortest record `synth` writes for `experiment`, s: 10 samples."""
+    return 9.0 * experiment.sample_interval
 
 
 def design_families(spec: ExperimentFile) -> list[FamilySpec]:
@@ -135,7 +157,7 @@ def design_families(spec: ExperimentFile) -> list[FamilySpec]:
             )
         experiment = by_name[template]
         key = SETTINGS[experiment.system][0]
-        allowed = {"name", "template", key}
+        allowed = {"name", "template", key, "duration"}
         for other in table:
             if other not in allowed:
                 raise DataError(
@@ -145,7 +167,16 @@ def design_families(spec: ExperimentFile) -> list[FamilySpec]:
         lower, upper = DEFAULT_BOUNDS[experiment.system]
         if key in table:
             lower, upper = _bounds(table[key], here, key)
-        families.append(FamilySpec(name, experiment, lower, upper))
+        durations = None
+        if "duration" in table:
+            durations = _bounds(table["duration"], here, "duration")
+            shortest = shortest_record(experiment)
+            if durations[0] < shortest * (1 - 1e-12):
+                raise DataError(
+                    f"{here}: duration lower bound must allow the 10 samples "
+                    f"a record needs, at least {shortest!r} s, got {durations[0]!r}"
+                )
+        families.append(FamilySpec(name, experiment, lower, upper, durations))
     names = [f.name for f in families]
     for name in names:
         if names.count(name) > 1:
@@ -267,11 +298,38 @@ def experiments_information(
     return np.asarray(total)
 
 
+def record_jacobians(
+    chosen: list[tuple[FamilySpec, float]],
+    names: tuple,
+    point: dict,
+    solver: SolverConfig,
+) -> list[np.ndarray]:
+    """The Jacobian (samples, parameters) of each chosen experiment at its
+    setting, recorded for the longest length its family allows
+    (`FamilySpec.durations`): what `identification.design_budget` cuts to
+    length. Experiments of one family share one vmapped, compiled Jacobian."""
+    out: list = [None] * len(chosen)
+    by_family: dict = {}
+    for index, (family, value) in enumerate(chosen):
+        by_family.setdefault(family.name, (family, []))[1].append((index, value))
+    for family, members in by_family.values():
+        longest = replace(family.template, duration=family.durations[1])
+        jacobian = experiment_jacobian(longest, names, point, solver)
+        settings = jnp.asarray([value for _, value in members], dtype=float)
+        jacobians = np.asarray(eqx.filter_jit(jax.vmap(jacobian))(settings))
+        for (index, _), j in zip(members, jacobians):
+            out[index] = j
+    return out
+
+
 def designed_experiments(
-    chosen: list[tuple[FamilySpec, float]], data_folder: str = "data"
+    chosen: list[tuple[FamilySpec, float]],
+    data_folder: str = "data",
+    durations: tuple | None = None,
 ) -> list[Experiment]:
     """`Experiment`s of a design: each family's template with its setting and
-    a new name and data path (`data_folder/<name>.csv`, relative)."""
+    a new name and data path (`data_folder/<name>.csv`, relative), and its
+    record length from `durations` (s) where given."""
     experiments = []
     for index, (family, value) in enumerate(chosen):
         name = f"{family.name}_{index + 1}"
@@ -280,6 +338,8 @@ def designed_experiments(
             experiment = replace(template, name=name, release_time=float(value))
         else:
             experiment = replace(template, name=name, speed=float(value))
+        if durations is not None:
+            experiment = replace(experiment, duration=float(durations[index]))
         experiments.append(replace(experiment, data=Path(data_folder) / f"{name}.csv"))
     return experiments
 

@@ -14,12 +14,19 @@ import numpy as np
 from frictionjax import SolverConfig
 
 from .design import CRITERIA, DesignResult, optimise_design, relative_standard_errors
+from .design_budget import (
+    DurationResult,
+    RecordCurve,
+    allocate_durations,
+    cumulative_information,
+)
 from .design_families import (
     FamilySpec,
     design_families,
     designed_experiments,
     experiments_information,
     family_of,
+    record_jacobians,
     select_families,
 )
 from .experiments import DataError, ExperimentFile, check_fit_params
@@ -91,6 +98,13 @@ class DesignReport:
         wall_s: time of the design, s (compilation included).
         point_source: where `point` came from (`[initial]` or `--prior`).
         targets: the parameters `max-rse` counts (None: all).
+        budget: the total record length, s, where the lengths were chosen
+            too (`identification.design_budget`), else None.
+        allocation: the chosen lengths (`DurationResult`), else None.
+        budget_information: the design's information at those lengths,
+            with the prior, else None.
+        curves: each chosen record's information against its length
+            (`RecordCurve`) under a budget, else empty.
     """
 
     spec: ExperimentFile
@@ -106,6 +120,17 @@ class DesignReport:
     wall_s: float
     point_source: str = "[initial]"
     targets: tuple | None = None
+    budget: float | None = None
+    allocation: DurationResult | None = None
+    budget_information: np.ndarray | None = None
+    curves: tuple = ()
+
+    def durations(self) -> tuple:
+        """Record length of each chosen experiment, s: the allocated ones
+        under a budget, else the templates'."""
+        if self.allocation is not None:
+            return self.allocation.durations
+        return tuple(float(f.template.duration) for f, _ in self.chosen)
 
     def _summary(self, information) -> dict:
         from .design import criterion_value
@@ -123,12 +148,17 @@ class DesignReport:
 
     def to_json(self) -> dict:
         """The `design.json` content (docs/file-formats.md)."""
-        designed = self._summary(self.result.information)
+        template_length = self._summary(self.result.information)
+        designed = template_length
+        if self.budget_information is not None:
+            designed = self._summary(self.budget_information)
+        designed["total_duration_s"] = float(sum(self.durations()))
         own_information = self.own_information
         if self.prior_information is not None:
             own_information = own_information + self.prior_information
         own = self._summary(own_information)
         own["experiments"] = [e.name for e in self.spec.experiments]
+        own["total_duration_s"] = float(sum(e.duration for e in self.spec.experiments))
         return {
             "criterion": self.criterion,
             "n": self.n,
@@ -147,10 +177,18 @@ class DesignReport:
                 for f in self.families
             },
             "design": [
-                {"name": e.name, "family": f.name, f.setting: float(value)}
+                {
+                    "name": e.name,
+                    "family": f.name,
+                    f.setting: float(value),
+                    "duration": float(e.duration),
+                }
                 for e, (f, value) in zip(self.experiments(), self.chosen)
             ],
             "predicted": designed,
+            "budget": None
+            if self.allocation is None
+            else self._budget_json(template_length),
             "own_experiments": own,
             "stderr_ratio_designed_to_own": {
                 n: designed["relative_stderr"][n] / own["relative_stderr"][n]
@@ -165,9 +203,53 @@ class DesignReport:
             "wall_s": self.wall_s,
         }
 
+    def _budget_json(self, template_length: dict) -> dict:
+        allocation = self.allocation
+        equal_rse = {}
+        if np.isfinite(allocation.equal_criterion):
+            equal_rse = self._summary(self.equal_split_information)["relative_stderr"]
+        return {
+            "budget_s": self.budget,
+            "quantum_s": allocation.quantum,
+            "durations_s": list(allocation.durations),
+            "duration_bounds_s": [list(f.durations) for f, _ in self.chosen],
+            "equal_split": {
+                "durations_s": list(allocation.equal_durations),
+                "criterion_value": allocation.equal_criterion,
+                "relative_stderr": equal_rse,
+            },
+            "template_length": {
+                "durations_s": [float(f.template.duration) for f, _ in self.chosen],
+                **template_length,
+            },
+        }
+
+    @property
+    def equal_split_information(self) -> np.ndarray:
+        """The information with the budget split equally (for comparison)."""
+        return self._information_at(self.allocation.equal_durations)
+
+    def _information_at(self, durations) -> np.ndarray:
+        total = 0.0 if self.prior_information is None else self.prior_information
+        return total + sum(c.information(d) for c, d in zip(self.curves, durations))
+
     def experiments(self) -> list:
-        """The chosen experiments (`designed_experiments`)."""
-        return designed_experiments(self.chosen)
+        """The chosen experiments (`designed_experiments`), with their
+        record lengths (`durations`)."""
+        return designed_experiments(self.chosen, durations=self.durations())
+
+
+def check_budget(families: list, n: int, budget: float | None) -> None:
+    """`DataError` naming `--budget` where `n` records of `families` cannot
+    fit in `budget` s even at their shortest (nothing to check for None)."""
+    if budget is None:
+        return
+    shortest = min(f.durations[0] for f in families)
+    if not (math.isfinite(budget) and budget >= n * shortest):
+        raise DataError(
+            f"--budget must be at least {n} x the shortest record length "
+            f"allowed, {n * shortest:g} s, got {budget!r}"
+        )
 
 
 def plan_design(
@@ -186,6 +268,7 @@ def plan_design(
     derivative: str = "central",
     solver: SolverConfig | None = None,
     progress=None,
+    budget: float | None = None,
 ) -> DesignReport:
     """Choose `n` experiments of `spec`'s families that minimise `criterion`.
 
@@ -211,6 +294,11 @@ def plan_design(
         solver: integrator of every sensitivity (default the file's
             `[solver]`, as for `fit`).
         progress: called with 1 after each gradient step.
+        budget: total record length, s: the settings are chosen at the
+            templates' lengths first, then the length of each chosen record
+            within its family's `duration` bounds so that they sum to at most
+            `budget` (`identification.design_budget.allocate_durations`).
+            `None`: every record keeps its template's length.
 
     Raises:
         DataError: a bad family, parameter, prior or input, naming it.
@@ -249,6 +337,7 @@ def plan_design(
                 f"parameters ({', '.join(names)})"
             )
         target_mask = np.asarray([1.0 if n in targets else 0.0 for n in names])
+    check_budget(chosen_families, n, budget)
     solver = solver_from(spec) if solver is None else solver
     design = [family_of(f, names, point, solver, derivative) for f in chosen_families]
     result = optimise_design(
@@ -266,6 +355,26 @@ def plan_design(
     chosen: list[tuple[FamilySpec, float]] = [
         (f, value) for f in chosen_families for value in result.settings[f.name]
     ]
+    allocation, budget_information, curves = None, None, ()
+    if budget is not None:
+        jacobians = record_jacobians(chosen, names, point, solver)
+        curves = tuple(
+            RecordCurve(
+                cumulative_information(j), f.template.sample_interval, *f.durations
+            )
+            for (f, _), j in zip(chosen, jacobians)
+        )
+        try:
+            allocation = allocate_durations(
+                list(curves), budget, criterion, prior_information, target_mask
+            )
+        except ValueError as error:
+            raise DataError(f"--budget: {error}")
+        budget_information = sum(
+            c.information(d) for c, d in zip(curves, allocation.durations)
+        )
+        if prior_information is not None:
+            budget_information = budget_information + prior_information
     own = experiments_information(spec.experiments, names, point, solver)
     return DesignReport(
         spec=spec,
@@ -281,4 +390,8 @@ def plan_design(
         wall_s=time.perf_counter() - start,
         point_source=point_source,
         targets=tuple(targets) if targets else None,
+        budget=budget,
+        allocation=allocation,
+        budget_information=budget_information,
+        curves=curves,
     )

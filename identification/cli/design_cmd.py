@@ -5,6 +5,7 @@ Registered in the `frictionjax.commands` entry-point group."""
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from frictionjax.cli.common import (
@@ -92,6 +93,14 @@ def add_parser(subparsers) -> None:
         "jumps of the Jacobian at LuGre's |v| kink, see docs/design.md)",
     )
     parser.add_argument(
+        "--budget",
+        type=float,
+        default=None,
+        help="total record length, s: also choose how long each chosen "
+        "experiment runs, within its family's duration bounds (default: each "
+        "keeps its template's length)",
+    )
+    parser.add_argument(
         "--out", default="results", help="output directory (default results/)"
     )
     parser.add_argument(
@@ -116,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         design_toml,
         select_families,
     )
-    from identification.design_plan import plan_design, read_fit_json
+    from identification.design_plan import check_budget, plan_design, read_fit_json
 
     if args.n < 1:
         raise UserError(f"--n must be >= 1, got {args.n}")
@@ -134,6 +143,8 @@ def run(args: argparse.Namespace) -> int:
             "--setting-derivative must be central or forward, got "
             f"{args.setting_derivative!r}"
         )
+    if args.budget is not None and not (math.isfinite(args.budget) and args.budget > 0):
+        raise UserError(f"--budget must be > 0 s, got {args.budget}")
     if args.add_prior_information and args.prior is None:
         raise UserError("--add-prior-information needs --prior FIT.json")
     try:
@@ -141,7 +152,9 @@ def run(args: argparse.Namespace) -> int:
         prior = None if args.prior is None else read_fit_json(args.prior)
         families = _names(args.families)
         # Every family and bound is checked before anything is written.
-        select_families(design_families(spec), families)
+        check_budget(
+            select_families(design_families(spec), families), args.n, args.budget
+        )
         out = prepare_out_dir(args.out)
         enable_compilation_cache()
         bar = tqdm(
@@ -166,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
                 iterations=args.iterations,
                 derivative=args.setting_derivative,
                 progress=bar.update,
+                budget=args.budget,
             )
         finally:
             bar.close()
@@ -188,7 +202,7 @@ def run(args: argparse.Namespace) -> int:
         ]
         print(
             f"{entry['name']:>14}: {family.setting} = {entry[family.setting]:.6g} "
-            f"{family.unit}"
+            f"{family.unit}, {entry['duration']:.6g} s long"
         )
     own = content["own_experiments"]
     print(
@@ -201,6 +215,13 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"{name:>7}: relative stderr {predicted[name]:.3g}"
             f" (file's own {own['relative_stderr'][name]:.3g})"
+        )
+    budget = content["budget"]
+    if budget is not None:
+        print(
+            f"budget {budget['budget_s']:g} s: criterion "
+            f"{content['predicted']['criterion_value']:.6g} with these lengths, "
+            f"{budget['equal_split']['criterion_value']:.6g} split equally"
         )
     print(f"wrote {out / 'design.json'} and {out / DESIGN_TOML}")
     return 0
