@@ -26,6 +26,10 @@ from .design import exchange_designs as exchange_designs
 from .design import family_information as family_information
 from .design import optimise_design as optimise_design
 from .design import relative_standard_errors as relative_standard_errors
+from .design_budget import DurationResult as DurationResult
+from .design_budget import RecordCurve as RecordCurve
+from .design_budget import allocate_durations as allocate_durations
+from .design_budget import cumulative_information as cumulative_information
 from .design_families import FamilySpec as FamilySpec
 from .design_families import design_families as design_families
 from .design_families import experiment_jacobian as experiment_jacobian

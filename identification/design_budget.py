@@ -63,8 +63,8 @@ class DurationResult:
         durations: the length of each record, s (multiples of `quantum`,
             within their bounds, summing to at most the budget).
         criterion: the design criterion at those lengths.
-        equal_criterion: the criterion with the budget split equally (each
-            length clipped to its bounds), for comparison.
+        equal_criterion: the criterion with the budget split equally
+            (`equal_split`), for comparison.
         equal_durations: those equal-split lengths, s.
         quantum: the step of the search, s.
     """
@@ -76,6 +76,28 @@ class DurationResult:
     quantum: float
 
 
+def equal_split(curves: list[RecordCurve], budget: float) -> list[float]:
+    """The budget (s) split equally, each length clipped to its bounds and
+    what clipping frees or takes dealt equally among the others (water
+    filling), so that the lengths use the whole budget where the bounds
+    allow."""
+    durations = [0.0] * len(curves)
+    free = list(range(len(curves)))
+    left = budget
+    while free:
+        share = left / len(free)
+        clipped = [i for i in free if not curves[i].lower <= share <= curves[i].upper]
+        if not clipped:
+            for i in free:
+                durations[i] = share
+            break
+        for i in clipped:
+            durations[i] = float(np.clip(share, curves[i].lower, curves[i].upper))
+            left -= durations[i]
+            free.remove(i)
+    return durations
+
+
 def allocate_durations(
     curves: list[RecordCurve],
     budget: float,
@@ -83,19 +105,25 @@ def allocate_durations(
     prior_information: np.ndarray | None = None,
     targets: np.ndarray | None = None,
     quantum: float | None = None,
+    random_starts: int = 16,
 ) -> DurationResult:
     """The record lengths that minimise `criterion` with their sum at most
     `budget` s.
 
     Each length moves in steps of `quantum` (default: the largest sample
-    interval, or a hundredth of the budget if that is coarser). Two starts,
-    from every record at its lower bound: the rest of the budget handed out
+    interval, or a hundredth of the budget if that is coarser). The starts:
+    from every record at its lower bound, the rest of the budget handed out
     a step at a time to the record whose step lowers the criterion most
-    (greedy), or dealt evenly. From each, every pair of records re-splits
-    its combined length at the best point of the grid, until no pair
-    improves (block coordinate descent, exact for two records); the better
-    end wins. Only `p x p` algebra: the information at every length is
-    already known.
+    (greedy) or dealt evenly; the equal split (`equal_split`); each record
+    as long as it may be with the others at their shortest; and
+    `random_starts` random splits (seeded, so the result is repeatable).
+    What a start leaves of the budget goes where it helps most. From each,
+    every pair of records re-splits its combined length at the best point
+    of a grid of steps through the current split or at either end of its
+    range, until no pair improves (block coordinate
+    descent, exact on the grid for two records); the best end wins, so the
+    result is never worse than the equal split. Only `p x p` algebra: the
+    information at every length is already known.
 
     Args:
         curves: one `RecordCurve` per record.
@@ -103,6 +131,7 @@ def allocate_durations(
         criterion, prior_information, targets: as for
             `identification.design.optimise_design`.
         quantum: the step, s.
+        random_starts: random starting splits besides the others.
 
     Returns:
         A `DurationResult`.
@@ -190,11 +219,15 @@ def allocate_durations(
                     high = min(curves[i].upper, total - curves[j].lower)
                     steps = int(np.floor((high - durations[i]) / quantum + 1e-9))
                     back = int(np.floor((durations[i] - low) / quantum + 1e-9))
+                    # The grid through the current split, and both ends.
+                    splits = [
+                        durations[i] + k * quantum for k in range(-back, steps + 1)
+                    ]
                     best, best_value = durations, current
-                    for k in range(-back, steps + 1):
+                    for split in [*splits, low, high]:
                         moved = list(durations)
-                        moved[i] = durations[i] + k * quantum
-                        moved[j] = total - moved[i]
+                        moved[i] = split
+                        moved[j] = total - split
                         trial = value(moved)
                         if trial < best_value - 1e-12 * max(abs(best_value), 1.0):
                             best, best_value = moved, trial
@@ -202,17 +235,56 @@ def allocate_durations(
                         durations, current, improved = best, best_value, True
         return durations, current
 
+    def top_up(durations):
+        # What a start left of the budget (less than a step) goes where it
+        # lowers the criterion most, as far as the bounds allow.
+        durations = list(durations)
+        left = budget - sum(durations)
+        while left > 1e-12 * budget:
+            trials = []
+            for i, curve in enumerate(curves):
+                give = min(left, curve.upper - durations[i])
+                moved = list(durations)
+                moved[i] += give
+                trials.append(value(moved) if give > 1e-12 * budget else np.nan)
+            if np.all(np.isnan(trials)):
+                break
+            best = int(np.nanargmin(trials))
+            given = min(left, curves[best].upper - durations[best])
+            durations[best] += given
+            left -= given
+        return durations
+
+    def favouring(i):
+        # Record i as long as the budget and its bound allow, the rest short.
+        durations = [c.lower for c in curves]
+        durations[i] = min(curves[i].upper, budget - sum(durations) + curves[i].lower)
+        return durations
+
+    def random_split(rng):
+        # The budget over the lower bounds in random shares, capped.
+        durations = [c.lower for c in curves]
+        shares = rng.dirichlet(np.ones(len(curves))) * (budget - sum(durations))
+        return [min(d + s, c.upper) for d, s, c in zip(durations, shares, curves)]
+
+    # The information of a record can grow faster than linearly (a drag that
+    # breaks loose late), so the criterion is not convex in the lengths and
+    # the descent has local optima: it runs from many starts.
+    rng = np.random.default_rng(0)
+    starts = [greedy(), spread(), equal_split(curves, budget)]
+    starts += [favouring(i) for i in range(len(curves))]
+    starts += [random_split(rng) for _ in range(random_starts)]
     durations, _ = min(
-        (exchange(start()) for start in (greedy, spread)), key=lambda r: r[1]
+        (exchange(top_up(start)) for start in starts), key=lambda r: r[1]
     )
     # Whole samples: a length is written to the TOML as a multiple of its
     # record's sample interval (the information above already counted
     # only whole samples).
     durations = [
-        np.floor(d / c.sample_interval + 1e-9) * c.sample_interval
+        round(np.floor(d / c.sample_interval + 1e-9) * c.sample_interval, 12)
         for c, d in zip(curves, durations)
     ]
-    equal = [float(np.clip(budget / len(curves), c.lower, c.upper)) for c in curves]
+    equal = equal_split(curves, budget)
     return DurationResult(
         durations=tuple(float(d) for d in durations),
         criterion=float(value(durations, regularised=False)),

@@ -20,6 +20,7 @@ from identification.design_budget import (
     RecordCurve,
     allocate_durations,
     cumulative_information,
+    equal_split,
 )
 
 DT = 0.01
@@ -84,6 +85,10 @@ def test_bounds_hold_and_a_budget_below_the_shortest_records_is_refused():
     assert sum(result.durations) <= 6.5 + 1e-9
     with pytest.raises(ValueError, match="budget must be at least"):
         allocate_durations(curves, 1.5, "D")
+    # The equal split uses the whole budget: what the first record's bound
+    # leaves goes to the second.
+    assert equal_split(curves, 6.5) == pytest.approx([2.0, 4.5])
+    assert result.equal_durations == pytest.approx((2.0, 4.5))
 
 
 TOML = """
