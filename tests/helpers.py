@@ -387,3 +387,53 @@ def cached(reference, **params):
     ts, ys = reference(**params)
     save_reference(reference, ts, ys, **params)
     return ts, ys
+
+
+def linkage_energy_residual(traj, system, dt: float) -> float:
+    """|E(t) - E(0) + work of friction and pedal| relative to E(0), for a
+    linkage trajectory sampled every `dt` s (work by trapezoids).
+
+    With T = m v^2/2 + I (v/c)^2/2 and c = sqrt(l2^2 - x^2), eq. 26.11 gives
+    d(T + k x^2/2)/dt = -v*(F*l1/l2 + Ff) exactly.
+    """
+    x, v = np.asarray(traj.x), np.asarray(traj.v)
+    l2, inertia = float(system.cable_arm), float(system.inertia)
+    c = np.sqrt(l2**2 - x**2)
+    energy = (
+        0.5 * float(system.mass) * v**2
+        + 0.5 * inertia * (v / c) ** 2
+        + 0.5 * float(system.stiffness) * x**2
+    )
+    power = -v * (
+        np.asarray(traj.input_force) * float(system.pedal_arm) / l2
+        + np.asarray(traj.friction_force)
+    )
+    work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * dt)])
+    return float(np.max(np.abs(energy - energy[0] - work)) / energy[0])
+
+
+def design_candidates_toml(duration: float) -> str:
+    """A release and a drag experiment of `duration` s at 100 Hz, the
+    candidates of the design tests."""
+    return f"""
+[truth]
+Fs = 1.3
+[[experiment]]
+name = "release"
+system = "linkage"
+data = "release.csv"
+release_time = 0.2
+noise_sd = 1e-6
+duration = {duration!r}
+sample_interval = 1e-2
+[[experiment]]
+name = "drag"
+system = "drag"
+data = "drag.csv"
+u = 0.05
+noise_sd = 1e-5
+duration = {duration!r}
+sample_interval = 1e-2
+[experiment.known]
+k = 50.0
+"""

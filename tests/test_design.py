@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import finite_difference_grad
+from helpers import design_candidates_toml, finite_difference_grad
 
 from frictionjax.cli.main import main
 from identification import load_experiments
@@ -113,28 +113,7 @@ def test_relative_standard_errors_are_the_inverse_information():
     assert np.all(np.isinf(singular))
 
 
-TOML = """
-[truth]
-Fs = 1.3
-[[experiment]]
-name = "release"
-system = "linkage"
-data = "release.csv"
-release_time = 0.2
-noise_sd = 1e-6
-duration = 0.2
-sample_interval = 1e-2
-[[experiment]]
-name = "drag"
-system = "drag"
-data = "drag.csv"
-u = 0.05
-noise_sd = 1e-5
-duration = 0.2
-sample_interval = 1e-2
-[experiment.known]
-k = 50.0
-"""
+TOML = design_candidates_toml(0.2)
 
 FAMILY = """
 [[design.family]]

@@ -13,6 +13,7 @@ import json
 
 import numpy as np
 import pytest
+from helpers import design_candidates_toml
 
 from frictionjax.cli.main import main
 from identification import load_experiments
@@ -91,28 +92,7 @@ def test_bounds_hold_and_a_budget_below_the_shortest_records_is_refused():
     assert result.equal_durations == pytest.approx((2.0, 4.5))
 
 
-TOML = """
-[truth]
-Fs = 1.3
-[[experiment]]
-name = "release"
-system = "linkage"
-data = "release.csv"
-release_time = 0.2
-noise_sd = 1e-6
-duration = 0.4
-sample_interval = 1e-2
-[[experiment]]
-name = "drag"
-system = "drag"
-data = "drag.csv"
-u = 0.05
-noise_sd = 1e-5
-duration = 0.4
-sample_interval = 1e-2
-[experiment.known]
-k = 50.0
-"""
+TOML = design_candidates_toml(0.4)
 
 FAMILIES = """
 [[design.family]]

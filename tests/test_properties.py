@@ -7,7 +7,7 @@ from collections import Counter
 
 import jax.numpy as jnp
 import numpy as np
-from helpers import lugre_force_np
+from helpers import linkage_energy_residual, lugre_force_np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -42,28 +42,6 @@ def _check_bristle_bound(traj, friction):
     # it by its local error, a few rtol of z plus the absolute tolerance on z.
     slack = 10 * SOLVER.rtol * bound + SOLVER.atol * bound / 0.04
     assert np.max(np.abs(np.asarray(traj.z))) <= bound * (1 + 1e-6) + slack
-
-
-def _linkage_energy_residual(traj, system):
-    """|E(t) - E(0) + work of friction and pedal| relative to E(0).
-
-    With T = m v^2/2 + I (v/c)^2/2 and c = sqrt(l2^2 - x^2), eq. 26.11 gives
-    d(T + k x^2/2)/dt = -v*(F*l1/l2 + Ff) exactly.
-    """
-    x, v = np.asarray(traj.x), np.asarray(traj.v)
-    l2, inertia = float(system.cable_arm), float(system.inertia)
-    c = np.sqrt(l2**2 - x**2)
-    energy = (
-        0.5 * float(system.mass) * v**2
-        + 0.5 * inertia * (v / c) ** 2
-        + 0.5 * float(system.stiffness) * x**2
-    )
-    power = -v * (
-        np.asarray(traj.input_force) * float(system.pedal_arm) / l2
-        + np.asarray(traj.friction_force)
-    )
-    work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * DT)])
-    return np.max(np.abs(energy - energy[0] - work)) / energy[0]
 
 
 def _drag_momentum_residual(traj, system):
@@ -132,7 +110,7 @@ def test_linkage_lugre_is_finite_bounded_and_balanced():
         # Trapezoid quadrature on the sample grid limits how well the balance
         # closes where the bristle force rings faster than the grid; 2% of E(0)
         # is far below any sign or factor error in the equation of motion.
-        assert _linkage_energy_residual(traj, system) < 2e-2
+        assert linkage_energy_residual(traj, system, DT) < 2e-2
 
     example()
     assert outcomes["succeeded"] == PROPERTY_SETTINGS.max_examples, _tally(outcomes)

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import linkage_energy_residual
 
 import frictionjax as fj
 
@@ -81,20 +82,7 @@ def test_linkage_keeps_its_energy_balance():
     for step in (1e-5, 5e-6):
         dt = 1e-4
         traj = fj.simulate_exact_coulomb(system, duration=1.5, dt=dt, step=step)
-        x, v = np.asarray(traj.x), np.asarray(traj.v)
-        l2, inertia = float(system.cable_arm), float(system.inertia)
-        c = np.sqrt(l2**2 - x**2)
-        energy = (
-            0.5 * float(system.mass) * v**2
-            + 0.5 * inertia * (v / c) ** 2
-            + 0.5 * float(system.stiffness) * x**2
-        )
-        power = -v * (
-            np.asarray(traj.input_force) * float(system.pedal_arm) / l2
-            + np.asarray(traj.friction_force)
-        )
-        work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * dt)])
-        residuals.append(np.max(np.abs(energy - energy[0] - work)) / energy[0])
+        residuals.append(linkage_energy_residual(traj, system, dt))
     assert residuals[0] < 1e-4, residuals
     assert residuals[1] < 0.6 * residuals[0], residuals
 
