@@ -120,10 +120,10 @@ def allocate_durations(
     What a start leaves of the budget goes where it helps most. From each,
     every pair of records re-splits its combined length at the best point
     of a grid of steps through the current split or at either end of its
-    range, until no pair improves (block coordinate
-    descent, exact on the grid for two records); the best end wins, so the
-    result is never worse than the equal split. Only `p x p` algebra: the
-    information at every length is already known.
+    range, until no pair improves (block coordinate descent, exact on the
+    grid for two records); the best end wins, so the result is never worse
+    than the equal split. Only `p x p` algebra: the information at every
+    length is already known.
 
     Args:
         curves: one `RecordCurve` per record.
