@@ -28,12 +28,15 @@ class Case:
     release_time: float = 0.1
     zeta: float = 0.5
     duration: float = 8.0
+    sigma0: float = 1e5  # LuGre bristle stiffness, N/m; sigma1 = 2 zeta sqrt(sigma0 m)
 
     @property
     def label(self) -> str:
         if self.system == "drag":
             return f"drag-{self.model}"
         extra = f" zeta={self.zeta:g}" if self.model == "lugre" else ""
+        if self.model == "lugre" and self.sigma0 != 1e5:
+            extra += f" sigma0={self.sigma0:g}"
         return f"{self.model} tr={self.release_time:g}{extra}"
 
 
@@ -61,8 +64,8 @@ def linkage_params(case: Case) -> dict:
         x0=x0,
         F0=k * abs(x0) * l2 / l1,
         tr=case.release_time,
-        sigma0=1e5,
-        sigma1=2.0 * case.zeta * math.sqrt(1e5 * 1.0),
+        sigma0=case.sigma0,
+        sigma1=2.0 * case.zeta * math.sqrt(case.sigma0 * 1.0),
         sigma2=0.04,
         Fc=FC,
         Fs=1.5 * FC,
@@ -145,7 +148,7 @@ def state_scale(case: Case) -> np.ndarray:
     pos = 0.1 if case.system == "drag" else 0.04
     if case.model == "coulomb":
         return np.array([pos, pos])
-    zscale = FC / 1e5 if case.model == "dahl" else 1.5 * FC / 1e5
+    zscale = FC / 1e5 if case.model == "dahl" else 1.5 * FC / case.sigma0
     return np.array([pos, pos, zscale])
 
 
@@ -197,7 +200,10 @@ def solve_scipy(case: Case, method: str, rtol: float, atol: float, dt: float = 1
 
 def reference(case: Case, dt: float = 1e-3) -> np.ndarray:
     """SciPy Radau at rtol 1e-10 (atol 1e-12 m, scaled per state), cached."""
-    key = hashlib.sha1(json.dumps(asdict(case) | {"dt": dt}).encode()).hexdigest()[:16]
+    fields = asdict(case)
+    if fields["sigma0"] == 1e5:
+        del fields["sigma0"]  # the chapter's value: keys of older caches still hold
+    key = hashlib.sha1(json.dumps(fields | {"dt": dt}).encode()).hexdigest()[:16]
     path = CACHE_DIR / f"radau_{key}.npy"
     if path.exists():
         return np.load(path)

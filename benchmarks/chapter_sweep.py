@@ -145,16 +145,17 @@ def time_scipy(cases, method, rtol: float = RTOL, atol: float = ATOL):
 
 
 # ------------------------------------------------------------------ numbalsoda
-def time_numbalsoda(cases, rtol: float = RTOL, atol: float = ATOL):
+def numbalsoda_solver(rtol: float = RTOL, atol: float = ATOL):
+    """`solve(case) -> x on the 1 ms grid` by numbalsoda LSODA (compiled
+    right-hand sides; the release time, sigma1 and sigma0 of each case are
+    passed as data, so one compilation serves every case)."""
     import numba as nb
     from numbalsoda import lsoda, lsoda_sig
 
-    t0 = time.perf_counter()
     p = C.linkage_params(C.Case())
     m, inertia, l1, l2, k = p["m"], p["inertia"], p["l1"], p["l2"], p["k"]
-    F0, s0, s2 = p["F0"], p["sigma0"], p["sigma2"]
+    F0, s2 = p["F0"], p["sigma2"]
     fc, fs, vs, n = p["Fc"], p["Fs"], p["Vs"], p["n"]
-    zs = fs / s0 / 0.04  # z is integrated as z/zs so one scalar atol fits all
 
     @nb.njit
     def accel(t, x, v, ff, tr):
@@ -165,7 +166,8 @@ def time_numbalsoda(cases, rtol: float = RTOL, atol: float = ATOL):
 
     @nb.cfunc(lsoda_sig)
     def lugre(t, u, du, data):
-        tr, s1 = data[0], data[1]
+        tr, s1, s0 = data[0], data[1], data[2]
+        zs = fs / s0 / 0.04  # z is integrated as z/zs so one scalar atol fits all
         x, v, z = u[0], u[1], u[2] * zs
         g = fc + (fs - fc) * math.exp(-((v / vs) ** 2))
         dz = v - s0 * abs(v) * z / g
@@ -183,7 +185,8 @@ def time_numbalsoda(cases, rtol: float = RTOL, atol: float = ATOL):
     def solve(case):
         ts = C.sample_times(case)
         y = np.array(C.initial_state(case), dtype=float)
-        data = np.array([case.release_time, 2 * case.zeta * math.sqrt(1e5)])
+        s1 = 2 * case.zeta * math.sqrt(case.sigma0)
+        data = np.array([case.release_time, s1, case.sigma0])
         out = np.empty((ts.size, y.size))
         for lo, hi in C.segments(case):
             mask = (ts >= lo) & (ts <= hi)
@@ -202,6 +205,12 @@ def time_numbalsoda(cases, rtol: float = RTOL, atol: float = ATOL):
             y = usol[-1].copy()
         return out[:, 0]
 
+    return solve
+
+
+def time_numbalsoda(cases, rtol: float = RTOL, atol: float = ATOL):
+    t0 = time.perf_counter()
+    solve = numbalsoda_solver(rtol, atol)
     solve(cases[0])
     solve(cases[-1])  # compile both right-hand sides
     setup = time.perf_counter() - t0
