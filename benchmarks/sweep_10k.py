@@ -386,8 +386,26 @@ def main() -> int:
     ap.add_argument("--targets", default="2e-7,2e-9")
     ap.add_argument("--reference-only", action="store_true")
     ap.add_argument("--processes", type=int, default=2, help="for the references")
+    ap.add_argument(
+        "--time-only",
+        metavar="TOOL:RTOL",
+        help="only time the 10,000 runs of one tool (frictionjax or numbalsoda) "
+        "at RTOL and print the row as JSON (e.g. under taskset -c 0)",
+    )
     args = ap.parse_args()
     os.environ.setdefault("FRICTIONJAX_CACHE_DIR", "off")
+    if args.time_only:
+        tool, rtol = args.time_only.split(":")
+        before = load()
+        if tool == "frictionjax":
+            r = time_frictionjax(points(), float(rtol))
+            del r["result"]
+        else:
+            r = time_numbalsoda(points(), float(rtol), [])
+            del r["kept"]
+        r.update(tool=tool, rtol=float(rtol), load_before=before, load_after=load())
+        print(json.dumps(r))
+        return 0
 
     def log(text):
         print(text, flush=True)
@@ -449,8 +467,12 @@ def main() -> int:
                 sub_err = np.max(np.abs(xs - refs), axis=1)
                 sub_metrics = metrics(xs)
                 r["subset_error_m"] = float(np.max(sub_err))
-                r["subset_steps_match"] = bool(
-                    np.array_equal(res.stats["steps"][idx], steps)
+                # vmaps of 16 (the sweep's chunk) and of 40 runs can round
+                # differently, and a few runs then take other steps
+                full_steps = res.stats["steps"][idx]
+                r["subset_steps_differ"] = int(np.sum(full_steps != steps))
+                r["subset_steps_max_rel_diff"] = float(
+                    np.max(np.abs(full_steps - steps) / steps)
                 )
                 r["subset_metric_diff"] = metric_error(
                     {m: res.metrics[m][idx] for m in METRICS}, sub_metrics
