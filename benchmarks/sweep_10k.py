@@ -342,8 +342,14 @@ def time_numbalsoda(pts, rtol, keep):
 
 def table(payload) -> str:
     lines = [
-        f"10,000-run sweep, per core (frictionjax on 1 JAX CPU device, numbalsoda "
-        f"in one process); {payload['cpu_count']} CPUs, load "
+        "10,000-run sweep, per core (frictionjax on 1 JAX CPU device, numbalsoda "
+        "in one process"
+        + (
+            f", both pinned to core {payload['pinned_cpu']}"
+            if payload.get("pinned_cpu") is not None
+            else ", not pinned"
+        )
+        + f"); {payload['cpu_count']} CPUs, load "
         f"{payload['load_start']:.2f} at start, {payload['load_end']:.2f} at end",
         "",
         "| target max abs x error, m | tool | rtol | subset max abs x error, m "
@@ -392,8 +398,17 @@ def main() -> int:
         help="only time the 10,000 runs of one tool (frictionjax or numbalsoda) "
         "at RTOL and print the row as JSON (e.g. under taskset -c 0)",
     )
+    ap.add_argument(
+        "--cpu",
+        type=int,
+        default=None,
+        help="pin this process (and XLA's threads) to this one core, as "
+        "taskset -c would; the references' pool too",
+    )
     args = ap.parse_args()
     os.environ.setdefault("FRICTIONJAX_CACHE_DIR", "off")
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
     if args.time_only:
         tool, rtol = args.time_only.split(":")
         before = load()
@@ -437,6 +452,7 @@ def main() -> int:
         targets={},
         load_start=load_start,
         cpu_count=os.cpu_count(),
+        pinned_cpu=args.cpu,
     )
 
     def save():
