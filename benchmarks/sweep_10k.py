@@ -1,8 +1,13 @@
 """The 10,000-run sweep against numbalsoda LSODA, per core, at matched accuracy.
 
-    python benchmarks/sweep_10k.py                     # both targets
-    python benchmarks/sweep_10k.py --targets 2e-7      # one target
+    python benchmarks/sweep_10k.py --cpu 0             # both targets, on core 0
+    python benchmarks/sweep_10k.py --targets 2e-7      # one target, not pinned
     python benchmarks/sweep_10k.py --reference-only    # the subset's references
+    python benchmarks/sweep_10k.py --time-only numbalsoda:4e-8   # one timing
+
+Per core: unpinned, XLA runs the one JAX device's work on threads over every
+core, so the process's CPU time exceeds its wall time; `--cpu N` pins the
+whole process to core N, which measures one core for both tools.
 
 The runs are those of benchmarks/scaling.py: the chapter linkage with LuGre
 friction over release time (0.1..2 s, 25) x zeta (0.05..2, 20) x sigma0
@@ -207,7 +212,6 @@ def calibrate(pts, idx, refs, metrics, log):
     cs = [case(pts, i) for i in idx]
     ladders = LADDERS
     depth = max(len(v) for v in ladders.values())
-    fj_detail = {}
     for k in range(depth):
         for tool in ladders:
             if k >= len(ladders[tool]):
@@ -222,7 +226,6 @@ def calibrate(pts, idx, refs, metrics, log):
                 xs, steps, result = run(pts, idx)
                 wall, cpu = time.perf_counter() - t2, time.process_time() - c2
                 failed = int(np.sum(result != 0))
-                fj_detail[rtol] = dict(steps=steps.tolist(), metrics=metrics(xs))
             else:
                 from chapter_sweep import numbalsoda_solver
 
@@ -257,7 +260,7 @@ def calibrate(pts, idx, refs, metrics, log):
                 f"{row['max_x_error_m']:.2e} m, cpu {cpu:.2f} s, wall {wall:.2f} s, "
                 f"failed {failed}, load {row['load']:.2f}"
             )
-    return rows, fj_detail, ref_metrics
+    return rows, ref_metrics
 
 
 def rtol_at(rows, tool, target):
@@ -439,7 +442,7 @@ def main() -> int:
     assert len(jax.devices()) == 1, "run on one JAX CPU device"
     load_start = load()
     metrics = fj_metrics()
-    rows, fj_detail, ref_metrics = calibrate(pts, idx, refs, metrics, log)
+    rows, ref_metrics = calibrate(pts, idx, refs, metrics, log)
     targets = [float(t) for t in args.targets.split(",")]
     matched = {t: {tool: rtol_at(rows, tool, t) for tool in LADDERS} for t in targets}
     log(f"matched rtols: {matched}")
