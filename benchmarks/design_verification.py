@@ -52,26 +52,23 @@ def _fit(main, toml: Path, out: Path) -> dict:
     return content
 
 
-def _ratio_interval(ratio: float, seeds: int, level: float = 0.9) -> list:
-    """Confidence interval of sigma / predicted from a measured spread/predicted.
-
-    (S - 1) s^2 / sigma^2 is chi-square with S - 1 degrees of freedom, so
-    s / sigma is chi(S - 1) / sqrt(S - 1)."""
-    dof = seeds - 1
-    tail = (1 - level) / 2
-    high = stats.chi.ppf(1 - tail, dof) / np.sqrt(dof)
-    low = stats.chi.ppf(tail, dof) / np.sqrt(dof)
-    return [float(ratio / high), float(ratio / low)]
-
-
 def _null_band(seeds: int, level: float = 0.9) -> list:
-    """Where spread/predicted falls with probability `level` if sigma = predicted."""
+    """Where spread/predicted falls with probability `level` if sigma =
+    predicted: (S - 1) s^2 / sigma^2 is chi-square with S - 1 degrees of
+    freedom, so s / sigma is chi(S - 1) / sqrt(S - 1)."""
     dof = seeds - 1
     tail = (1 - level) / 2
     return [
         float(stats.chi.ppf(tail, dof) / np.sqrt(dof)),
         float(stats.chi.ppf(1 - tail, dof) / np.sqrt(dof)),
     ]
+
+
+def _ratio_interval(ratio: float, seeds: int, level: float = 0.9) -> list:
+    """Confidence interval of sigma / predicted from a measured
+    spread/predicted (`_null_band` turned round)."""
+    low, high = _null_band(seeds, level)
+    return [float(ratio / high), float(ratio / low)]
 
 
 def _summarise(runs: dict, names: list, predicted: dict, truth: dict) -> dict:

@@ -41,7 +41,6 @@ Writes results/sweep_10k.json and results/sweep_10k.md and prints the table.
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -54,18 +53,20 @@ sys.path.insert(0, str(HERE))
 
 import cases as C  # noqa: E402
 import numpy as np  # noqa: E402
+from work_precision import (  # noqa: E402
+    METRICS,
+    batched_metrics,
+    load,
+    log_interpolate,
+    worst_metric_errors,
+)
 
 OUT = HERE.parent / "results"
 LADDERS = {
     "frictionjax": (1e-5, 1e-6, 1e-7, 1e-8, 1e-9),
     "numbalsoda": (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11),
 }
-METRICS = ("t_settle", "t_zc", "period", "max_amplitude")
 SUBSET_SEED = 20261216
-
-
-def load() -> float:
-    return os.getloadavg()[0]
 
 
 def points() -> dict[str, np.ndarray]:
@@ -179,30 +180,8 @@ def fj_subset_runner(rtol: float):
 
 
 def fj_metrics():
-    import jax
-    import jax.numpy as jnp
-
-    from frictionjax.metrics import trajectory_metrics
-
-    ts = jnp.asarray(C.sample_times(C.Case()))
-    fn = jax.jit(jax.vmap(lambda x: trajectory_metrics(ts, x, -0.04)))
-
-    def metrics(xs):
-        m = fn(np.asarray(xs))
-        return {name: np.asarray(getattr(m, name)) for name in METRICS}
-
-    return metrics
-
-
-def metric_error(got, ref) -> dict:
-    """Worst metric errors (s; amplitude as a fraction of |x0| = 0.04 m)."""
-    worst = {}
-    for name in METRICS:
-        a, b = np.asarray(got[name]), np.asarray(ref[name])
-        diff = np.where(np.isnan(a) & np.isnan(b), 0.0, np.abs(a - b))
-        worst[name] = float(np.max(np.where(np.isfinite(diff), diff, np.inf)))
-    worst["max_amplitude"] /= 0.04
-    return worst
+    """The section 4 metrics of every run of a batch of x on the 1 ms grid."""
+    return batched_metrics(C.sample_times(C.Case()))
 
 
 # ------------------------------------------------------------------ calibration
@@ -247,7 +226,7 @@ def calibrate(pts, idx, refs, metrics, log):
                 atol=rtol * 1e-3,
                 max_x_error_m=float(np.max(err_runs)),
                 error_per_run=err_runs.tolist(),
-                metric_error=metric_error(metrics(xs), ref_metrics),
+                metric_error=worst_metric_errors(metrics(xs), ref_metrics),
                 cpu_s=cpu,
                 wall_s=wall,
                 first_call_s=first,
@@ -265,19 +244,18 @@ def calibrate(pts, idx, refs, metrics, log):
 
 def rtol_at(rows, tool, target):
     """rtol reaching max |x| error `target`: log rtol linear in log error
-    between the bracketing rungs; None if no two rungs bracket it."""
-    pts = sorted(
-        (r["max_x_error_m"], r["rtol"])
-        for r in rows
-        if r["tool"] == tool and r["max_x_error_m"] > 0
+    between the bracketing rungs (the looser where their errors are equal);
+    None if no two rungs bracket it."""
+    found = log_interpolate(
+        [
+            (r["max_x_error_m"], r["rtol"])
+            for r in rows
+            if r["tool"] == tool and r["max_x_error_m"] > 0
+        ],
+        target,
+        tie=max,
     )
-    for (e0, r0), (e1, r1) in zip(pts, pts[1:], strict=False):
-        if e0 <= target <= e1:
-            if e1 == e0:
-                return max(r0, r1)
-            w = (math.log(target) - math.log(e0)) / (math.log(e1) - math.log(e0))
-            return math.exp((1 - w) * math.log(r0) + w * math.log(r1))
-    return None
+    return None if found is None else found[0]
 
 
 # ------------------------------------------------------------------ full sweep
@@ -493,10 +471,10 @@ def main() -> int:
                 r["subset_steps_max_rel_diff"] = float(
                     np.max(np.abs(full_steps - steps) / steps)
                 )
-                r["subset_metric_diff"] = metric_error(
+                r["subset_metric_diff"] = worst_metric_errors(
                     {m: res.metrics[m][idx] for m in METRICS}, sub_metrics
                 )
-                r["metric_error_vs_reference"] = metric_error(
+                r["metric_error_vs_reference"] = worst_metric_errors(
                     {m: res.metrics[m][idx] for m in METRICS}, ref_metrics
                 )
             else:
@@ -506,7 +484,7 @@ def main() -> int:
                 xs = np.stack([kept[int(idx[j])] for j in have])
                 sub_err = np.max(np.abs(xs - refs[have]), axis=1)
                 r["subset_error_m"] = float(np.max(sub_err))
-                r["metric_error_vs_reference"] = metric_error(
+                r["metric_error_vs_reference"] = worst_metric_errors(
                     metrics(xs), {m: v[have] for m, v in ref_metrics.items()}
                 )
             r.update(rtol=rtol, load_before=before, load_after=load())

@@ -73,44 +73,57 @@ def load() -> float:
 
 
 # ------------------------------------------------------------------ accuracy
+def batched_metrics(ts):
+    """`xs -> {metric: array}`: the section 4 metrics of every run of `xs`
+    (runs, samples at `ts`), one jitted vmap of
+    `frictionjax.metrics.trajectory_metrics`."""
+    import jax
+    import jax.numpy as jnp
+
+    from frictionjax.metrics import trajectory_metrics
+
+    ts = jnp.asarray(ts)
+    fn = jax.jit(jax.vmap(lambda x: trajectory_metrics(ts, x, -0.04), in_axes=0))
+
+    def metrics(xs):
+        m = fn(np.asarray(xs))
+        return {name: np.asarray(getattr(m, name)) for name in METRICS}
+
+    return metrics
+
+
+def worst_metric_errors(got: dict, ref: dict) -> dict:
+    """Worst error of each metric over the runs: settling time, zero
+    crossing and period in s, maximum amplitude as a fraction of |x0| =
+    0.04 m (max x can be near 0 m); NaN in both counts as agreement, NaN in
+    one as infinite."""
+    worst = {}
+    for name in METRICS:
+        a, b = np.asarray(got[name]), np.asarray(ref[name])
+        both_nan = np.isnan(a) & np.isnan(b)
+        diff = np.where(both_nan, 0.0, np.abs(a - b))
+        diff = np.where(np.isfinite(diff), diff, np.inf)
+        worst[name] = float(np.max(diff))
+    worst["max_amplitude"] /= 0.04
+    return worst
+
+
 class Accuracy:
     """Errors against the Radau rtol 1e-10 references of `cases`.
 
-    The section 4 metrics of all runs are computed by one jitted vmap of
-    `frictionjax.metrics.trajectory_metrics` (the reference's once)."""
+    The section 4 metrics of all runs are computed by one jitted vmap
+    (`batched_metrics`; the reference's once)."""
 
     def __init__(self, cases):
-        import jax
-        import jax.numpy as jnp
-
-        from frictionjax.metrics import trajectory_metrics
-
-        ts = jnp.asarray(C.sample_times(cases[0]))
-        self._metrics = jax.jit(
-            jax.vmap(lambda x: trajectory_metrics(ts, x, -0.04), in_axes=0)
-        )
+        self._metrics = batched_metrics(C.sample_times(cases[0]))
         self.refs = np.stack([C.reference(c)[:, 0] for c in cases])
-        self._ref_metrics = self._host(self.refs)
-
-    def _host(self, xs):
-        m = self._metrics(np.asarray(xs))
-        return {name: np.asarray(getattr(m, name)) for name in METRICS}
+        self._ref_metrics = self._metrics(self.refs)
 
     def __call__(self, xs) -> tuple[float, dict]:
-        """(max |x error| over every run and sample, m; worst metric errors:
-        settling time, zero crossing and period in s, maximum amplitude as a
-        fraction of |x0| = 0.04 m, since max x can be near 0 m)."""
+        """(max |x error| over every run and sample, m; worst metric errors,
+        `worst_metric_errors`)."""
         err = float(np.max(np.abs(np.asarray(xs) - self.refs)))
-        got = self._host(xs)
-        worst = {}
-        for name in METRICS:
-            a, b = got[name], self._ref_metrics[name]
-            both_nan = np.isnan(a) & np.isnan(b)
-            diff = np.where(both_nan, 0.0, np.abs(a - b))
-            diff = np.where(np.isfinite(diff), diff, np.inf)
-            worst[name] = float(np.max(diff))
-        worst["max_amplitude"] /= 0.04
-        return err, worst
+        return err, worst_metric_errors(self._metrics(xs), self._ref_metrics)
 
 
 # ------------------------------------------------------------------ tools
@@ -247,24 +260,36 @@ def device_rows(n_devices, cases_arg, repeats):
 
 
 # ------------------------------------------------------------------ analysis
+def log_interpolate(points, target, tie=min):
+    """The value at error `target`, linear in log value against log error
+    between the two `(error, value)` points whose errors bracket it, with
+    their indices in the sorted points; `tie(v0, v1)` where both errors are
+    equal; `None` where no two points bracket it."""
+    points = sorted(points)
+    for i, ((e0, v0), (e1, v1)) in enumerate(zip(points, points[1:], strict=False)):
+        if e0 <= target <= e1:
+            if e1 == e0:
+                return tie(v0, v1), (i, i + 1)
+            w = (math.log(target) - math.log(e0)) / (math.log(e1) - math.log(e0))
+            return math.exp((1 - w) * math.log(v0) + w * math.log(v1)), (i, i + 1)
+    return None
+
+
 def at_accuracy(rows, tool, target, key="cpu_s"):
     """Time `key` (s: `cpu_s` CPU time of the process, `run_s` wall time) of
     `tool` interpolated at max |x| error `target` (m), linear in log time
     against log error between the two rungs whose errors bracket it; `None`
     where no two rungs do."""
-    pts = sorted(
+    rungs = sorted(
         (r["max_x_error_m"], r[key], r["rtol"])
         for r in rows
         if r["tool"] == tool and r["status"] == "ok" and r["max_x_error_m"] > 0
     )
-    for (e0, t0, r0), (e1, t1, r1) in zip(pts, pts[1:], strict=False):
-        if e0 <= target <= e1:
-            if e1 == e0:
-                return dict(time_s=min(t0, t1), rtol=(r0, r1))
-            w = (math.log(target) - math.log(e0)) / (math.log(e1) - math.log(e0))
-            time_s = math.exp((1 - w) * math.log(t0) + w * math.log(t1))
-            return dict(time_s=time_s, rtol=(r0, r1))
-    return None
+    found = log_interpolate([(e, t) for e, t, _ in rungs], target)
+    if found is None:
+        return None
+    time_s, (i0, i1) = found
+    return dict(time_s=time_s, rtol=(rungs[i0][2], rungs[i1][2]))
 
 
 def matched(rows, targets, key):

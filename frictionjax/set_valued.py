@@ -57,8 +57,7 @@ def implicit_coulomb_step(system: AbstractSystem, t, x, v, h: float):
     docstring)."""
     Fc, Fv = coulomb_levels(system)
     t1 = t + h
-    a0 = system.acceleration(t1, x, v, 0.0)
-    per_newton = a0 - system.acceleration(t1, x, v, 1.0)  # 1/M, 1/kg
+    a0, per_newton = _acceleration_parts(system, t1, x, v)
     offset = system.relative_velocity(t1, 0.0)  # sliding velocity at v = 0
     v_star = v + offset + h * a0
     b = h * per_newton
@@ -70,12 +69,18 @@ def implicit_coulomb_step(system: AbstractSystem, t, x, v, h: float):
     return x + h * v1, v1, coulomb + Fv * sliding
 
 
+def _acceleration_parts(system: AbstractSystem, t, x, v):
+    # The acceleration is affine in the friction force: its value without
+    # friction, m/s^2, and its drop per newton of friction, 1/M (1/kg).
+    a0 = system.acceleration(t, x, v, 0.0)
+    return a0, a0 - system.acceleration(t, x, v, 1.0)
+
+
 def _friction_at_rest(system: AbstractSystem, t, x):
     # At rest the friction balances the applied force, up to Fc: the step's
     # friction as h -> 0 with v = 0.
     Fc, _ = coulomb_levels(system)
-    a0 = system.acceleration(t, x, 0.0, 0.0)
-    per_newton = a0 - system.acceleration(t, x, 0.0, 1.0)
+    a0, per_newton = _acceleration_parts(system, t, x, 0.0)
     return jnp.clip(a0 / per_newton, -Fc, Fc)
 
 

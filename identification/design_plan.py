@@ -101,8 +101,6 @@ class DesignReport:
         budget: the total record length, s, where the lengths were chosen
             too (`identification.design_budget`), else None.
         allocation: the chosen lengths (`DurationResult`), else None.
-        budget_information: the design's information at those lengths,
-            with the prior, else None.
         curves: each chosen record's information against its length
             (`RecordCurve`) under a budget, else empty.
     """
@@ -122,7 +120,6 @@ class DesignReport:
     targets: tuple | None = None
     budget: float | None = None
     allocation: DurationResult | None = None
-    budget_information: np.ndarray | None = None
     curves: tuple = ()
 
     def durations(self) -> tuple:
@@ -223,6 +220,14 @@ class DesignReport:
                 **template_length,
             },
         }
+
+    @property
+    def budget_information(self) -> np.ndarray | None:
+        """The design's information at the chosen lengths, with the prior;
+        None without a budget."""
+        if self.allocation is None:
+            return None
+        return self._information_at(self.allocation.durations)
 
     @property
     def equal_split_information(self) -> np.ndarray:
@@ -355,7 +360,7 @@ def plan_design(
     chosen: list[tuple[FamilySpec, float]] = [
         (f, value) for f in chosen_families for value in result.settings[f.name]
     ]
-    allocation, budget_information, curves = None, None, ()
+    allocation, curves = None, ()
     if budget is not None:
         jacobians = record_jacobians(chosen, names, point, solver)
         curves = tuple(
@@ -370,11 +375,6 @@ def plan_design(
             )
         except ValueError as error:
             raise DataError(f"--budget: {error}")
-        budget_information = sum(
-            c.information(d) for c, d in zip(curves, allocation.durations)
-        )
-        if prior_information is not None:
-            budget_information = budget_information + prior_information
     own = experiments_information(spec.experiments, names, point, solver)
     return DesignReport(
         spec=spec,
@@ -392,6 +392,5 @@ def plan_design(
         targets=tuple(targets) if targets else None,
         budget=budget,
         allocation=allocation,
-        budget_information=budget_information,
         curves=curves,
     )
