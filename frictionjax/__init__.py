@@ -49,6 +49,7 @@ _EXPORTS = {
     "Trajectory": ".simulate",
     "sample_times": ".simulate",
     "simulate": ".simulate",
+    "simulate_batch": ".simulate",
     "SolverConfig": ".solver",
     "default_solver": ".solver",
     "AbstractSystem": ".systems",
@@ -129,6 +130,7 @@ if TYPE_CHECKING:
     from .simulate import Trajectory as Trajectory
     from .simulate import sample_times as sample_times
     from .simulate import simulate as simulate
+    from .simulate import simulate_batch as simulate_batch
     from .solver import SolverConfig as SolverConfig
     from .solver import default_solver as default_solver
     from .sweep import SweepResult as SweepResult

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from .solver import SolverConfig
+from .solvers.fused import solve_batch
 from .systems import AbstractSystem
 
 
@@ -200,3 +201,54 @@ def simulate(
     if duration is None:
         duration = system.default_duration
     return _solve(system, float(duration), float(dt), solver, adjoint)
+
+
+@eqx.filter_jit
+def simulate_batch(
+    systems: AbstractSystem,
+    duration: float | None = None,
+    dt: float = 1e-3,
+    solver: SolverConfig = SolverConfig(),
+) -> Trajectory:
+    """Simulate a batch of systems and sample each every `dt` seconds.
+
+    Args:
+        systems: one system whose array leaves carry a leading batch axis
+            (e.g. `jax.vmap(lambda p: eqx.tree_at(..., system, p))(values)`).
+        duration: horizon, s; default the systems' chapter horizon.
+        dt: output sample spacing, s.
+        solver: integrator; its `batch_loop` chooses between the fused batched
+            Rosenbrock loop (`frictionjax.solvers.fused`, the default where
+            the solver allows it) and `jax.vmap` of `simulate`.
+
+    Returns:
+        A `Trajectory` whose fields carry the leading batch axis, as
+        `jax.vmap(simulate)` returns it. Forward only: for gradients through
+        a batch, `jax.vmap` `simulate` (its loop is checkpointed).
+    """
+    if duration is None:
+        duration = systems.default_duration
+    duration, dt = float(duration), float(dt)
+    if not solver.fuses_batches:
+        adjoint = diffrax.RecursiveCheckpointAdjoint()
+        return jax.vmap(lambda s: _solve(s, duration, dt, solver, adjoint))(systems)
+    ts = sample_times(duration, dt)
+    solution = solve_batch(systems, ts, solver)
+    ys = solution.ys
+
+    def forces(system, ys):
+        input_force = jax.vmap(system.input_force)(ts, ys[:, 0])
+        return input_force, jax.vmap(system.friction_force)(ts, ys)
+
+    input_force, friction_force = jax.vmap(forces)(systems, ys)
+    return Trajectory(
+        ts=jnp.broadcast_to(ts, ys.shape[:2]),
+        ys=ys,
+        input_force=input_force,
+        friction_force=friction_force,
+        steps=solution.steps,
+        accepted_steps=solution.accepted_steps,
+        rejected_steps=solution.rejected_steps,
+        rhs_evals=jnp.asarray(solver.rhs_evals(solution.steps)),
+        result=solution.result,
+    )

@@ -38,6 +38,19 @@ class SolverConfig(eqx.Module):
             to its end, and every run of a batch waits for the slowest run
             within each block. The PID history (used only when `pcoeff` or
             `dcoeff` is nonzero) restarts at each block.
+        fixed_step: a fixed step, s, instead of the PID controller; `None`
+            (default) steps adaptively.
+        step_mantissa_bits: every step proposal is rounded to this many binary
+            digits (`frictionjax.solvers.round_to_lattice`), so a solve and its
+            recomputation in a reverse pass take the same steps; `None` keeps
+            proposals as they are.
+        batch_loop: how a batch of runs (`frictionjax.simulate_batch`, the
+            sweeps) is integrated: `"fused"` (default), one loop over the
+            whole batch written batched (`frictionjax.solvers.fused`: no
+            lane-by-lane select of the output, no scan of blocks), used where
+            the solver is a Rosenbrock method with an adaptive step, `"vmap"`
+            otherwise; `"vmap"`, `jax.vmap` of `simulate`. `simulate` itself
+            never uses it.
     """
 
     solver: diffrax.AbstractSolver = Rodas5P()
@@ -51,6 +64,7 @@ class SolverConfig(eqx.Module):
     samples_per_chunk: int = eqx.field(static=True, default=250)
     fixed_step: float | None = eqx.field(static=True, default=None)
     step_mantissa_bits: int | None = eqx.field(static=True, default=5)
+    batch_loop: str = eqx.field(static=True, default="fused")
 
     def __check_init__(self):
         if not (0 < self.rtol < 1):
@@ -72,6 +86,19 @@ class SolverConfig(eqx.Module):
                 "step_mantissa_bits must be None or in 1..40, got "
                 f"{self.step_mantissa_bits}"
             )
+        if self.batch_loop not in ("fused", "vmap"):
+            raise ValueError(
+                f"batch_loop must be 'fused' or 'vmap', got {self.batch_loop!r}"
+            )
+
+    @property
+    def fuses_batches(self) -> bool:
+        """Whether a batch of runs goes through the fused batched loop."""
+        return (
+            self.batch_loop == "fused"
+            and isinstance(self.solver, AbstractRosenbrock)
+            and self.fixed_step is None
+        )
 
     def rhs_evals(self, num_steps):
         """Vector-field evaluations for `num_steps` steps, or -1 where the

@@ -5,7 +5,8 @@ its fields (dotted paths such as `"forcing.release_time"` or
 `"friction.sigma1"`). Each point's system is built with `eqx.tree_at`, so the
 swept values are traced arrays and one compilation serves every point. The
 points run in chunks of bounded size; each chunk is one call of a compiled
-function that `vmap`s `simulate` and the section 4 metrics over its runs,
+function that simulates its runs as one batch (`simulate_batch`) and
+`vmap`s the section 4 metrics over them,
 inside a `shard_map` that splits the chunk over every JAX device (padded to a
 multiple of the device count). Each device loops its own runs to completion:
 a slow run holds up only the runs sharing its device and chunk, so order the
@@ -40,7 +41,7 @@ from ._exported import ProgramCache, compile_flat
 from .forcing import LinearRelease
 from .metrics import METRIC_NAMES, trajectory_metrics
 from .models import FRICTION_MODELS, friction_parameters, make_friction
-from .simulate import simulate
+from .simulate import simulate_batch
 from .solver import SolverConfig
 from .systems import AbstractSystem, Linkage
 
@@ -137,16 +138,22 @@ def _check_points(system, points: Mapping[str, object]):
     return paths, np.stack(columns, axis=1)
 
 
-def _one_run(system, paths, values, solver, duration, dt):
+def _replaced(system, paths, values):
+    """`system` with the fields at `paths` set to `values` (one run)."""
     where = tuple(_getter(path) for path in paths)
-    replaced = eqx.tree_at(
+    return eqx.tree_at(
         lambda s: tuple(get(s) for get in where),
         system,
         tuple(values[i] for i in range(len(paths))),
     )
-    trajectory = simulate(replaced, duration=duration, dt=dt, solver=solver)
-    metrics = trajectory_metrics(
-        trajectory.ts, trajectory.x, replaced.initial_position()
+
+
+def _runs(system, paths, values, solver, duration, dt):
+    """Metrics and solver counters of the runs at `values` (one row each)."""
+    systems = jax.vmap(lambda v: _replaced(system, paths, v))(values)
+    trajectory = simulate_batch(systems, duration=duration, dt=dt, solver=solver)
+    metrics = jax.vmap(trajectory_metrics)(
+        trajectory.ts, trajectory.x, jax.vmap(lambda s: s.initial_position())(systems)
     )
     return (
         {name: getattr(metrics, name) for name in METRIC_NAMES},
@@ -167,9 +174,7 @@ def _batch_function(mesh: Mesh, paths, duration, dt):
 
         def local(dynamic, local_values):
             system, solver = eqx.combine(dynamic, static)
-            return jax.vmap(lambda v: _one_run(system, paths, v, solver, duration, dt))(
-                local_values
-            )
+            return _runs(system, paths, local_values, solver, duration, dt)
 
         # check_vma off: each device runs its own while loops and the
         # replicated parameters are only read.
