@@ -23,8 +23,10 @@ def project_runner(
     group_size: int = 24,
     devices: int = 1,
     rtol: float = RTOL,
+    loop: str = "fused",
+    lanes: int | None = 16,
 ):
-    """Build the frictionjax sweep: vmapped `simulate` over `eqx.tree_at` batches.
+    """Build the frictionjax sweep: `simulate_batch` of `eqx.tree_at` batches.
 
     LuGre runs are one pytree structure, Coulomb runs another, so each is its
     own compiled batch function. With `group_by_cost`, runs are sorted by
@@ -33,7 +35,9 @@ def project_runner(
     not wait for the dearest one of the whole sweep. With `devices > 1` each
     group is sharded over that many devices along the batch axis. An `rtol`
     other than 1e-6 (atol = rtol/1000 m) compares at matched error instead of
-    matched tolerance.
+    matched tolerance. `loop` is `SolverConfig.batch_loop`: `"fused"` (the
+    batched Rosenbrock loop) or `"vmap"` (`jax.vmap` of `simulate`), and
+    `lanes` its `batch_lanes`.
     """
     import equinox as eqx
     import jax
@@ -41,7 +45,9 @@ def project_runner(
 
     import frictionjax as fj
 
-    config = fj.SolverConfig(rtol=rtol, atol=rtol * 1e-3)
+    config = fj.SolverConfig(
+        rtol=rtol, atol=rtol * 1e-3, batch_loop=loop, batch_lanes=lanes
+    )
     templates = {
         "lugre": C.build_system(C.Case("linkage", "lugre", 0.5, 0.5)),
         "coulomb": C.build_system(C.Case("linkage", "coulomb", 0.5, 0.0)),
@@ -60,10 +66,14 @@ def project_runner(
             )
             if model == "lugre":
                 system = eqx.tree_at(lambda s: s.friction.sigma1, system, sigma1)
-            traj = fj.simulate(system, 8.0, solver=config)
+            return system
+
+        def batch(release_times, sigma1s):
+            systems = jax.vmap(one)(release_times, sigma1s)
+            traj = fj.simulate_batch(systems, 8.0, solver=config)
             return traj.x, traj.steps, traj.rejected_steps, traj.result
 
-        return eqx.filter_jit(jax.vmap(one))
+        return eqx.filter_jit(batch)
 
     batch_fns = {m: make_batch_fn(t, m) for m, t in templates.items()}
 

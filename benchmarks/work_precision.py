@@ -47,12 +47,14 @@ import numpy as np  # noqa: E402
 OUT = HERE.parent / "results"
 LADDERS = {
     "frictionjax": (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9),
+    "frictionjax (vmap loop)": (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9),
     "numbalsoda LSODA": (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11),
     "CasADi CVODES": (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10),
     "SciPy LSODA": (1e-5, 1e-7, 1e-9),
 }
 TOOL_KEYS = {
     "frictionjax": "frictionjax",
+    "frictionjax-vmap": "frictionjax (vmap loop)",
     "numbalsoda": "numbalsoda LSODA",
     "casadi": "CasADi CVODES",
     "scipy-lsoda": "SciPy LSODA",
@@ -127,13 +129,13 @@ class Accuracy:
 
 
 # ------------------------------------------------------------------ tools
-def project_rung(cases, rtol, repeats, devices=1):
-    """frictionjax at `rtol`: the grouped vmap of `simulate`
-    (`chapter_sweep.project_runner`), one call to compile, then the fastest
-    of `repeats` timed calls."""
+def project_rung(cases, rtol, repeats, devices=1, loop="fused"):
+    """frictionjax at `rtol`: the grouped `simulate_batch`
+    (`chapter_sweep.project_runner`, `loop` its `SolverConfig.batch_loop`),
+    one call to compile, then the fastest of `repeats` timed calls."""
     from chapter_sweep import project_runner
 
-    run = project_runner(rtol=rtol, devices=devices)
+    run = project_runner(rtol=rtol, devices=devices, loop=loop)
     start = time.perf_counter()
     run(cases)
     first = time.perf_counter() - start
@@ -185,6 +187,7 @@ def available(tool: str) -> bool:
 
     module = {
         "frictionjax": "frictionjax",
+        "frictionjax (vmap loop)": "frictionjax",
         "numbalsoda LSODA": "numbalsoda",
         "CasADi CVODES": "casadi",
         "SciPy LSODA": "scipy",
@@ -207,6 +210,8 @@ def measure(tools, cases, repeats, accuracy, quick, devices=1, log=print):
             try:
                 if tool == "frictionjax":
                     r = project_rung(cases, rtol, repeats, devices)
+                elif tool == "frictionjax (vmap loop)":
+                    r = project_rung(cases, rtol, repeats, devices, loop="vmap")
                 else:
                     r = peer_rung(tool, cases, rtol, repeats)
             except Exception as exc:  # a peer that fails is reported, not fatal

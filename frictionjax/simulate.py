@@ -1,4 +1,7 @@
-"""Integrate one system over time and sample it on a regular grid."""
+"""Integrate one system, or a batch of them, over time and sample it on a
+regular grid."""
+
+from collections.abc import Callable
 
 import diffrax
 import equinox as eqx
@@ -203,6 +206,65 @@ def simulate(
     return _solve(system, float(duration), float(dt), solver, adjoint)
 
 
+def simulate_runs(
+    build: Callable,
+    base,
+    values,
+    duration: float,
+    dt: float,
+    solver: SolverConfig,
+) -> Trajectory:
+    """Simulate the runs `build(base, values[i])` and sample each every `dt`
+    seconds (not jitted: the building block of `simulate_batch` and the
+    sweeps, called inside their compiled functions).
+
+    Args:
+        build: `(base, value) -> system`, traceable.
+        base: what every run shares (e.g. the system before its swept fields
+            are set).
+        values: a PyTree of arrays with a leading run axis.
+        duration: horizon, s.
+        dt: output sample spacing, s.
+        solver: integrator; its `batch_loop` chooses the fused batched loop or
+            `jax.vmap` of `simulate`.
+
+    Returns:
+        A `Trajectory` whose fields carry the leading run axis.
+    """
+    if not solver.fuses_batches:
+        adjoint = diffrax.RecursiveCheckpointAdjoint()
+
+        def one(value):
+            return _solve(build(base, value), duration, dt, solver, adjoint)
+
+        return jax.vmap(one)(values)
+    ts = sample_times(duration, dt)
+    solution = solve_batch(build, base, values, ts, solver, lanes=solver.batch_lanes)
+
+    def forces(value, ys):
+        system = build(base, value)
+        input_force = jax.vmap(system.input_force)(ts, ys[:, 0])
+        return input_force, jax.vmap(system.friction_force)(ts, ys)
+
+    input_force, friction_force = jax.vmap(forces)(values, solution.ys)
+    return Trajectory(
+        ts=jnp.broadcast_to(ts, solution.ys.shape[:2]),
+        ys=solution.ys,
+        input_force=input_force,
+        friction_force=friction_force,
+        steps=solution.steps,
+        accepted_steps=solution.accepted_steps,
+        rejected_steps=solution.rejected_steps,
+        rhs_evals=jnp.asarray(solver.rhs_evals(solution.steps)),
+        result=solution.result,
+    )
+
+
+def _run_of(systems: AbstractSystem, index) -> AbstractSystem:
+    """Run `index` of a batch of systems (array leaves with a leading axis)."""
+    return jax.tree.map(lambda leaf: leaf[index], systems)
+
+
 @eqx.filter_jit
 def simulate_batch(
     systems: AbstractSystem,
@@ -219,7 +281,8 @@ def simulate_batch(
         dt: output sample spacing, s.
         solver: integrator; its `batch_loop` chooses between the fused batched
             Rosenbrock loop (`frictionjax.solvers.fused`, the default where
-            the solver allows it) and `jax.vmap` of `simulate`.
+            the solver allows it) and `jax.vmap` of `simulate`, and
+            `batch_lanes` how many runs the fused loop steps at once.
 
     Returns:
         A `Trajectory` whose fields carry the leading batch axis, as
@@ -228,27 +291,7 @@ def simulate_batch(
     """
     if duration is None:
         duration = systems.default_duration
-    duration, dt = float(duration), float(dt)
-    if not solver.fuses_batches:
-        adjoint = diffrax.RecursiveCheckpointAdjoint()
-        return jax.vmap(lambda s: _solve(s, duration, dt, solver, adjoint))(systems)
-    ts = sample_times(duration, dt)
-    solution = solve_batch(systems, ts, solver)
-    ys = solution.ys
-
-    def forces(system, ys):
-        input_force = jax.vmap(system.input_force)(ts, ys[:, 0])
-        return input_force, jax.vmap(system.friction_force)(ts, ys)
-
-    input_force, friction_force = jax.vmap(forces)(systems, ys)
-    return Trajectory(
-        ts=jnp.broadcast_to(ts, ys.shape[:2]),
-        ys=ys,
-        input_force=input_force,
-        friction_force=friction_force,
-        steps=solution.steps,
-        accepted_steps=solution.accepted_steps,
-        rejected_steps=solution.rejected_steps,
-        rhs_evals=jnp.asarray(solver.rhs_evals(solution.steps)),
-        result=solution.result,
+    runs = jax.tree.leaves(eqx.filter(systems, eqx.is_array))[0].shape[0]
+    return simulate_runs(
+        _run_of, systems, jnp.arange(runs), float(duration), float(dt), solver
     )

@@ -51,6 +51,10 @@ class SolverConfig(eqx.Module):
             the solver is a Rosenbrock method with an adaptive step, `"vmap"`
             otherwise; `"vmap"`, `jax.vmap` of `simulate`. `simulate` itself
             never uses it.
+        batch_lanes: runs the fused loop steps at once; the others wait in a
+            queue and a lane whose run ends takes the next one, so runs of
+            unequal cost do not wait for the dearest (`None`: every run of
+            the batch at once).
     """
 
     solver: diffrax.AbstractSolver = Rodas5P()
@@ -65,6 +69,7 @@ class SolverConfig(eqx.Module):
     fixed_step: float | None = eqx.field(static=True, default=None)
     step_mantissa_bits: int | None = eqx.field(static=True, default=5)
     batch_loop: str = eqx.field(static=True, default="fused")
+    batch_lanes: int | None = eqx.field(static=True, default=24)
 
     def __check_init__(self):
         if not (0 < self.rtol < 1):
@@ -85,6 +90,10 @@ class SolverConfig(eqx.Module):
             raise ValueError(
                 "step_mantissa_bits must be None or in 1..40, got "
                 f"{self.step_mantissa_bits}"
+            )
+        if self.batch_lanes is not None and not self.batch_lanes >= 1:
+            raise ValueError(
+                f"batch_lanes must be None or >= 1, got {self.batch_lanes}"
             )
         if self.batch_loop not in ("fused", "vmap"):
             raise ValueError(

@@ -5,7 +5,7 @@ its fields (dotted paths such as `"forcing.release_time"` or
 `"friction.sigma1"`). Each point's system is built with `eqx.tree_at`, so the
 swept values are traced arrays and one compilation serves every point. The
 points run in chunks of bounded size; each chunk is one call of a compiled
-function that simulates its runs as one batch (`simulate_batch`) and
+function that simulates its runs as one batch (`simulate_runs`) and
 `vmap`s the section 4 metrics over them,
 inside a `shard_map` that splits the chunk over every JAX device (padded to a
 multiple of the device count). Each device loops its own runs to completion:
@@ -41,7 +41,7 @@ from ._exported import ProgramCache, compile_flat
 from .forcing import LinearRelease
 from .metrics import METRIC_NAMES, trajectory_metrics
 from .models import FRICTION_MODELS, friction_parameters, make_friction
-from .simulate import simulate_batch
+from .simulate import simulate_runs
 from .solver import SolverConfig
 from .systems import AbstractSystem, Linkage
 
@@ -150,11 +150,13 @@ def _replaced(system, paths, values):
 
 def _runs(system, paths, values, solver, duration, dt):
     """Metrics and solver counters of the runs at `values` (one row each)."""
-    systems = jax.vmap(lambda v: _replaced(system, paths, v))(values)
-    trajectory = simulate_batch(systems, duration=duration, dt=dt, solver=solver)
-    metrics = jax.vmap(trajectory_metrics)(
-        trajectory.ts, trajectory.x, jax.vmap(lambda s: s.initial_position())(systems)
-    )
+
+    def build(system, value):
+        return _replaced(system, paths, value)
+
+    trajectory = simulate_runs(build, system, values, duration, dt, solver)
+    x0 = jax.vmap(lambda value: build(system, value).initial_position())(values)
+    metrics = jax.vmap(trajectory_metrics)(trajectory.ts, trajectory.x, x0)
     return (
         {name: getattr(metrics, name) for name in METRIC_NAMES},
         {name: getattr(trajectory, name) for name in STAT_NAMES},
@@ -291,7 +293,8 @@ def sweep(
         duration: horizon, s (default the system's own, 8 s for the linkage).
         dt: sample spacing of the metrics, s (1 ms in the chapter).
         chunk_size: runs per compiled call (rounded up to a multiple of the
-            device count); bounds memory. Default: 16 per device.
+            device count); bounds memory. Default: 256 per device with the
+            fused batched loop (`SolverConfig.batch_loop`), 16 with `vmap`.
         devices: devices to shard over; default every JAX device (all hosts).
             With several processes, some of them must be this process's own.
         progress: show a tqdm progress bar (process 0 only).
@@ -319,7 +322,9 @@ def sweep(
         )
     count = len(devices)
     if chunk_size is None:
-        chunk_size = 16 * count
+        # The fused loop queues a chunk's runs over its lanes, so a long chunk
+        # keeps them busy; `jax.vmap` waits for each chunk's dearest run.
+        chunk_size = (256 if solver.fuses_batches else 16) * count
     if chunk_size < 1:
         raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
     chunk = count * math.ceil(min(chunk_size, len(table)) / count)

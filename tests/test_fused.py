@@ -116,9 +116,32 @@ def test_other_solvers_fall_back_to_vmap():
     # One program against another: equal to the last few digits.
     np.testing.assert_allclose(batch.ys[0], one.ys, rtol=1e-12, atol=1e-16)
     with pytest.raises(ValueError, match="solver"):
-        solve_batch(systems, sample_times(1.0, 1e-3), solver)
+        solve_batch(
+            lambda base, release: base,
+            systems,
+            jnp.zeros(1),
+            sample_times(1.0, 1e-3),
+            solver,
+        )
 
 
 def test_bad_batch_loop_is_named():
     with pytest.raises(ValueError, match="batch_loop"):
         fj.SolverConfig(batch_loop="scan")
+
+
+def test_queued_runs_equal_runs_stepped_at_once():
+    # Five runs of unequal cost over two lanes: each lane takes the next run
+    # when its own ends; every run's solution is the one it gets alone.
+    releases = (0.1, 1.5, 0.3, 2.0, 0.6)
+    systems = _linkages(releases)
+    queued = fj.simulate_batch(
+        systems, 2.0, solver=fj.SolverConfig(rtol=1e-6, atol=1e-9, batch_lanes=2)
+    )
+    at_once = fj.simulate_batch(
+        systems, 2.0, solver=fj.SolverConfig(rtol=1e-6, atol=1e-9, batch_lanes=None)
+    )
+    np.testing.assert_array_equal(np.asarray(queued.steps), np.asarray(at_once.steps))
+    np.testing.assert_allclose(queued.ys, at_once.ys, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(np.asarray(queued.result), 0)
+    assert len(set(np.asarray(queued.steps).tolist())) == len(releases)

@@ -22,6 +22,8 @@ end. It is forward only: reverse-mode differentiation of a `while_loop` is not
 defined (the fits go through `simulate`, whose diffrax loop is checkpointed).
 """
 
+from collections.abc import Callable
+
 import diffrax
 import equinox as eqx
 import jax
@@ -31,7 +33,7 @@ from jaxtyping import Array, Float, Int
 from .resumable import round_to_lattice
 from .rosenbrock import AbstractRosenbrock, RosenbrockInterpolation
 
-SAMPLES_PER_PASS = 4
+SAMPLES_PER_PASS = 8
 """Output samples written per scatter; a step that covers more loops again."""
 
 _FACTORMIN, _FACTORMAX, _SAFETY = 0.2, 10.0, 0.9  # diffrax.PIDController's
@@ -59,19 +61,32 @@ def _code(result) -> int:
 
 
 def solve_batch(
-    systems,
+    build: Callable,
+    base,
+    values,
     ts: Float[Array, " n"],
     solver,
+    lanes: int | None = None,
 ) -> BatchSolution:
-    """Integrate every run of `systems` (a system whose array leaves carry a
-    leading batch axis, as `jax.vmap` of `eqx.tree_at` builds them) from
-    `ts[0] = 0` to `ts[-1]` (s) and sample it at `ts`.
+    """Integrate the runs `build(base, values[i])` (each a
+    `frictionjax.systems` system) from `ts[0] = 0` to `ts[-1]` (s) and sample
+    them at `ts`.
+
+    The runs are queued over `lanes` lanes: each loop iteration steps one run
+    per lane, and a lane whose run ends takes the next run of the queue, so
+    runs of unequal cost keep every lane busy until the queue is empty (a
+    plain batch waits for its dearest run). A lane holds its run's `values`
+    and builds the system from them: what depends on `base` alone stays one
+    scalar for the whole batch instead of a gathered array.
 
     Args:
-        systems: the batch, each run a `frictionjax.systems` system.
+        build: `(base, value) -> system`, traceable.
+        base: what every run shares (any PyTree, e.g. a system).
+        values: a PyTree of arrays with a leading run axis.
         ts: sample times, s, increasing, `ts[0] = 0`.
         solver: a `frictionjax.SolverConfig` with a Rosenbrock solver and an
             adaptive step (`fixed_step=None`).
+        lanes: runs stepped at once; default (and at most) every run.
     """
     method = solver.solver
     if not isinstance(method, AbstractRosenbrock) or solver.fixed_step is not None:
@@ -81,12 +96,20 @@ def solve_batch(
         )
     n_samples = ts.shape[0]
     t_end = ts[-1]
-    y0 = jax.vmap(lambda s: s.initial_state())(systems)
-    batch, width = y0.shape
-    atol = jax.vmap(lambda s: solver.atol * s.state_scale() / s.position_scale)(systems)
+
+    def per_run(fn):
+        """`fn(system, *args)` mapped over runs given by their values; the
+        system is built inside the map, so its static leaves stay static."""
+        return jax.vmap(lambda value, *args: fn(build(base, value), *args))
+
+    y0 = per_run(lambda s: s.initial_state())(values)
+    runs, width = y0.shape
+    width_lanes = runs if lanes is None else max(1, min(int(lanes), runs))
+    atol = per_run(lambda s: solver.atol * s.state_scale() / s.position_scale)(values)
     rtol = solver.rtol
     error_order = method.error_order(None)
-    jumps = jax.vmap(lambda s: s.jump_ts())(systems) if _has_jumps(systems) else None
+    has_jumps = jax.eval_shape(per_run(lambda s: s.jump_ts()), values) is not None
+    jumps = per_run(lambda s: s.jump_ts())(values) if has_jumps else None
 
     def one_step(system, t0, t1, y):
         term = diffrax.ODETerm(system.vector_field)
@@ -103,62 +126,79 @@ def solve_batch(
             )
             return t_next
 
-        h0 = jax.vmap(first)(systems, y0, atol)
+        h0 = per_run(first)(values, y0, atol)
     else:
-        h0 = jnp.full(batch, solver.first_step, dtype=y0.dtype)
+        h0 = jnp.full(runs, solver.first_step, dtype=y0.dtype)
 
-    lanes = jnp.arange(batch)
     offsets = jnp.arange(SAMPLES_PER_PASS, dtype=jnp.int32)
     max_steps_code = _code(diffrax.RESULTS.max_steps_reached)
-    zero = jnp.zeros(batch, dtype=jnp.int32)
+    run_zero = jnp.zeros(runs, dtype=jnp.int32)
 
-    ys = jnp.zeros((batch, n_samples, width), dtype=y0.dtype).at[:, 0].set(y0)
-    # PID state: the previous two inverse scaled errors (diffrax's).
+    def fresh(run):
+        """Lane state at the start of `run` (clamped to a valid index)."""
+        r = jnp.minimum(run, runs - 1)
+        one = jnp.ones_like(h0[r])
+        return dict(
+            t=jnp.zeros_like(h0[r]),
+            y=y0[r],
+            h=h0[r],
+            proposed=h0[r],
+            # PID state: the previous two inverse scaled errors (diffrax's).
+            prev=one,
+            prev_prev=one,
+            next_sample=jnp.ones_like(r),
+            steps=jnp.zeros_like(r),
+            accepted=jnp.zeros_like(r),
+            rejected=jnp.zeros_like(r),
+            result=jnp.zeros_like(r),
+        )
+
+    run_of_lane = jnp.arange(width_lanes, dtype=jnp.int32)
     carry = dict(
-        t=jnp.zeros(batch, dtype=y0.dtype),
-        y=y0,
-        h=h0,
-        proposed=h0,
-        prev=jnp.ones(batch, dtype=y0.dtype),
-        prev_prev=jnp.ones(batch, dtype=y0.dtype),
-        next_sample=jnp.ones(batch, dtype=jnp.int32),
-        ys=ys,
-        steps=zero,
-        accepted=zero,
-        rejected=zero,
-        result=zero,
+        lane=fresh(run_of_lane),
+        run=run_of_lane,
+        lane_values=_take((values, atol, jumps), run_of_lane),
+        queued=jnp.asarray(width_lanes, dtype=jnp.int32),
+        done=jnp.zeros(width_lanes, dtype=bool),
+        ys=jnp.zeros((runs, n_samples, width), dtype=y0.dtype).at[:, 0].set(y0),
+        steps=run_zero,
+        accepted=run_zero,
+        rejected=run_zero,
+        result=run_zero,
     )
 
     def running(c):
-        return (c["t"] < t_end) & (c["result"] == 0)
+        return jnp.any(c["run"] < runs)
 
-    def cond(c):
-        return jnp.any(running(c))
+    def stepping(c):
+        return jnp.any(c["run"] < runs) & ~jnp.any(c["done"])
 
-    def body(c):
-        alive = running(c)
-        t = c["t"]
-        h = jnp.minimum(c["h"], t_end - t)
+    def step(c):
+        lane, run = c["lane"], c["run"]
+        alive = run < runs
+        r = jnp.minimum(run, runs - 1)
+        lane_values, lane_atol, lane_jumps = c["lane_values"]
+        t, y = lane["t"], lane["y"]
+        h = jnp.minimum(lane["h"], t_end - t)
         t1 = jnp.where(h >= t_end - t, t_end, t + h)
         if jumps is not None:
-            ahead = jnp.where(jumps > t[:, None], jumps, jnp.inf)
+            ahead = jnp.where(lane_jumps > t[:, None], lane_jumps, jnp.inf)
             next_jump = jnp.min(ahead, axis=1)
-            clip = next_jump < t1
-            t1 = jnp.where(clip, next_jump, t1)
+            t1 = jnp.where(next_jump < t1, next_jump, t1)
         t1 = jnp.where(alive, t1, t)
         h = t1 - t
-        y1, y_err, k = jax.vmap(one_step)(systems, t, t1, c["y"])
+        y1, y_err, k = per_run(one_step)(lane_values, t, t1, y)
 
         # diffrax.PIDController.adapt_step_size, lane by lane.
         finite = jnp.all(jnp.isfinite(y1), axis=1)
-        y1_safe = jnp.where(finite[:, None], y1, c["y"])
-        scale = atol + rtol * jnp.maximum(jnp.abs(c["y"]), jnp.abs(y1_safe))
+        y1_safe = jnp.where(finite[:, None], y1, y)
+        scale = lane_atol + rtol * jnp.maximum(jnp.abs(y), jnp.abs(y1_safe))
         error = jnp.sqrt(jnp.mean((y_err / scale) ** 2, axis=1))
         error = jnp.where(finite, error, jnp.inf)
         keep = (error < 1) & alive
         inv = 1 / error
         factor = _SAFETY * _pid_factor(
-            inv, c["prev"], c["prev_prev"], solver, error_order
+            inv, lane["prev"], lane["prev_prev"], solver, error_order
         )
         factor = jnp.clip(
             factor,
@@ -171,12 +211,12 @@ def solve_batch(
             new_h = round_to_lattice(new_h, solver.step_mantissa_bits)
         # ProposalRecorder: a step cut short (by the end or a kink) says
         # nothing about the step the solution allows.
-        shortened = keep & (h < c["proposed"])
-        new_h = jnp.where(shortened, jnp.maximum(new_h, c["proposed"]), new_h)
+        shortened = keep & (h < lane["proposed"])
+        new_h = jnp.where(shortened, jnp.maximum(new_h, lane["proposed"]), new_h)
         inv = jnp.where((inv == 0) | jnp.isinf(inv), 1.0, inv)
 
         # The samples in (t, t1] of the accepted steps.
-        interpolation = RosenbrockInterpolation(t0=t, t1=t1, y0=c["y"], y1=y1, k=k)
+        interpolation = RosenbrockInterpolation(t0=t, t1=t1, y0=y, y1=y1, k=k)
 
         def pending(state):
             _, nxt = state
@@ -190,31 +230,71 @@ def solve_batch(
             covered = keep[:, None] & (index < n_samples) & (at <= t1[:, None])
             values = jax.vmap(jax.vmap(_value, (None, 0)), (0, 0))(interpolation, at)
             target = jnp.where(covered, index, n_samples)
-            out = out.at[lanes[:, None], target].set(values, mode="drop")
+            out = out.at[r[:, None], target].set(values, mode="drop")
             return out, nxt + jnp.sum(covered, axis=1, dtype=jnp.int32)
 
-        out, nxt = jax.lax.while_loop(pending, write, (c["ys"], c["next_sample"]))
+        ys, nxt = jax.lax.while_loop(pending, write, (c["ys"], lane["next_sample"]))
 
-        steps = c["steps"] + alive.astype(jnp.int32)
+        steps = lane["steps"] + alive.astype(jnp.int32)
         result = jnp.where(
-            (c["result"] == 0) & (steps > solver.max_steps), max_steps_code, c["result"]
+            (lane["result"] == 0) & (steps > solver.max_steps),
+            max_steps_code,
+            lane["result"],
         )
-        return dict(
-            t=jnp.where(keep, t1, t),
-            y=jnp.where(keep[:, None], y1, c["y"]),
-            h=jnp.where(alive, new_h, c["h"]),
-            proposed=jnp.where(alive, new_h, c["proposed"]),
-            prev=jnp.where(keep, inv, c["prev"]),
-            prev_prev=jnp.where(keep, c["prev"], c["prev_prev"]),
+        t_new = jnp.where(keep, t1, t)
+        lane = dict(
+            t=t_new,
+            y=jnp.where(keep[:, None], y1, y),
+            h=jnp.where(alive, new_h, lane["h"]),
+            proposed=jnp.where(alive, new_h, lane["proposed"]),
+            prev=jnp.where(keep, inv, lane["prev"]),
+            prev_prev=jnp.where(keep, lane["prev"], lane["prev_prev"]),
             next_sample=nxt,
-            ys=out,
             steps=steps,
-            accepted=c["accepted"] + keep.astype(jnp.int32),
-            rejected=c["rejected"] + (alive & ~keep).astype(jnp.int32),
+            accepted=lane["accepted"] + keep.astype(jnp.int32),
+            rejected=lane["rejected"] + (alive & ~keep).astype(jnp.int32),
             result=result,
         )
 
-    final = jax.lax.while_loop(cond, body, carry)
+        done = alive & ((t_new >= t_end) | (result != 0))
+        return dict(c, lane=lane, ys=ys, done=done)
+
+    def swap(c):
+        """Record the runs that ended (`done` lanes) and give their lanes the
+        next queued runs."""
+        lane, run, done = c["lane"], c["run"], c["done"]
+        slot = jnp.where(done, run, runs)
+        record = {
+            name: c[name].at[slot].set(lane[name], mode="drop")
+            for name in ("steps", "accepted", "rejected", "result")
+        }
+        rank = jnp.cumsum(done.astype(jnp.int32)) - 1
+        run = jnp.where(done, jnp.minimum(c["queued"] + rank, runs), run)
+        swapped = (fresh(run), _take((values, atol, jumps), run))
+        lane, lane_values = jax.tree.map(
+            lambda new, old: jnp.where(
+                jnp.reshape(done, done.shape + (1,) * (old.ndim - 1)), new, old
+            ),
+            swapped,
+            (lane, c["lane_values"]),
+        )
+        return dict(
+            c,
+            lane=lane,
+            run=run,
+            lane_values=lane_values,
+            queued=c["queued"] + jnp.sum(done, dtype=jnp.int32),
+            done=jnp.zeros_like(done),
+            **record,
+        )
+
+    def run_until_one_ends(c):
+        # Between two swaps the lanes' values are loop invariants of the
+        # inner loop, so XLA computes what depends on the parameters alone
+        # once per swap instead of once per step.
+        return swap(jax.lax.while_loop(stepping, step, c))
+
+    final = jax.lax.while_loop(running, run_until_one_ends, carry)
     failed = final["result"] != 0
     return BatchSolution(
         ys=jnp.where(failed[:, None, None], jnp.nan, final["ys"]),
@@ -223,6 +303,15 @@ def solve_batch(
         rejected_steps=final["rejected"],
         result=final["result"],
     )
+
+
+def _take(tree, run):
+    """The leaves of `tree` (leading run axis) at runs `run`, clamped."""
+
+    def take(leaf):
+        return leaf[jnp.minimum(run, leaf.shape[0] - 1)]
+
+    return jax.tree.map(take, tree)
 
 
 def _value(interpolation: RosenbrockInterpolation, t):
@@ -240,9 +329,3 @@ def _pid_factor(inv, prev, prev_prev, solver, error_order):
     if b3 != 0:
         factor = factor * prev_prev**b3
     return factor
-
-
-def _has_jumps(systems) -> bool:
-    # jump_ts is None or an array; known at trace time.
-    probe = jax.eval_shape(jax.vmap(lambda s: s.jump_ts()), systems)
-    return probe is not None
