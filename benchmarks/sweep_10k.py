@@ -19,8 +19,8 @@ sigma0 and zeta (the order `frictionjax.sweep.sweep` asks for).
    Radau rtol 1e-10 references (benchmarks/cases.py, cached in
    results/benchmark_cache, the subset's x also in
    results/sweep_10k_reference.npz), then a ladder of rtols per tool (atol =
-   rtol/1000 m, scaled per state as `SolverConfig` does). frictionjax is a
-   `vmap` of `frictionjax.simulate` over the subset, numbalsoda a loop of its
+   rtol/1000 m, scaled per state as `SolverConfig` does). frictionjax is
+   `frictionjax.simulate_batch` of the subset, numbalsoda a loop of its
    compiled LSODA (`chapter_sweep.numbalsoda_solver`). For each target max
    |x| error the rtol that reaches it is interpolated, log rtol against log
    error between the bracketing rungs.
@@ -149,8 +149,8 @@ def fj_system():
 
 
 def fj_subset_runner(rtol: float):
-    """`run(pts, idx) -> (x, steps, result)`: a vmap of `simulate` over the
-    subset (the sweep's system and per-run parameters)."""
+    """`run(pts, idx) -> (x, steps, result)`: `simulate_batch` of the subset
+    (the sweep's system, per-run parameters and batched loop)."""
     import equinox as eqx
     import jax
 
@@ -159,15 +159,16 @@ def fj_subset_runner(rtol: float):
     config = fj.SolverConfig(rtol=rtol, atol=rtol * 1e-3)
     template = fj_system()
 
-    @eqx.filter_jit
-    @jax.vmap
-    def batch(tr, s0, s1):
-        system = eqx.tree_at(
+    def one(tr, s0, s1):
+        return eqx.tree_at(
             lambda s: (s.forcing.release_time, s.friction.sigma0, s.friction.sigma1),
             template,
             (tr, s0, s1),
         )
-        traj = fj.simulate(system, 8.0, solver=config)
+
+    @eqx.filter_jit
+    def batch(tr, s0, s1):
+        traj = fj.simulate_batch(jax.vmap(one)(tr, s0, s1), 8.0, solver=config)
         return traj.x, traj.steps, traj.result
 
     def run(pts, idx):
@@ -259,23 +260,25 @@ def rtol_at(rows, tool, target):
 
 
 # ------------------------------------------------------------------ full sweep
-def time_frictionjax(pts, rtol):
+def time_frictionjax(pts, rtol, loop="fused"):
     import frictionjax as fj
     from frictionjax.sweep import sweep
 
     system = fj_system()
-    solver = fj.SolverConfig(rtol=rtol, atol=rtol * 1e-3)
+    solver = fj.SolverConfig(rtol=rtol, atol=rtol * 1e-3, batch_loop=loop)
     sweep_points = {
         "forcing.release_time": pts["release_time"],
         "friction.sigma0": pts["sigma0"],
         "friction.sigma1": pts["sigma1"],
     }
-    # Set-up: a sweep of the first 16 runs (one chunk, the full sweep's chunk
-    # shape) compiles the chunk program, which the full sweep then reuses.
+    # Set-up: a sweep of the first chunk (the sweep's default chunk: 256 runs
+    # with the fused loop, 16 with vmap) compiles the chunk program, which
+    # the full sweep then reuses.
+    chunk = 256 if solver.fuses_batches else 16
     t0 = time.perf_counter()
     warm = sweep(
         system,
-        {k: v[:16] for k, v in sweep_points.items()},
+        {k: v[:chunk] for k, v in sweep_points.items()},
         solver=solver,
         progress=False,
     )
@@ -339,7 +342,7 @@ def table(payload) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for target, entry in payload["targets"].items():
-        for tool in ("frictionjax", "numbalsoda"):
+        for tool in ("frictionjax", "frictionjax (vmap loop)", "numbalsoda"):
             r = entry.get(tool)
             if r is None:
                 lines.append(f"| {target} | {tool} | not reached | | | | | | | | |")
@@ -365,6 +368,10 @@ def table(payload) -> str:
             else ("**met**" if ratio >= 2.0 else f"**missed** ({ratio:.2f}x)")
         )
         lines.append(f"- {target} m: at least twice as fast per core (CPU): {verdict}")
+        if "vmap_over_fused_cpu" in entry:
+            lines.append(
+                f"  - vmap loop / fused loop CPU: {entry['vmap_over_fused_cpu']:.2f}"
+            )
     return "\n".join(lines)
 
 
@@ -448,8 +455,10 @@ def main() -> int:
 
     for t in targets:
         entry = out["targets"][f"{t:g}"] = {}
-        for tool in ("frictionjax", "numbalsoda"):
-            rtol = matched[t][tool]
+        for tool in ("frictionjax", "frictionjax (vmap loop)", "numbalsoda"):
+            # The vmap loop runs at the fused loop's rtol (the same method
+            # and controller; its steps differ only where blocks cut them).
+            rtol = matched[t][tool.split(" ")[0]]
             if rtol is None:
                 log(f"target {t:g}: {tool} not reached on its ladder")
                 continue
@@ -464,8 +473,8 @@ def main() -> int:
                 sub_err = np.max(np.abs(xs - refs), axis=1)
                 sub_metrics = metrics(xs)
                 r["subset_error_m"] = float(np.max(sub_err))
-                # vmaps of 16 (the sweep's chunk) and of 40 runs can round
-                # differently, and a few runs then take other steps
+                # batches of other shapes can round differently, and a run
+                # then takes other steps
                 full_steps = res.stats["steps"][idx]
                 r["subset_steps_differ"] = int(np.sum(full_steps != steps))
                 r["subset_steps_max_rel_diff"] = float(
@@ -476,6 +485,16 @@ def main() -> int:
                 )
                 r["metric_error_vs_reference"] = worst_metric_errors(
                     {m: res.metrics[m][idx] for m in METRICS}, ref_metrics
+                )
+                r["_subset_metrics"] = {m: res.metrics[m][idx] for m in METRICS}
+            elif tool == "frictionjax (vmap loop)":
+                r = time_frictionjax(pts, rtol, loop="vmap")
+                res = r.pop("result")
+                fused = entry["frictionjax"]
+                r["subset_error_m"] = float("nan")
+                r["metric_diff_to_fused"] = worst_metric_errors(
+                    {m: res.metrics[m][idx] for m in METRICS},
+                    fused.pop("_subset_metrics"),
                 )
             else:
                 r = time_numbalsoda(pts, rtol, idx)
@@ -496,11 +515,17 @@ def main() -> int:
                 f"load {before:.2f}"
             )
             save()
+        entry.get("frictionjax", {}).pop("_subset_metrics", None)
         if "frictionjax" in entry and "numbalsoda" in entry:
             a, b = entry["frictionjax"], entry["numbalsoda"]
             entry["ratio_cpu"] = b["cpu_s"] / a["cpu_s"]
             entry["ratio_wall"] = b["wall_s"] / a["wall_s"]
             entry["met"] = entry["ratio_cpu"] >= 2.0
+        if "frictionjax" in entry and "frictionjax (vmap loop)" in entry:
+            entry["vmap_over_fused_cpu"] = (
+                entry["frictionjax (vmap loop)"]["cpu_s"]
+                / entry["frictionjax"]["cpu_s"]
+            )
         save()
     text = table(out)
     (OUT / "sweep_10k.md").write_text(text + "\n")
