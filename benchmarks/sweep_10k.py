@@ -486,15 +486,13 @@ def main() -> int:
                 r["metric_error_vs_reference"] = worst_metric_errors(
                     {m: res.metrics[m][idx] for m in METRICS}, ref_metrics
                 )
-                r["_subset_metrics"] = {m: res.metrics[m][idx] for m in METRICS}
+                fused_subset_metrics = {m: res.metrics[m][idx] for m in METRICS}
             elif tool == "frictionjax (vmap loop)":
                 r = time_frictionjax(pts, rtol, loop="vmap")
                 res = r.pop("result")
-                fused = entry["frictionjax"]
                 r["subset_error_m"] = float("nan")
                 r["metric_diff_to_fused"] = worst_metric_errors(
-                    {m: res.metrics[m][idx] for m in METRICS},
-                    fused.pop("_subset_metrics"),
+                    {m: res.metrics[m][idx] for m in METRICS}, fused_subset_metrics
                 )
             else:
                 r = time_numbalsoda(pts, rtol, idx)
@@ -515,7 +513,6 @@ def main() -> int:
                 f"load {before:.2f}"
             )
             save()
-        entry.get("frictionjax", {}).pop("_subset_metrics", None)
         if "frictionjax" in entry and "numbalsoda" in entry:
             a, b = entry["frictionjax"], entry["numbalsoda"]
             entry["ratio_cpu"] = b["cpu_s"] / a["cpu_s"]

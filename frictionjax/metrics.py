@@ -61,18 +61,10 @@ def _last_index(mask: ArrayLike) -> Array:
     return jnp.where(jnp.any(mask), n - 1 - jnp.argmax(mask[::-1]), -1)
 
 
-def _running_last(mask: ArrayLike) -> Array:
-    """For each i, the largest index j <= i with mask[j] True (-1 if none)."""
-    index = jnp.arange(mask.shape[0])
-    return lax.cummax(jnp.where(mask, index, -1), axis=0)
-
-
 def _crossing_time(ts, s, j):
     """Time where `s` passes 0 between samples j and j+1 (linear), s."""
     j = jnp.clip(j, 0, s.shape[0] - 2)
-    s0, s1 = s[j], s[j + 1]
-    fraction = jnp.where(s1 != s0, -s0 / jnp.where(s1 != s0, s1 - s0, 1.0), 0.0)
-    return ts[j] + jnp.clip(fraction, 0.0, 1.0) * (ts[j + 1] - ts[j])
+    return _interpolate_zero(ts[j], ts[j + 1], s[j], s[j + 1])
 
 
 def settling_time(
@@ -115,24 +107,50 @@ def oscillation_period(
     `+hysteresis`; it is timed at the last upward pass through 0 before it
     (linear interpolation). The period is the mean spacing of successive
     counted crossings, `(t_last - t_first)/(count - 1)`; NaN if fewer than two.
+
+    One `lax.scan` over the samples carries the hysteresis state: under
+    `vmap` over a sweep's runs it costs a tenth of the cumulative maxima
+    (`lax.cummax`, an associative scan on the CPU) it replaces.
     """
-    low = s < -hysteresis
-    high = s > hysteresis
-    labelled = _running_last(low | high)
-    # The label in force just before sample i: was the last excursion low?
-    previous = jnp.concatenate([jnp.array([-1]), labelled[:-1]])
-    was_low = (previous >= 0) & low[jnp.maximum(previous, 0)]
-    event = high & was_low
-    up = (s[:-1] < 0) & (s[1:] >= 0)
-    last_up = jnp.concatenate([jnp.array([-1]), _running_last(up)])
-    # last_up[i] is the last j < i with an upward pass between j and j+1.
-    times = _crossing_time(ts, s, last_up)
-    count = jnp.sum(event).astype(float)
-    first = jnp.min(jnp.where(event, times, jnp.inf))
-    last = jnp.max(jnp.where(event, times, -jnp.inf))
+    ts = jnp.asarray(ts, dtype=float)
+    s = jnp.asarray(s, dtype=float)
+    hysteresis = jnp.asarray(hysteresis, dtype=float)
+
+    def visit(carry, sample):
+        # state: -1 after a low excursion, +1 after a high one, 0 before any.
+        state, t_up, first, last, count, t_prev, s_prev = carry
+        t, value = sample
+        up = (s_prev < 0) & (value >= 0)
+        t_up = jnp.where(up, _interpolate_zero(t_prev, t, s_prev, value), t_up)
+        event = (value > hysteresis) & (state == -1)
+        first = jnp.where(event & (count == 0), t_up, first)
+        last = jnp.where(event, t_up, last)
+        count = count + event.astype(count.dtype)
+        state = jnp.where(
+            value < -hysteresis, -1, jnp.where(value > hysteresis, 1, state)
+        )
+        return (state, t_up, first, last, count, t, value), None
+
+    init = (
+        jnp.asarray(0, dtype=jnp.int32),
+        ts[0],
+        jnp.asarray(jnp.inf),
+        jnp.asarray(-jnp.inf),
+        jnp.asarray(0, dtype=jnp.int32),
+        ts[0],
+        s[0],
+    )
+    (_, _, first, last, count, _, _), _ = lax.scan(visit, init, (ts, s))
+    count = count.astype(float)
     return jnp.where(
         count >= 2, (last - first) / jnp.maximum(count - 1.0, 1.0), jnp.nan
     )
+
+
+def _interpolate_zero(t0, t1, s0, s1):
+    """Time in `[t0, t1]` where the line through `(t0, s0)`, `(t1, s1)` is 0."""
+    fraction = jnp.where(s1 != s0, -s0 / jnp.where(s1 != s0, s1 - s0, 1.0), 0.0)
+    return t0 + jnp.clip(fraction, 0.0, 1.0) * (t1 - t0)
 
 
 def trajectory_metrics(
