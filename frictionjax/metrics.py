@@ -106,7 +106,9 @@ def oscillation_period(
     A crossing counts when `s` goes from below `-hysteresis` to above
     `+hysteresis`; it is timed at the last upward pass through 0 before it
     (linear interpolation). The period is the mean spacing of successive
-    counted crossings, `(t_last - t_first)/(count - 1)`; NaN if fewer than two.
+    counted crossings, `(t_last - t_first)/(count - 1)`; NaN if fewer than two
+    or if any sample of `s` is non-finite. `hysteresis` (units of `s`) must be
+    >= 0.
 
     One `lax.scan` over the samples carries the hysteresis state: under
     `vmap` over a sweep's runs it costs a tenth of the cumulative maxima
@@ -142,9 +144,8 @@ def oscillation_period(
     )
     (_, _, first, last, count, _, _), _ = lax.scan(visit, init, (ts, s))
     count = count.astype(float)
-    return jnp.where(
-        count >= 2, (last - first) / jnp.maximum(count - 1.0, 1.0), jnp.nan
-    )
+    defined = (count >= 2) & jnp.all(jnp.isfinite(s))
+    return jnp.where(defined, (last - first) / jnp.maximum(count - 1.0, 1.0), jnp.nan)
 
 
 def _interpolate_zero(t0, t1, s0, s1):

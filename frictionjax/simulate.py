@@ -7,7 +7,7 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from .solver import SolverConfig
 from .solvers.fused import solve_batch
@@ -207,9 +207,9 @@ def simulate(
 
 
 def simulate_runs(
-    build: Callable,
-    base,
-    values,
+    build: Callable[[PyTree, PyTree], AbstractSystem],
+    base: PyTree,
+    values: PyTree[Array],
     duration: float,
     dt: float,
     solver: SolverConfig,

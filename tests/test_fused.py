@@ -14,7 +14,7 @@ from helpers import cached, drag_reference, linkage_reference
 
 import frictionjax as fj
 from frictionjax.simulate import sample_times
-from frictionjax.solvers.fused import solve_batch
+from frictionjax.solvers.fused import SAMPLES_PER_PASS, solve_batch
 
 RELEASES = (0.1, 1.0)
 
@@ -49,29 +49,30 @@ def test_lugre_batch_matches_radau(lugre_references, rtol, bound):
         assert error <= bound, f"run {run}: max |x - Radau| = {error:.3e} m"
         z_error = np.max(np.abs(np.asarray(traj.z[run]) - ys_ref[:, 2]))
         assert z_error <= bound * 1e-2, f"run {run}: max |z - Radau| = {z_error:.3e}"
-    np.testing.assert_array_equal(
-        np.asarray(traj.steps),
-        np.asarray(traj.accepted_steps + traj.rejected_steps),
-    )
+    assert np.all(np.asarray(traj.rejected_steps) > 0)
 
 
 def test_drag_batch_matches_radau_with_many_samples_per_step():
     # The Dahl drag system steps over tens of output samples at a time and has
-    # no input kinks: the sample loop runs more than one pass per step.
+    # no input kinks: the sample loop runs more than one pass per step
+    # (`SAMPLES_PER_PASS` = 8). The second run drags twice as fast.
     _, ys_ref = cached(drag_reference, model="dahl")
     systems = jax.vmap(lambda u: fj.DragSystem(friction=fj.Dahl(), speed=u))(
-        jnp.asarray([0.1, 0.1])
+        jnp.asarray([0.1, 0.2])
     )
     traj = fj.simulate_batch(systems, solver=fj.default_solver(1e-8))
     np.testing.assert_array_equal(np.asarray(traj.result), 0)
     assert float(traj.ts[0, -1]) == 20.0
-    assert int(traj.steps[0]) < 20000 / 4, "steps shorter than 4 samples each"
-    for run in range(2):
-        error = np.max(np.abs(np.asarray(traj.x[run]) - ys_ref[:, 0]))
-        assert error <= 1e-6, f"max |x - Radau| = {error:.3e} m"
+    assert int(traj.accepted_steps[0]) < 20000 / SAMPLES_PER_PASS
+    error = np.max(np.abs(np.asarray(traj.x[0]) - ys_ref[:, 0]))
+    assert error <= 1e-6, f"max |x - Radau| = {error:.3e} m"
+    faster = fj.simulate(
+        fj.DragSystem(friction=fj.Dahl(), speed=0.2), solver=fj.default_solver(1e-8)
+    )
+    np.testing.assert_allclose(traj.x[1], faster.x, atol=1e-6)
 
 
-def test_fused_and_vmapped_loops_agree(lugre_references):
+def test_fused_and_vmapped_loops_agree():
     solver = fj.default_solver(1e-8)
     systems = _linkages(RELEASES)
     fused = fj.simulate_batch(systems, 2.0, solver=solver)
@@ -100,11 +101,39 @@ def test_a_failed_run_leaves_the_others_alone():
 
 
 def test_first_step_chosen_by_the_controller(lugre_references):
-    solver = fj.SolverConfig(rtol=1e-8, atol=1e-10, dt0=None)
-    traj = fj.simulate_batch(_linkages(RELEASES), 2.0, solver=solver)
+    systems = _linkages(RELEASES)
+    traj = fj.simulate_batch(
+        systems, 2.0, solver=fj.SolverConfig(rtol=1e-8, atol=1e-10, dt0=None)
+    )
     for run, ys_ref in enumerate(lugre_references):
         error = np.max(np.abs(np.asarray(traj.x[run]) - ys_ref[:, 0]))
         assert error <= 1e-7, f"run {run}: max |x - Radau| = {error:.3e} m"
+    # The first step is the one diffrax's PID controller picks for each run.
+    method = fj.SolverConfig().solver
+    picks = set()
+    for run in range(len(RELEASES)):
+        system = jax.tree.map(lambda leaf, run=run: leaf[run], systems)
+        atol = 1e-10 * system.state_scale() / system.position_scale
+        t_next, _ = diffrax.PIDController(rtol=1e-8, atol=atol).init(
+            diffrax.ODETerm(system.vector_field),
+            0.0,
+            2.0,
+            system.initial_state(),
+            None,
+            None,
+            method.func,
+            method.error_order(None),
+        )
+        picks.add(float(t_next))
+    assert len(picks) == 1
+    given = fj.simulate_batch(
+        systems, 2.0, solver=fj.SolverConfig(rtol=1e-8, atol=1e-10, dt0=picks.pop())
+    )
+    np.testing.assert_array_equal(np.asarray(traj.x), np.asarray(given.x))
+    other = fj.simulate_batch(
+        systems, 2.0, solver=fj.SolverConfig(rtol=1e-8, atol=1e-10, dt0=1e-6)
+    )
+    assert np.any(np.asarray(traj.x) != np.asarray(other.x))
 
 
 def test_other_solvers_fall_back_to_vmap():
@@ -130,18 +159,32 @@ def test_bad_batch_loop_is_named():
         fj.SolverConfig(batch_loop="scan")
 
 
-def test_queued_runs_equal_runs_stepped_at_once():
-    # Five runs of unequal cost over two lanes: each lane takes the next run
-    # when its own ends; every run's solution is the one it gets alone.
-    releases = (0.1, 1.5, 0.3, 2.0, 0.6)
+@pytest.mark.parametrize("lanes", [1, 2, 9])
+def test_queued_runs_equal_runs_stepped_at_once(lanes):
+    # Runs of unequal cost, two pairs of equal ones (their lanes end in the
+    # same iteration), queued over fewer lanes than runs, and more: each run's
+    # solution is the one it gets with every run stepped at once.
+    releases = (0.1, 1.5, 0.3, 0.3, 2.0, 0.6, 0.6)
     systems = _linkages(releases)
-    queued = fj.simulate_batch(
-        systems, 2.0, solver=fj.SolverConfig(rtol=1e-6, atol=1e-9, batch_lanes=2)
-    )
-    at_once = fj.simulate_batch(
-        systems, 2.0, solver=fj.SolverConfig(rtol=1e-6, atol=1e-9, batch_lanes=None)
-    )
+
+    def solver(lanes):
+        return fj.SolverConfig(rtol=1e-6, atol=1e-9, batch_lanes=lanes)
+
+    queued = fj.simulate_batch(systems, 2.0, solver=solver(lanes))
+    at_once = fj.simulate_batch(systems, 2.0, solver=solver(None))
     np.testing.assert_array_equal(np.asarray(queued.steps), np.asarray(at_once.steps))
     np.testing.assert_allclose(queued.ys, at_once.ys, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(np.asarray(queued.result), 0)
-    assert len(set(np.asarray(queued.steps).tolist())) == len(releases)
+    steps = np.asarray(queued.steps)
+    assert steps[2] == steps[3] and steps[5] == steps[6]
+    assert len(set(steps.tolist())) == 5
+
+
+def test_a_failed_run_in_the_queue_leaves_the_others_alone():
+    solver = fj.SolverConfig(rtol=1e-6, atol=1e-9, max_steps=3000, batch_lanes=1)
+    traj = fj.simulate_batch(_linkages((1.0, 0.1, 1.5)), solver=solver)
+    result = np.asarray(traj.result)
+    assert result[1] == int(diffrax.RESULTS.max_steps_reached._value)
+    assert result[0] == 0 and result[2] == 0
+    assert np.all(np.isnan(np.asarray(traj.ys[1])))
+    assert np.all(np.isfinite(np.asarray(traj.ys)[[0, 2]]))

@@ -14,21 +14,38 @@ covers into the output by a scatter that drops masked lanes, so no lane-wise
 select ever touches the output. A finished run takes steps of zero length,
 which change nothing.
 
-It does what `frictionjax.simulate` under `vmap` does with the same
-`SolverConfig` (PID gains, tolerances per state, proposals rounded to the
-step lattice, steps clipped to the input's kinks, the step budget), except
-that a run is one solve, not a scan of blocks, so no step is cut to a block's
-end. It is forward only: reverse-mode differentiation of a `while_loop` is not
-defined (the fits go through `simulate`, whose diffrax loop is checkpointed).
+It follows `frictionjax.simulate` with the same `SolverConfig` (PID gains,
+tolerances per state, proposals rounded to the step lattice, steps clipped to
+the input's kinks, the step budget) but is not the same discretisation:
+
+- a run is one solve, not a scan of blocks, so no step is cut to a block's end
+  and the PID history is never restarted;
+- a step cut short by a kink or the end is followed by the longer of its own
+  proposal and the one made before the cut (what `simulate` does only at a
+  block's start, through `ProposalRecorder`);
+- a step lands exactly on a kink and the next starts from it (diffrax's
+  `ClipStepSizeController` stops just before it and restarts just after);
+- any non-finite candidate state rejects the step;
+- a run that fails by its step budget reports `max_steps + 1` steps.
+
+Both are checked against the same SciPy Radau references
+(`tests/test_fused.py`). It is forward only: reverse-mode differentiation of a
+`while_loop` is not defined (the fits go through `simulate`, whose diffrax
+loop is checkpointed); forward mode (`jax.jvp`) goes through.
 """
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, Float, Int, PyTree
+
+if TYPE_CHECKING:
+    from ..solver import SolverConfig
+    from ..systems import AbstractSystem
 
 from .resumable import round_to_lattice
 from .rosenbrock import AbstractRosenbrock, RosenbrockInterpolation
@@ -43,8 +60,8 @@ class BatchSolution(eqx.Module):
     """Samples and counters of a batch of runs (leading axis: the run).
 
     Attributes:
-        ys: states at the sample times, shape (batch, n, state); NaN where a
-            run failed.
+        ys: states `[x (m), v (m/s), *z]` at the sample times, shape
+            (batch, n, state); NaN where a run failed.
         steps, accepted_steps, rejected_steps: solver steps per run.
         result: diffrax result code per run (0 = success).
     """
@@ -57,15 +74,16 @@ class BatchSolution(eqx.Module):
 
 
 def _code(result) -> int:
+    """The integer code of a diffrax result (what `Trajectory.result` holds)."""
     return int(result._value)
 
 
 def solve_batch(
-    build: Callable,
-    base,
-    values,
+    build: Callable[[PyTree, PyTree], "AbstractSystem"],
+    base: PyTree,
+    values: PyTree[Array],
     ts: Float[Array, " n"],
-    solver,
+    solver: "SolverConfig",
     lanes: int | None = None,
 ) -> BatchSolution:
     """Integrate the runs `build(base, values[i])` (each a
@@ -83,10 +101,14 @@ def solve_batch(
         build: `(base, value) -> system`, traceable.
         base: what every run shares (any PyTree, e.g. a system).
         values: a PyTree of arrays with a leading run axis.
-        ts: sample times, s, increasing, `ts[0] = 0`.
+        ts: sample times, s, increasing; `ts[0]` must be 0 (the initial
+            state is stored there, not checked: `ts` may be traced).
         solver: a `frictionjax.SolverConfig` with a Rosenbrock solver and an
             adaptive step (`fixed_step=None`).
-        lanes: runs stepped at once; default (and at most) every run.
+        lanes: runs stepped at once, clamped to 1..runs; default every run.
+
+    Returns:
+        A `BatchSolution`, runs in the order of `values`.
     """
     method = solver.solver
     if not isinstance(method, AbstractRosenbrock) or solver.fixed_step is not None:
@@ -228,9 +250,9 @@ def solve_batch(
             index = nxt[:, None] + offsets
             at = ts[jnp.minimum(index, n_samples - 1)]
             covered = keep[:, None] & (index < n_samples) & (at <= t1[:, None])
-            values = jax.vmap(jax.vmap(_value, (None, 0)), (0, 0))(interpolation, at)
+            samples = jax.vmap(jax.vmap(_value, (None, 0)), (0, 0))(interpolation, at)
             target = jnp.where(covered, index, n_samples)
-            out = out.at[r[:, None], target].set(values, mode="drop")
+            out = out.at[r[:, None], target].set(samples, mode="drop")
             return out, nxt + jnp.sum(covered, axis=1, dtype=jnp.int32)
 
         ys, nxt = jax.lax.while_loop(pending, write, (c["ys"], lane["next_sample"]))
