@@ -311,9 +311,8 @@ def solve_batch(
         )
 
     def run_until_one_ends(c):
-        # Between two swaps the lanes' values are loop invariants of the
-        # inner loop, so XLA computes what depends on the parameters alone
-        # once per swap instead of once per step.
+        # Step until some run ends, then swap: the swap's gathers and resets
+        # run once per ended run, not once per step.
         return swap(jax.lax.while_loop(stepping, step, c))
 
     final = jax.lax.while_loop(running, run_until_one_ends, carry)
