@@ -148,6 +148,21 @@ def _replaced(system, paths, values):
     )
 
 
+CHUNK_SAMPLE_BYTES = 2**28
+"""Bytes of output samples (4 states of float64 per sample) a default chunk
+holds per device with the fused loop: 256 runs of 8 s at 1 ms take 66 MB."""
+
+
+def _default_chunk(solver: SolverConfig, duration: float, dt: float) -> int:
+    """Runs per device of a default chunk. The fused loop queues a chunk's
+    runs over its lanes, so a long chunk keeps them busy (`jax.vmap` waits
+    for each chunk's dearest run, so short chunks suit it)."""
+    if not solver.fuses_batches:
+        return 16
+    samples = int(round(duration / dt)) + 1
+    return max(16, min(256, CHUNK_SAMPLE_BYTES // (32 * samples)))
+
+
 def _runs(system, paths, values, solver, duration, dt):
     """Metrics and solver counters of the runs at `values` (one row each)."""
 
@@ -293,8 +308,10 @@ def sweep(
         duration: horizon, s (default the system's own, 8 s for the linkage).
         dt: sample spacing of the metrics, s (1 ms in the chapter).
         chunk_size: runs per compiled call (rounded up to a multiple of the
-            device count); bounds memory. Default: 256 per device with the
-            fused batched loop (`SolverConfig.batch_loop`), 16 with `vmap`.
+            device count); bounds memory. Default per device: with the fused
+            batched loop (`SolverConfig.batch_loop`) 256, fewer where a
+            chunk's samples would pass `CHUNK_SAMPLE_BYTES` (at least 16);
+            with `vmap`, 16.
         devices: devices to shard over; default every JAX device (all hosts).
             With several processes, some of them must be this process's own.
         progress: show a tqdm progress bar (process 0 only).
@@ -322,9 +339,7 @@ def sweep(
         )
     count = len(devices)
     if chunk_size is None:
-        # The fused loop queues a chunk's runs over its lanes, so a long chunk
-        # keeps them busy; `jax.vmap` waits for each chunk's dearest run.
-        chunk_size = (256 if solver.fuses_batches else 16) * count
+        chunk_size = _default_chunk(solver, duration, dt) * count
     if chunk_size < 1:
         raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
     chunk = count * math.ceil(min(chunk_size, len(table)) / count)

@@ -242,3 +242,15 @@ def test_bad_points_name_the_field():
         sweep(system, {"friction": [1.0]}, progress=False)
     with pytest.raises(ValueError, match="models"):
         chapter_sweep([0.5], [0.5], ("karnopp",), progress=False)
+
+
+def test_default_chunk_holds_the_sample_budget():
+    from frictionjax.sweep import CHUNK_SAMPLE_BYTES, _default_chunk
+
+    fused = fj.SolverConfig()
+    assert _default_chunk(fused, 8.0, 1e-3) == 256
+    long = _default_chunk(fused, 100.0, 1e-3)
+    assert 16 < long < 256
+    assert long * 32 * 100_001 <= CHUNK_SAMPLE_BYTES
+    assert _default_chunk(fused, 100.0, 1e-5) == 16
+    assert _default_chunk(fj.SolverConfig(batch_loop="vmap"), 8.0, 1e-3) == 16
