@@ -14,7 +14,12 @@ from helpers import cached, drag_reference, linkage_reference
 
 import frictionjax as fj
 from frictionjax.simulate import sample_times
-from frictionjax.solvers.fused import SAMPLES_PER_PASS, solve_batch
+from frictionjax.solvers.fused import (
+    FEW_KINKS,
+    SAMPLES_PER_PASS,
+    _next_kink,
+    solve_batch,
+)
 
 RELEASES = (0.1, 1.0)
 
@@ -188,3 +193,43 @@ def test_a_failed_run_in_the_queue_leaves_the_others_alone():
     assert result[0] == 0 and result[2] == 0
     assert np.all(np.isnan(np.asarray(traj.ys[1])))
     assert np.all(np.isfinite(np.asarray(traj.ys)[[0, 2]]))
+
+
+def test_a_tabulated_force_has_its_kinks_found_by_binary_search():
+    # More kinks than FEW_KINKS: each step's next kink comes from a binary
+    # search of the table's sorted times (a table has a kink at every sample).
+    times = np.linspace(0.0, 0.3, FEW_KINKS + 5)
+    forces = 63.36 * (1.0 - times / 0.3) + 4.0 * np.sin(40.0 * times)
+    forces[-1] = 0.0
+    table = (tuple(times.tolist()), tuple(forces.tolist()))
+    _, ys_ref = cached(
+        linkage_reference,
+        model="lugre",
+        duration=0.5,
+        profile="tabulated",
+        release_time=0.3,
+        table=table,
+    )
+    forcing = fj.TabulatedForce(times, forces)
+    zetas = jnp.asarray([0.5, 0.3])
+    systems = jax.vmap(
+        lambda zeta: fj.Linkage(
+            friction=fj.LuGre.from_damping_ratio(zeta), forcing=forcing
+        )
+    )(zetas)
+    solver = fj.default_solver(1e-6)
+    traj = fj.simulate_batch(systems, 0.5, solver=solver)
+    np.testing.assert_array_equal(np.asarray(traj.result), 0)
+    error = np.max(np.abs(np.asarray(traj.x[0]) - ys_ref[:, 0]))
+    assert error <= 5e-7, f"max |x - Radau| = {error:.3e} m"
+    alone = fj.simulate(
+        fj.Linkage(friction=fj.LuGre.from_damping_ratio(0.3), forcing=forcing),
+        0.5,
+        solver=solver,
+    )
+    np.testing.assert_allclose(traj.x[1], alone.x, atol=5e-7)
+    # The binary search finds what comparing every kink finds.
+    t = jnp.asarray([-1.0, 0.0, 0.05, float(times[3]), 0.29, 0.3, 0.4])
+    kinks = jnp.tile(jnp.asarray(times[::-1].copy()), (t.shape[0], 1))
+    expected = [np.min(times[times > tt], initial=np.inf) for tt in np.asarray(t)]
+    np.testing.assert_array_equal(_next_kink(jnp.sort(kinks, axis=1), t), expected)

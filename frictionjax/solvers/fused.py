@@ -53,6 +53,9 @@ from .rosenbrock import AbstractRosenbrock, RosenbrockInterpolation
 SAMPLES_PER_PASS = 8
 """Output samples written per scatter; a step that covers more loops again."""
 
+FEW_KINKS = 8
+"""Kinks per run up to which the next one is found by comparing all."""
+
 _FACTORMIN, _FACTORMAX, _SAFETY = 0.2, 10.0, 0.9  # diffrax.PIDController's
 
 
@@ -132,6 +135,8 @@ def solve_batch(
     error_order = method.error_order(None)
     has_jumps = jax.eval_shape(per_run(lambda s: s.jump_ts()), values) is not None
     jumps = per_run(lambda s: s.jump_ts())(values) if has_jumps else None
+    if jumps is not None and jumps.shape[1] > FEW_KINKS:
+        jumps = jnp.sort(jumps, axis=1)
 
     def one_step(system, t0, t1, y):
         term = diffrax.ODETerm(system.vector_field)
@@ -204,8 +209,7 @@ def solve_batch(
         h = jnp.minimum(lane["h"], t_end - t)
         t1 = jnp.where(h >= t_end - t, t_end, t + h)
         if jumps is not None:
-            ahead = jnp.where(lane_jumps > t[:, None], lane_jumps, jnp.inf)
-            next_jump = jnp.min(ahead, axis=1)
+            next_jump = _next_kink(lane_jumps, t)
             t1 = jnp.where(next_jump < t1, next_jump, t1)
         t1 = jnp.where(alive, t1, t)
         h = t1 - t
@@ -324,6 +328,23 @@ def solve_batch(
         rejected_steps=final["rejected"],
         result=final["result"],
     )
+
+
+def _next_kink(kinks: Float[Array, "lanes k"], t: Float[Array, " lanes"]):
+    """The first of each lane's kinks after `t` (s), `inf` if none: a compare
+    of all of them for a few, a binary search of the sorted ones for a table
+    (a tabulated force has a kink at every sample)."""
+    if kinks.shape[1] <= FEW_KINKS:
+        return jnp.min(jnp.where(kinks > t[:, None], kinks, jnp.inf), axis=1)
+
+    def first_after(row, time):
+        return jnp.searchsorted(row, time, side="right", method="scan_unrolled")
+
+    index = jax.vmap(first_after)(kinks, t)
+    found = jnp.take_along_axis(
+        kinks, jnp.minimum(index, kinks.shape[1] - 1)[:, None], axis=1
+    )[:, 0]
+    return jnp.where(index < kinks.shape[1], found, jnp.inf)
 
 
 def _take(tree, run):
