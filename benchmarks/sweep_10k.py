@@ -262,7 +262,7 @@ def rtol_at(rows, tool, target):
 # ------------------------------------------------------------------ full sweep
 def time_frictionjax(pts, rtol, loop="fused"):
     import frictionjax as fj
-    from frictionjax.sweep import sweep
+    from frictionjax.sweep import _default_chunk, sweep
 
     system = fj_system()
     solver = fj.SolverConfig(rtol=rtol, atol=rtol * 1e-3, batch_loop=loop)
@@ -271,10 +271,9 @@ def time_frictionjax(pts, rtol, loop="fused"):
         "friction.sigma0": pts["sigma0"],
         "friction.sigma1": pts["sigma1"],
     }
-    # Set-up: a sweep of the first chunk (the sweep's default chunk: 256 runs
-    # with the fused loop, 16 with vmap) compiles the chunk program, which
-    # the full sweep then reuses.
-    chunk = 256 if solver.fuses_batches else 16
+    # Set-up: a sweep of the first chunk (the sweep's default chunk) compiles
+    # the chunk program, which the full sweep then reuses.
+    chunk = _default_chunk(solver, 8.0, 1e-3)
     t0 = time.perf_counter()
     warm = sweep(
         system,

@@ -156,20 +156,24 @@ def _solve(
 
     starts, block_ts = _blocks(ts, solver.samples_per_chunk)
     init = (y0, first_dt, zero, zero, zero, zero)
-    (_, _, steps, accepted, rejected, result), block_ys = jax.lax.scan(
+    (_, _, _, accepted, rejected, result), block_ys = jax.lax.scan(
         block, init, (starts, block_ts)
     )
     ys = jnp.concatenate([y0[None], block_ys.reshape(-1, y0.shape[0])])[: ts.shape[0]]
     # A failed run's samples (inf where diffrax did not reach them) become NaN
     # everywhere, so no metric can mistake them for numbers.
     ys = jnp.where(result != 0, jnp.nan, ys)
-    input_force = jax.vmap(system.input_force)(ts, ys[:, 0])
-    friction_force = jax.vmap(system.friction_force)(ts, ys)
+    return _trajectory(system, ts, ys, accepted, rejected, result, solver)
+
+
+def _trajectory(system, ts, ys, accepted, rejected, result, solver) -> Trajectory:
+    """The `Trajectory` of one run from its samples and solver counters."""
+    steps = accepted + rejected
     return Trajectory(
         ts=ts,
         ys=ys,
-        input_force=input_force,
-        friction_force=friction_force,
+        input_force=jax.vmap(system.input_force)(ts, ys[:, 0]),
+        friction_force=jax.vmap(system.friction_force)(ts, ys),
         steps=steps,
         accepted_steps=accepted,
         rejected_steps=rejected,
@@ -241,22 +245,16 @@ def simulate_runs(
     ts = sample_times(duration, dt)
     solution = solve_batch(build, base, values, ts, solver, lanes=solver.batch_lanes)
 
-    def forces(value, ys):
+    def one(value, ys, accepted, rejected, result):
         system = build(base, value)
-        input_force = jax.vmap(system.input_force)(ts, ys[:, 0])
-        return input_force, jax.vmap(system.friction_force)(ts, ys)
+        return _trajectory(system, ts, ys, accepted, rejected, result, solver)
 
-    input_force, friction_force = jax.vmap(forces)(values, solution.ys)
-    return Trajectory(
-        ts=jnp.broadcast_to(ts, solution.ys.shape[:2]),
-        ys=solution.ys,
-        input_force=input_force,
-        friction_force=friction_force,
-        steps=solution.steps,
-        accepted_steps=solution.accepted_steps,
-        rejected_steps=solution.rejected_steps,
-        rhs_evals=jnp.asarray(solver.rhs_evals(solution.steps)),
-        result=solution.result,
+    return jax.vmap(one)(
+        values,
+        solution.ys,
+        solution.accepted_steps,
+        solution.rejected_steps,
+        solution.result,
     )
 
 

@@ -133,8 +133,7 @@ def solve_batch(
     atol = per_run(lambda s: solver.atol * s.state_scale() / s.position_scale)(values)
     rtol = solver.rtol
     error_order = method.error_order(None)
-    has_jumps = jax.eval_shape(per_run(lambda s: s.jump_ts()), values) is not None
-    jumps = per_run(lambda s: s.jump_ts())(values) if has_jumps else None
+    jumps = per_run(lambda s: s.jump_ts())(values)  # None for a smooth input
     if jumps is not None and jumps.shape[1] > FEW_KINKS:
         jumps = jnp.sort(jumps, axis=1)
 
@@ -169,12 +168,10 @@ def solve_batch(
             t=jnp.zeros_like(h0[r]),
             y=y0[r],
             h=h0[r],
-            proposed=h0[r],
             # PID state: the previous two inverse scaled errors (diffrax's).
             prev=one,
             prev_prev=one,
             next_sample=jnp.ones_like(r),
-            steps=jnp.zeros_like(r),
             accepted=jnp.zeros_like(r),
             rejected=jnp.zeros_like(r),
             result=jnp.zeros_like(r),
@@ -188,7 +185,6 @@ def solve_batch(
         queued=jnp.asarray(width_lanes, dtype=jnp.int32),
         done=jnp.zeros(width_lanes, dtype=bool),
         ys=jnp.zeros((runs, n_samples, width), dtype=y0.dtype).at[:, 0].set(y0),
-        steps=run_zero,
         accepted=run_zero,
         rejected=run_zero,
         result=run_zero,
@@ -236,9 +232,10 @@ def solve_batch(
         if solver.step_mantissa_bits is not None:
             new_h = round_to_lattice(new_h, solver.step_mantissa_bits)
         # ProposalRecorder: a step cut short (by the end or a kink) says
-        # nothing about the step the solution allows.
-        shortened = keep & (h < lane["proposed"])
-        new_h = jnp.where(shortened, jnp.maximum(new_h, lane["proposed"]), new_h)
+        # nothing about the step the solution allows; `lane["h"]` is the
+        # step proposed before the cut.
+        shortened = keep & (h < lane["h"])
+        new_h = jnp.where(shortened, jnp.maximum(new_h, lane["h"]), new_h)
         inv = jnp.where((inv == 0) | jnp.isinf(inv), 1.0, inv)
 
         # The samples in (t, t1] of the accepted steps.
@@ -261,9 +258,10 @@ def solve_batch(
 
         ys, nxt = jax.lax.while_loop(pending, write, (c["ys"], lane["next_sample"]))
 
-        steps = lane["steps"] + alive.astype(jnp.int32)
+        accepted = lane["accepted"] + keep.astype(jnp.int32)
+        rejected = lane["rejected"] + (alive & ~keep).astype(jnp.int32)
         result = jnp.where(
-            (lane["result"] == 0) & (steps > solver.max_steps),
+            (lane["result"] == 0) & (accepted + rejected > solver.max_steps),
             max_steps_code,
             lane["result"],
         )
@@ -272,13 +270,11 @@ def solve_batch(
             t=t_new,
             y=jnp.where(keep[:, None], y1, y),
             h=jnp.where(alive, new_h, lane["h"]),
-            proposed=jnp.where(alive, new_h, lane["proposed"]),
             prev=jnp.where(keep, inv, lane["prev"]),
             prev_prev=jnp.where(keep, lane["prev"], lane["prev_prev"]),
             next_sample=nxt,
-            steps=steps,
-            accepted=lane["accepted"] + keep.astype(jnp.int32),
-            rejected=lane["rejected"] + (alive & ~keep).astype(jnp.int32),
+            accepted=accepted,
+            rejected=rejected,
             result=result,
         )
 
@@ -292,7 +288,7 @@ def solve_batch(
         slot = jnp.where(done, run, runs)
         record = {
             name: c[name].at[slot].set(lane[name], mode="drop")
-            for name in ("steps", "accepted", "rejected", "result")
+            for name in ("accepted", "rejected", "result")
         }
         rank = jnp.cumsum(done.astype(jnp.int32)) - 1
         run = jnp.where(done, jnp.minimum(c["queued"] + rank, runs), run)
@@ -323,7 +319,7 @@ def solve_batch(
     failed = final["result"] != 0
     return BatchSolution(
         ys=jnp.where(failed[:, None, None], jnp.nan, final["ys"]),
-        steps=final["steps"],
+        steps=final["accepted"] + final["rejected"],
         accepted_steps=final["accepted"],
         rejected_steps=final["rejected"],
         result=final["result"],
