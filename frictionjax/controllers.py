@@ -205,7 +205,7 @@ def simulate_closed_loop(
     initial_outputs: Float[ArrayLike, " delay"] | None = None,
     substeps: int = 2,
     integrator: str = "rk4",
-    disturbance: Float[ArrayLike, " n"] | None = None,
+    added_output: Float[ArrayLike, " n"] | None = None,
 ) -> SampledRecord:
     """Simulate the carriage under the sampled position loop.
 
@@ -226,15 +226,16 @@ def simulate_closed_loop(
         substeps: integrator steps per sample period.
         integrator: `"rk4"` (classic RK4) or `"rodas5p"` (Rodas5P, for stiff
             friction states; module docstring).
-        disturbance: a known force added to the controller's output after
-            its saturation, N, one per sample (`None`: none): the output at
-            sample k becomes `sat(...) + disturbance(k)/gain` and goes to
-            the motor with the same delay (the EMPS validation record's
-            force pulses, which its recorded `vir` includes).
+        added_output: a known input added to the controller's output after
+            its saturation, V (the output's unit), one per sample (`None`:
+            none): the output at sample k becomes `sat(...) + added(k)` and
+            goes to the motor with the same delay, so the motor force gains
+            `gain*added(k)` N. The EMPS validation record's pulses are such
+            an input, which its recorded `vir` includes.
 
     Returns:
         A `SampledRecord`; `voltage` is the simulated counterpart of `vir`
-        (the disturbance included).
+        (the added output included).
     """
     _check_substeps(substeps, integrator)
     dt = controller.dt
@@ -249,13 +250,13 @@ def simulate_closed_loop(
     else:
         pending = jnp.asarray(initial_outputs, dtype=float).reshape((size,))
 
-    if disturbance is None:
+    if added_output is None:
         extra = jnp.zeros_like(reference)
     else:
-        extra = jnp.asarray(disturbance, dtype=float) / carriage.gain
+        extra = jnp.asarray(added_output, dtype=float)
         if extra.shape != reference.shape:
             raise ValueError(
-                f"disturbance must have the reference's shape {reference.shape}, "
+                f"added_output must have the reference's shape {reference.shape}, "
                 f"got {extra.shape}"
             )
 

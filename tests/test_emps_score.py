@@ -1,8 +1,11 @@
 """`frictionjax score` on `system = "carriage"` files: a record with a
-`pulses_N` column (a known force added after the controller's saturation)
-made by the closed loop with known parameters scores ~0 % at them and more
-at others; the pulses enter the motor force as an independent SciPy
-integration of the loop says; bad input is one line and exit status 2."""
+`pulses_N` column (a known input added to the controller's output after its
+saturation; in volts, the EMPS validation record's convention, unless the
+experiment declares `pulses_unit = "N"`) made by the closed loop with known
+parameters scores ~0 % at them and more at others, and far more with the
+column read in the wrong unit; the pulses enter the motor as an independent
+NumPy loop with SciPy integration says; bad input is one line and exit
+status 2."""
 
 import json
 
@@ -48,7 +51,7 @@ kv = 243.45
 gtau = 35.15065188
 vmax = 10
 delay = 1
-"""
+{unit}"""
 
 
 @pytest.fixture(autouse=True)
@@ -57,26 +60,38 @@ def no_persistent_cache(monkeypatch):
 
 
 def _pulses(t):
-    """+-30 N pulses of 50 ms, N."""
-    return 30.0 * (((t > 0.3) & (t < 0.35)) * 1.0 - ((t > 0.8) & (t < 0.85)) * 1.0)
+    """5 V pulses of 50 ms, V: the values 0 and 5 of the EMPS validation
+    record's `pulses_N` column (176 N at the motor)."""
+    return 5.0 * (((t > 0.3) & (t < 0.35)) | ((t > 0.8) & (t < 0.85)))
 
 
-def _write(tmp_path, model, values, pulses=True, columns=("t", "qm", "qg", "vir")):
-    """A record made by the project's closed loop with `values` and the
-    force pulses, as CSV with `pulses_N`, and its TOML."""
+def _write(
+    tmp_path,
+    model,
+    values,
+    pulses=True,
+    columns=("t", "qm", "qg", "vir"),
+    unit="V",
+    declare=None,
+):
+    """A record made by the project's closed loop with `values` and 5-unit
+    pulses in `unit` ("V": 5 V added to the output; "N": 5 N at the motor),
+    as CSV with `pulses_N`, and its TOML, which declares `pulses_unit =
+    declare` where `declare` is given."""
     t = DT * np.arange(ROWS)
     qg = 0.01 * (1.0 - np.cos(2 * np.pi * t / (ROWS * DT)))
     values = {**EMPS_CONSTANTS, **values}
     rest = EMPSRecord(t=t, qm=np.zeros(ROWS), qg=qg, vir=np.zeros(ROWS), dt=DT)
     start = LoopStart.from_record(rest, values, delay=1)
-    force = _pulses(t) if pulses else np.zeros(ROWS)
-    simulated = simulate_from(model, values, start, 1, pulses=force)
+    column = _pulses(t) if pulses else np.zeros(ROWS)
+    added = column if unit == "V" else column / values["gtau"]
+    simulated = simulate_from(model, values, start, 1, pulses=added)
     table = {
         "t": t,
         "qm": np.asarray(simulated.position),
         "qg": qg,
         "vir": np.asarray(simulated.voltage),
-        "pulses_N": force,
+        "pulses_N": column,
     }
     names = list(columns) + (["pulses_N"] if pulses else [])
     data = tmp_path / "record.csv"
@@ -88,7 +103,8 @@ def _write(tmp_path, model, values, pulses=True, columns=("t", "qm", "qg", "vir"
         comments="",
     )
     toml = tmp_path / "EXPERIMENTS.toml"
-    toml.write_text(TOML.format(data=data.name))
+    line = "" if declare is None else f'pulses_unit = "{declare}"\n'
+    toml.write_text(TOML.format(data=data.name, unit=line))
     return toml
 
 
@@ -117,11 +133,13 @@ def test_true_parameters_score_zero_and_wrong_ones_do_not(tmp_path, capsys):
     status, captured, out = _score(tmp_path, capsys, toml, truth)
     assert status == 0, captured.err
     scored = _errors(out)
-    assert scored["pulses"] is True
+    assert scored["pulses"] is True and scored["pulses_unit"] == "V"
     for signal, error in scored["relative_error_percent"].items():
         assert error < 1e-8, signal
     assert (out / "score.png").stat().st_size > 0
-    assert "coulomb_viscous" in (out / "score.md").read_text()
+    table = (out / "score.md").read_text()
+    assert "coulomb_viscous" in table
+    assert "yes (V)" in table and "column was read in V" in table
     wrong = _fit(
         tmp_path,
         {
@@ -139,7 +157,8 @@ def test_true_parameters_score_zero_and_wrong_ones_do_not(tmp_path, capsys):
 def test_the_pulses_column_is_what_makes_the_score_zero(tmp_path, capsys):
     toml = _write(tmp_path, "coulomb_viscous", TRUE)
     record = load_emps(tmp_path / "record.csv")
-    assert record.pulses is not None and np.max(np.abs(record.pulses)) == 30.0
+    assert record.pulses is not None and np.max(np.abs(record.pulses)) == 5.0
+    assert record.pulses_unit == "V"
     # the same record with its pulses column dropped scores far worse
     data = np.loadtxt(tmp_path / "record.csv", delimiter=",", skiprows=1)
     np.savetxt(
@@ -179,12 +198,13 @@ def test_a_flexible_fit_json_scores_like_its_physical_counterpart(tmp_path, caps
 
 
 def test_the_pulses_enter_the_motor_force():
-    """Zero reference, a viscous carriage: the loop reacts to the pulses
-    only. An independent loop in NumPy with SciPy's solve_ivp between
-    samples gives the same positions and outputs."""
+    """Zero reference, a viscous carriage: the loop reacts to 5 V pulses
+    only. An independent loop in NumPy, the pulses added to the saturated
+    output in volts and SciPy's solve_ivp between samples, gives the same
+    positions and outputs."""
     rows, gtau, kp, kv = 300, 35.15065188, 160.18, 243.45
     t = DT * np.arange(rows)
-    force = _pulses(3 * t)  # pulses within the 0.3 s
+    pulses = _pulses(3 * t)  # pulses within the 0.3 s
     values = {**EMPS_CONSTANTS, "M": 95.0, "offset": -3.0}
     start = LoopStart(
         reference=np.zeros(rows),
@@ -194,14 +214,14 @@ def test_the_pulses_enter_the_motor_force():
         v0=np.asarray(0.0),
         dt=DT,
     )
-    simulated = simulate_law(Viscous(sigma2=200.0), values, start, 1, 8, "rk4", force)
+    simulated = simulate_law(Viscous(sigma2=200.0), values, start, 1, 8, "rk4", pulses)
     q, v = 0.0, 0.0
     q_prev = q_prev2 = 0.0
     pending = 0.0
     position, voltage = [], []
     for k in range(rows):
         estimate = (0.5 * q + 0.5 * q_prev - 0.5 * q_prev - 0.5 * q_prev2) / DT
-        u = np.clip(kv * (kp * (0.0 - q) - estimate), -10, 10) + force[k] / gtau
+        u = np.clip(kv * (kp * (0.0 - q) - estimate), -10, 10) + pulses[k]
         position.append(q)
         voltage.append(u)
         applied, pending = pending, u
@@ -213,13 +233,57 @@ def test_the_pulses_enter_the_motor_force():
         q_prev2, q_prev = q_prev, q
         q, v = y
     position, voltage = np.asarray(position), np.asarray(voltage)
-    assert np.max(np.abs(position)) > 1e-5  # the pulses and offset move it
+    assert np.max(np.abs(position)) > 1e-4  # 176 N pulses move it
     np.testing.assert_allclose(
         simulated.position, position, rtol=0, atol=1e-9 * np.max(np.abs(position))
     )
     np.testing.assert_allclose(simulated.voltage, voltage, rtol=0, atol=1e-7)
     # the simulated voltage holds the pulses, as a recorded vir does
-    assert np.max(np.abs(np.asarray(simulated.voltage))) > 0.5 * 30.0 / gtau
+    assert np.max(np.abs(np.asarray(simulated.voltage))) > 4.0
+
+
+def test_the_pulses_read_in_the_wrong_unit_score_far_worse(tmp_path, capsys):
+    """A record with 5 V pulses scored at the true parameters: ~0 % read in
+    volts (the default), a large force error with the column declared in
+    newtons (5 N, 0.14 V, where the record's loop got 5 V)."""
+    truth = {"model": "coulomb_viscous", "params": TRUE, "delay_samples": 1}
+    toml = _write(tmp_path, "coulomb_viscous", TRUE)
+    status, captured, out = _score(tmp_path, capsys, toml, _fit(tmp_path, truth))
+    assert status == 0, captured.err
+    right = _errors(out)["relative_error_percent"]["force"]
+    toml = _write(tmp_path, "coulomb_viscous", TRUE, declare="N")
+    status, captured, out = _score(tmp_path, capsys, toml, _fit(tmp_path, truth))
+    assert status == 0, captured.err
+    wrong = _errors(out)
+    assert wrong["pulses_unit"] == "N"
+    assert right < 1e-8
+    assert wrong["relative_error_percent"]["force"] > 20.0
+    assert "column was read in N" in (out / "score.md").read_text()
+
+
+def test_pulses_declared_in_newtons_are_read_as_a_motor_force(tmp_path, capsys):
+    """The other reading, declared: a record whose loop got 5 N pulses at the
+    motor (`pulses_N/gtau` added to the output) scores ~0 % at the truth
+    with `pulses_unit = "N"`, and far worse read in volts."""
+    truth = {"model": "coulomb_viscous", "params": TRUE, "delay_samples": 1}
+    toml = _write(tmp_path, "coulomb_viscous", TRUE, unit="N", declare="N")
+    status, captured, out = _score(tmp_path, capsys, toml, _fit(tmp_path, truth))
+    assert status == 0, captured.err
+    for signal, error in _errors(out)["relative_error_percent"].items():
+        assert error < 1e-8, signal
+    toml = _write(tmp_path, "coulomb_viscous", TRUE, unit="N")
+    status, captured, out = _score(tmp_path, capsys, toml, _fit(tmp_path, truth))
+    assert status == 0, captured.err
+    assert _errors(out)["relative_error_percent"]["force"] > 20.0
+
+
+def test_a_bad_pulses_unit_is_one_line_and_exit_2(tmp_path, capsys):
+    toml = _write(tmp_path, "coulomb_viscous", TRUE, declare="kN")
+    truth = _fit(tmp_path, {"model": "coulomb_viscous", "params": TRUE})
+    status, captured, _ = _score(tmp_path, capsys, toml, truth)
+    assert status == 2
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and "pulses_unit" in lines[0], captured.err
 
 
 @pytest.mark.parametrize(

@@ -21,7 +21,6 @@ def run_fit(args: argparse.Namespace, params: tuple[str, ...] | None) -> int:
     `fit.unconverged.json` is written).
     """
     from identification.emps.closed_loop import simulate_record
-    from identification.emps.data import load_emps
     from identification.emps.experiment import (
         load_carriage_experiment,
         run_carriage_experiment,
@@ -60,7 +59,7 @@ def run_fit(args: argparse.Namespace, params: tuple[str, ...] | None) -> int:
     content = run.to_json()
     converged = content["converged"]
     name = "fit.json" if converged else "fit.unconverged.json"
-    record = load_emps(experiment.data)
+    record = experiment.load_record()
     simulated = simulate_record(
         experiment.model, run.fit.params, record, experiment.delay
     )

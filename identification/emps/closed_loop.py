@@ -169,8 +169,9 @@ class LoopStart(eqx.Module):
         x0: measured position at the start, m.
         v0: the controller's velocity estimate at the start, m/s.
         dt: sample period, s.
-        pulses: the record's known force added after the controller's
-            saturation, N, one per sample (`None`: the record has none).
+        pulses: the record's known input added to the controller's output
+            after its saturation, V, one per sample (`None`: the record has
+            none); `EMPSRecord.pulse_output`.
     """
 
     reference: Float[Array, " n"]
@@ -184,12 +185,11 @@ class LoopStart(eqx.Module):
     @classmethod
     def from_record(cls, record: EMPSRecord, values: dict, delay: int = 1):
         """The start of `record` for the loop with gains from `values` (and
-        `gtau`, where the record has `pulses`: the controller's own outputs
-        are `vir - pulses/gtau`)."""
+        `gtau`, where the record has pulses in N): the controller's own
+        outputs are `vir` less the pulses (`EMPSRecord.pulse_output`)."""
         controller = build_controller(values, delay=delay, dt=record.dt)
-        outputs = record.vir
-        if record.pulses is not None:
-            outputs = record.vir - record.pulses / float(values["gtau"])
+        pulses = record.pulse_output(float(values["gtau"]))
+        outputs = record.vir if pulses is None else record.vir - pulses
         history = controller.history_from_record(record.qm, record.qg, outputs)
         velocity = controller.velocity_estimate(record.qm[0], history[1], history[0])
         return cls(
@@ -201,7 +201,7 @@ class LoopStart(eqx.Module):
             x0=jnp.asarray(record.qm[0]),
             v0=jnp.asarray(velocity),
             dt=record.dt,
-            pulses=None if record.pulses is None else jnp.asarray(record.pulses),
+            pulses=None if pulses is None else jnp.asarray(pulses),
         )
 
 
@@ -223,8 +223,9 @@ def simulate_from(
         delay: controller output delay, samples (the README's loop: 1).
         substeps: integrator steps per period (default `default_substeps`;
             the integrator is `default_integrator`'s).
-        pulses: a known force added after the controller's saturation, N,
-            one per sample, or `None` for the start's (`simulate_law`).
+        pulses: a known input added to the controller's output after its
+            saturation, V, one per sample, or `None` for the start's
+            (`simulate_law`).
     """
     if substeps is None:
         substeps = default_substeps(model)
@@ -259,10 +260,11 @@ def simulate_law(
         delay: controller output delay, samples.
         substeps: integrator steps per period.
         integrator: `"rk4"` or `"rodas5p"` (`frictionjax.controllers`).
-        pulses: a known force added to the motor after the controller's
-            saturation, N, one per sample (held like the output); `None`
-            for the start's (`LoopStart.pulses`, the record's). The returned
-            `voltage` then includes `pulses/gtau`, as a record's `vir` does.
+        pulses: a known input added to the controller's output after its
+            saturation, V, one per sample (held like the output, so the
+            motor force gains `gtau*pulses`); `None` for the start's
+            (`LoopStart.pulses`, the record's). The returned `voltage` then
+            includes the pulses, as a record's `vir` does.
     """
     controller = build_controller(values, delay=delay, dt=start.dt)
     carriage = carriage_with(law, values, x0=start.x0, v0=start.v0)
@@ -276,7 +278,7 @@ def simulate_law(
         start.initial_outputs,
         substeps=substeps,
         integrator=integrator,
-        disturbance=pulses,
+        added_output=pulses,
     )
 
 
@@ -290,8 +292,8 @@ def simulate_record(
     """Simulate the closed loop over `record` (its `qg`) with `values`.
 
     `values` completes from `EMPS_CONSTANTS`; see `simulate_from`. A
-    record's `pulses` (N) are added to the motor and to the simulated
-    voltage.
+    record's pulses (`EMPSRecord.pulse_output`) are added to the controller's
+    output, so to the motor and to the simulated voltage alike.
     """
     values = {**EMPS_CONSTANTS, **values}
     start = LoopStart.from_record(record, values, delay)

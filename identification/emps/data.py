@@ -16,16 +16,27 @@ from ..records import DataError, has_column, read_columns
 #: Columns the record must have, in any order.
 COLUMNS = ("t", "qm", "qg", "vir")
 
-#: An optional column: a known force added to the motor after the
-#: controller's saturation, N, already included in `vir` (the benchmark's
-#: validation record with force pulses).
+#: An optional column: a known input added to the controller's output after
+#: its saturation and already included in `vir` (the benchmark's validation
+#: record with pulses). The benchmark names it in newtons, but its values are
+#: in the units of `vir` (`PULSE_UNITS`, docs/experiments.md).
 PULSES = "pulses_N"
+
+#: How the `pulses_N` column may be read: `"V"` (the default, the benchmark
+#: record's convention: added to the saturated output as it is, so the motor
+#: force gains `gtau*pulses`) or `"N"` (a force at the motor: `pulses/gtau` is
+#: added to the output).
+PULSE_UNITS = ("V", "N")
 
 #: Environment variable naming the data file (or its folder).
 DATA_ENV = "FRICTIONJAX_EMPS_DATA"
 
 #: The data file's name in the benchmark.
 DATA_NAME = "DATA_EMPS.csv"
+
+#: The benchmark's validation record with pulses, converted to CSV the same
+#: way (columns `t,qm,qg,vir,pulses_N`).
+PULSES_DATA_NAME = "DATA_EMPS_PULSES.csv"
 
 #: The fewest rows a record may have (the filters need some length).
 MIN_ROWS = 200
@@ -49,9 +60,11 @@ class EMPSRecord:
         vir: controller output (motor voltage), V.
         dt: the sample period, s (the median spacing of `t`).
         path: the file it was read from.
-        pulses: the `pulses_N` column, N, or `None` where the record has
-            none: a force added after the controller's saturation, so
-            `vir = sat(controller) + pulses/gtau`.
+        pulses: the `pulses_N` column as recorded, or `None` where the
+            record has none: an input added after the controller's
+            saturation, in `pulses_unit`.
+        pulses_unit: `"V"` (`vir = sat(controller) + pulses`) or `"N"`
+            (`vir = sat(controller) + pulses/gtau`); `PULSE_UNITS`.
     """
 
     t: np.ndarray
@@ -61,6 +74,10 @@ class EMPSRecord:
     dt: float
     path: Path | None = None
     pulses: np.ndarray | None = None
+    pulses_unit: str = "V"
+
+    def __post_init__(self):
+        check_pulses_unit(self.pulses_unit)
 
     def __len__(self) -> int:
         return self.t.size
@@ -75,12 +92,31 @@ class EMPSRecord:
             dt=self.dt,
             path=self.path,
             pulses=None if self.pulses is None else self.pulses[start:stop],
+            pulses_unit=self.pulses_unit,
         )
 
+    def pulse_output(self, gain: float) -> np.ndarray | None:
+        """The pulses as the input added to the controller's output, V
+        (`None` without pulses); `gain` is gtau, N/V, used for `"N"`."""
+        if self.pulses is None:
+            return None
+        return self.pulses if self.pulses_unit == "V" else self.pulses / gain
 
-def load_emps(path: str | Path) -> EMPSRecord:
+
+def check_pulses_unit(unit) -> str:
+    """`unit` if it is one of `PULSE_UNITS`; else `EMPSDataError` naming
+    the field `pulses_unit`."""
+    if unit not in PULSE_UNITS:
+        raise EMPSDataError(
+            f"pulses_unit: expected one of {list(PULSE_UNITS)}, got {unit!r}"
+        )
+    return unit
+
+
+def load_emps(path: str | Path, pulses_unit: str = "V") -> EMPSRecord:
     """Read an EMPS CSV with header `t,qm,qg,vir` and, if the header has it,
-    the `pulses_N` column (other columns ignored).
+    the `pulses_N` column (other columns ignored), read in `pulses_unit`
+    (`PULSE_UNITS`; `"V"`, the benchmark record's convention, by default).
 
     Raises:
         EMPSDataError: what `identification.records.read_columns` rejects
@@ -90,6 +126,7 @@ def load_emps(path: str | Path) -> EMPSRecord:
             message names the field `data`, the file, line and column.
     """
     path = Path(path)
+    check_pulses_unit(pulses_unit)
     try:
         names = COLUMNS + ((PULSES,) if has_column(path, PULSES) else ())
         columns = read_columns(path, names, MIN_ROWS)
@@ -114,6 +151,7 @@ def load_emps(path: str | Path) -> EMPSRecord:
         dt=dt,
         path=path,
         pulses=columns.get(PULSES),
+        pulses_unit=pulses_unit,
     )
 
 
@@ -121,16 +159,26 @@ def _repo_root() -> Path:
     return Path(__file__).resolve().parents[2]
 
 
-def find_emps_data(path: str | Path | None = None) -> Path | None:
+def find_emps_data(
+    path: str | Path | None = None, name: str = DATA_NAME
+) -> Path | None:
     """The EMPS data file to use, or `None` if there is none.
 
-    Looks at `path` (a file, or a folder holding `DATA_EMPS.csv`) if it is
-    given, else the environment variable `FRICTIONJAX_EMPS_DATA` (same) if it
-    is set, else `../shared/data/emps/DATA_EMPS.csv` relative to the
-    repository root. A path or variable that names no file means no data (it
-    is not passed over for the next place), so a mistyped `--data` is
-    reported rather than replaced, and setting the variable to an empty
-    folder runs everything as on a machine without the record.
+    Looks at `path` (a file, or a folder holding `name`) if it is given, else
+    the environment variable `FRICTIONJAX_EMPS_DATA` (same) if it is set,
+    else `../shared/data/emps/` relative to the repository root. A path or
+    variable that names no file means no data (it is not passed over for the
+    next place), so a mistyped `--data` is reported rather than replaced, and
+    setting the variable to an empty folder runs everything as on a machine
+    without the record.
+
+    Args:
+        path: a file or folder, or `None`.
+        name: the record's file name: `DATA_NAME` (the estimation record,
+            the default) or another, such as `PULSES_DATA_NAME`. For another
+            name, a file given by `path` or the variable stands for its
+            folder unless it has that name, so the validation record is
+            found beside the estimation record.
     """
     if path is not None:
         candidate = Path(path)
@@ -138,8 +186,10 @@ def find_emps_data(path: str | Path | None = None) -> Path | None:
         candidate = Path(os.environ[DATA_ENV])
     else:
         candidate = _repo_root().parent / "shared" / "data" / "emps"
+    if name != DATA_NAME and candidate.is_file() and candidate.name != name:
+        candidate = candidate.parent
     if candidate.is_dir():
-        candidate = candidate / DATA_NAME
+        candidate = candidate / name
     return candidate if candidate.is_file() else None
 
 

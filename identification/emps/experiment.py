@@ -14,6 +14,7 @@
     vmax = 10
     delay = 0                      # optional, whole samples (default 0)
     latency = 2.5e-4               # optional, s; fixed if given, else fitted
+    pulses_unit = "V"              # optional: the pulses_N column's unit, "V" or "N"
     [experiment.known]             # optional: n (Coulomb sigmoid sharpness)
     [initial]                      # optional starting values (default IDIM-LS)
     [fit]
@@ -29,7 +30,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .closed_loop import EMPS_CONSTANTS, MODEL_PARAMETERS
-from .data import DATA_ENV, EMPSDataError, find_emps_data, load_emps
+from .data import (
+    DATA_ENV,
+    PULSE_UNITS,
+    EMPSDataError,
+    EMPSRecord,
+    find_emps_data,
+    load_emps,
+)
 from .fit import LOSSES, FitResult, fit_closed_loop, fittable, holdout_split
 
 EXPERIMENT_KEYS = {
@@ -42,7 +50,7 @@ EXPERIMENT_KEYS = {
     "controller",
     "known",
 }
-CONTROLLER_KEYS = {"kp", "kv", "gtau", "vmax", "delay", "latency"}
+CONTROLLER_KEYS = {"kp", "kv", "gtau", "vmax", "delay", "latency", "pulses_unit"}
 KNOWN_KEYS = {"n", "offset", "gtau", "kp", "kv", "vmax"}
 
 
@@ -61,6 +69,8 @@ class CarriageExperiment:
         params: names to fit.
         initial: starting values given by the file.
         path: the TOML file.
+        pulses_unit: the unit of the record's `pulses_N` column, `"V"`
+            (default) or `"N"` (`identification.emps.data.PULSE_UNITS`).
     """
 
     name: str
@@ -73,6 +83,11 @@ class CarriageExperiment:
     params: tuple
     initial: dict = field(default_factory=dict)
     path: Path | None = None
+    pulses_unit: str = "V"
+
+    def load_record(self) -> EMPSRecord:
+        """The experiment's record, its pulses read in `pulses_unit`."""
+        return load_emps(self.data, self.pulses_unit)
 
 
 def is_carriage_file(path: str | Path) -> bool:
@@ -146,7 +161,7 @@ def load_carriage_experiment(path: str | Path) -> CarriageExperiment:
         raise EMPSDataError(f"{where}.data: a CSV path (columns t,qm,qg,vir) is needed")
     data = (path.parent / entry["data"]).resolve()
     if not data.is_file():
-        fallback = find_emps_data()
+        fallback = find_emps_data(name=data.name)
         if fallback is None:
             raise EMPSDataError(
                 f"{where}.data: {data} not found (set {DATA_ENV} to the EMPS "
@@ -156,6 +171,7 @@ def load_carriage_experiment(path: str | Path) -> CarriageExperiment:
     known = dict(EMPS_CONSTANTS)
     delay = 0
     latency = None
+    pulses_unit = "V"
     controller = entry.get("controller", {})
     if not isinstance(controller, dict):
         raise EMPSDataError(f"{where}.controller: expected a table")
@@ -173,6 +189,13 @@ def load_carriage_experiment(path: str | Path) -> CarriageExperiment:
             delay = value
         elif key == "latency":
             latency = _number(value, f"{where}.controller.latency")
+        elif key == "pulses_unit":
+            if value not in PULSE_UNITS:
+                raise EMPSDataError(
+                    f"{where}.controller.pulses_unit: expected one of "
+                    f"{list(PULSE_UNITS)}, got {value!r}"
+                )
+            pulses_unit = value
         else:
             known[key] = _number(value, f"{where}.controller.{key}")
             if known[key] <= 0:
@@ -222,6 +245,7 @@ def load_carriage_experiment(path: str | Path) -> CarriageExperiment:
         params=params,
         initial=initial,
         path=path,
+        pulses_unit=pulses_unit,
     )
 
 
@@ -261,7 +285,7 @@ def run_carriage_experiment(
     """Fit the experiment on its whole record and, if asked, without its end."""
     from .closed_loop import simulate_record, simulation_errors
 
-    record = load_emps(experiment.data)
+    record = experiment.load_record()
     names = experiment.params if params is None else tuple(params)
     options = dict(
         model=experiment.model,

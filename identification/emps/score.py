@@ -5,9 +5,11 @@ The record's closed loop is simulated with the parameters of a fit.json (any
 carriage model of `identification.emps.fit`, or a flexible law of
 `identification.emps.learned`), without fitting, and scored by the relative
 errors `100*||y - y_sim||/||y||` of position, velocity and force
-(`simulation_errors`). A record with a `pulses_N` column (a known force added
-after the controller's saturation, already in its `vir`) has the pulses added
-to the simulated motor force and voltage alike.
+(`simulation_errors`). A record with a `pulses_N` column (a known input added
+to the controller's output after its saturation, already in its `vir`) has
+the pulses added to the simulated output, so to the motor force and the
+simulated voltage alike; the column is read in volts unless the experiment's
+`[experiment.controller] pulses_unit = "N"` says newtons (docs/experiments.md).
 """
 
 import math
@@ -28,7 +30,7 @@ from .closed_loop import (
     simulate_record,
     simulation_errors,
 )
-from .data import EMPSDataError, EMPSRecord, load_emps
+from .data import EMPSDataError, EMPSRecord
 from .experiment import CarriageExperiment
 from .fit import fittable
 from .learned import LEARNED_MODELS, template_law
@@ -176,7 +178,7 @@ def score_carriage(
         EMPSDataError: a bad record or fit file (the message names the field).
     """
     fit = read_carriage_fit(fit_path, experiment)
-    record = load_emps(experiment.data)
+    record = experiment.load_record()
     rig = {k: experiment.known[k] for k in RIG if k in experiment.known}
     simulated = simulate_fit(fit, record, rig)
     gain = float(rig.get("gtau", EMPS_CONSTANTS["gtau"]))
@@ -187,13 +189,32 @@ def score_carriage(
 def carriage_score_table(score: CarriageScore) -> str:
     """Markdown: experiment, model, position, velocity, force error (%)."""
     e = score.errors
-    pulses = "yes" if score.record.pulses is not None else "no"
-    return (
+    table = (
         "| experiment | model | pulses | position error (%) | velocity error (%) "
         "| force error (%) |\n|---|---|---|---|---|---|\n"
-        f"| {score.name} | {score.model} | {pulses} | {e['position']:.4g} | "
-        f"{e['velocity']:.4g} | {e['force']:.4g} |\n"
+        f"| {score.name} | {score.model} | {pulse_reading(score.record)} | "
+        f"{e['position']:.4g} | {e['velocity']:.4g} | {e['force']:.4g} |\n"
     )
+    if score.record.pulses is not None:
+        table += (
+            f"\nThe record's `pulses_N` column was read in "
+            f"{score.record.pulses_unit} "
+            + (
+                "(added to the controller's saturated output as it is; the "
+                "motor force gains gtau times it)."
+                if score.record.pulses_unit == "V"
+                else "(a motor force: pulses/gtau added to the controller's "
+                "saturated output)."
+            )
+            + "\n"
+        )
+    return table
+
+
+def pulse_reading(record: EMPSRecord) -> str:
+    """`"no"`, or `"yes (V)"` / `"yes (N)"`: whether `record` has pulses and
+    the unit they were read in."""
+    return "no" if record.pulses is None else f"yes ({record.pulses_unit})"
 
 
 def carriage_score_json(score: CarriageScore, fit_path: Path) -> dict:
@@ -205,6 +226,9 @@ def carriage_score_json(score: CarriageScore, fit_path: Path) -> dict:
                 "model": score.model,
                 "data": str(score.record.path),
                 "pulses": score.record.pulses is not None,
+                "pulses_unit": (
+                    None if score.record.pulses is None else score.record.pulses_unit
+                ),
                 "ok": bool(all(np.isfinite(v) for v in score.errors.values())),
                 "relative_error_percent": {
                     k: (v if np.isfinite(v) else None) for k, v in score.errors.items()
