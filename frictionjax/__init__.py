@@ -57,6 +57,15 @@ _EXPORTS = {
     "DragSystem": ".systems",
     "Linkage": ".systems",
     "ZeroOrderHold": ".systems",
+    "ParameterInfo": ".parameters",
+    "canonical": ".parameters",
+    "check_bounds": ".parameters",
+    "check_finite": ".parameters",
+    "check_positive": ".parameters",
+    "check_positive_or_zero": ".parameters",
+    "is_concrete": ".parameters",
+    "parameter": ".parameters",
+    "parameter_info": ".parameters",
     "Metrics": ".metrics",
     "trajectory_metrics": ".metrics",
     "SweepResult": ".sweep",
@@ -126,6 +135,15 @@ if TYPE_CHECKING:
     from .friction import stribeck_curve as stribeck_curve
     from .metrics import Metrics as Metrics
     from .metrics import trajectory_metrics as trajectory_metrics
+    from .parameters import ParameterInfo as ParameterInfo
+    from .parameters import canonical as canonical
+    from .parameters import check_bounds as check_bounds
+    from .parameters import check_finite as check_finite
+    from .parameters import check_positive as check_positive
+    from .parameters import check_positive_or_zero as check_positive_or_zero
+    from .parameters import is_concrete as is_concrete
+    from .parameters import parameter as parameter
+    from .parameters import parameter_info as parameter_info
     from .set_valued import simulate_exact_coulomb as simulate_exact_coulomb
     from .simulate import Trajectory as Trajectory
     from .simulate import sample_times as sample_times

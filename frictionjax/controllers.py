@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from .friction._base import check_positive, is_concrete
+from .parameters import check_bounds, parameter
 from .solvers.rosenbrock import Rodas5P
 from .systems.carriage import Carriage
 
@@ -63,27 +63,23 @@ class EMPSController(eqx.Module):
     of EMPS", Workshop on Nonlinear System Identification Benchmarks, 2019.
     """
 
-    kp: float | Float[Array, ""] = 160.18
-    kv: float | Float[Array, ""] = 243.45
-    vmax: float | Float[Array, ""] = 10.0
+    kp: float | Float[Array, ""] = parameter(160.18, lower=0.0, unit="1/s")
+    kv: float | Float[Array, ""] = parameter(243.45, lower=0.0, unit="V/(m/s)")
+    vmax: float | Float[Array, ""] = parameter(10.0, lower=0.0, unit="V")
     dt: float = eqx.field(static=True, default=1e-3)
     delay: int = eqx.field(static=True, default=1)
-    latency: float | Float[Array, ""] | None = None
+    latency: float | Float[Array, ""] | None = parameter(
+        None, lower=0.0, upper="dt", closed=True, unit="s"
+    )
 
     def __check_init__(self):
-        check_positive("kp", self.kp)
-        check_positive("kv", self.kv)
-        check_positive("vmax", self.vmax)
         # dt is static (a Python float): checked here without JAX, so the
         # controller can also be built inside a traced function.
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"dt must be finite and > 0, got {self.dt!r}")
         if not (isinstance(self.delay, int) and self.delay >= 0):
             raise ValueError(f"delay must be an integer >= 0, got {self.delay!r}")
-        if self.latency is not None and is_concrete(self.latency):
-            latency = float(self.latency)
-            if not (0.0 <= latency <= self.dt):
-                raise ValueError(f"latency must be in [0, dt], got {self.latency!r}")
+        check_bounds(self)
 
     def velocity_estimate(self, q, q_prev, q_prev2) -> Float[Array, "..."]:
         """`dq(k)` in m/s from `qm(k)`, `qm(k-1)`, `qm(k-2)` (m)."""

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from .friction._base import check_finite, check_positive, is_concrete, parameter
+from .parameters import check_bounds, check_finite, is_concrete, parameter
 
 
 def validated_table(times: ArrayLike, values: ArrayLike, name: str, min_size: int):
@@ -36,6 +36,10 @@ class AbstractForcing(eqx.Module):
     """A pedal force `F(t)` in N, given the force `hold_force` (N) that holds
     the linkage at its initial displacement."""
 
+    def __check_init__(self):
+        # every input's declared bounds (`frictionjax.parameter`)
+        check_bounds(self)
+
     @abc.abstractmethod
     def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
         """Pedal force at time `t` (s), N."""
@@ -53,13 +57,8 @@ class LinearRelease(AbstractForcing):
         F0: initial force, N; `None` takes the linkage's holding force.
     """
 
-    release_time: float | Float[Array, ""] = parameter(0.5)
-    F0: float | Float[Array, ""] | None = parameter(None)
-
-    def __check_init__(self):
-        check_positive("release_time", self.release_time)
-        if self.F0 is not None:
-            check_finite("F0", self.F0)
+    release_time: float | Float[Array, ""] = parameter(0.5, lower=0.0, unit="s")
+    F0: float | Float[Array, ""] | None = parameter(None, unit="N")
 
     def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
         F0 = hold_force if self.F0 is None else self.F0
@@ -80,13 +79,8 @@ class SmoothRelease(AbstractForcing):
         F0: initial force, N; `None` takes the linkage's holding force.
     """
 
-    release_time: float | Float[Array, ""] = parameter(0.5)
-    F0: float | Float[Array, ""] | None = parameter(None)
-
-    def __check_init__(self):
-        check_positive("release_time", self.release_time)
-        if self.F0 is not None:
-            check_finite("F0", self.F0)
+    release_time: float | Float[Array, ""] = parameter(0.5, lower=0.0, unit="s")
+    F0: float | Float[Array, ""] | None = parameter(None, unit="N")
 
     def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
         F0 = hold_force if self.F0 is None else self.F0
@@ -113,17 +107,9 @@ class BlendedRelease(AbstractForcing):
         F0: initial force, N; `None` takes the linkage's holding force.
     """
 
-    release_time: float | Float[Array, ""] = parameter(0.5)
-    shape: float | Float[Array, ""] = parameter(0.5)
-    F0: float | Float[Array, ""] | None = parameter(None)
-
-    def __check_init__(self):
-        check_positive("release_time", self.release_time)
-        check_finite("shape", self.shape)
-        if is_concrete(self.shape) and not 0.0 <= float(self.shape) <= 1.0:
-            raise ValueError(f"shape must be in [0, 1], got {float(self.shape)}")
-        if self.F0 is not None:
-            check_finite("F0", self.F0)
+    release_time: float | Float[Array, ""] = parameter(0.5, lower=0.0, unit="s")
+    shape: float | Float[Array, ""] = parameter(0.5, lower=0.0, upper=1.0, closed=True)
+    F0: float | Float[Array, ""] | None = parameter(None, unit="N")
 
     def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
         F0 = hold_force if self.F0 is None else self.F0
@@ -143,13 +129,8 @@ class ExponentialRelease(AbstractForcing):
         F0: initial force, N; `None` takes the linkage's holding force.
     """
 
-    time_constant: float | Float[Array, ""] = parameter(0.2)
-    F0: float | Float[Array, ""] | None = parameter(None)
-
-    def __check_init__(self):
-        check_positive("time_constant", self.time_constant)
-        if self.F0 is not None:
-            check_finite("F0", self.F0)
+    time_constant: float | Float[Array, ""] = parameter(0.2, lower=0.0, unit="s")
+    F0: float | Float[Array, ""] | None = parameter(None, unit="N")
 
     def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
         F0 = hold_force if self.F0 is None else self.F0

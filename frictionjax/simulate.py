@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
+from .parameters import canonical
 from .solver import SolverConfig
 from .solvers.fused import solve_batch
 from .systems import AbstractSystem
@@ -182,7 +183,6 @@ def _trajectory(system, ts, ys, accepted, rejected, result, solver) -> Trajector
     )
 
 
-@eqx.filter_jit
 def simulate(
     system: AbstractSystem,
     duration: float | None = None,
@@ -191,6 +191,11 @@ def simulate(
     adjoint: diffrax.AbstractAdjoint = diffrax.RecursiveCheckpointAdjoint(),
 ) -> Trajectory:
     """Simulate one system and sample it every `dt` seconds.
+
+    The system's floats are made strongly typed float64 arrays first
+    (`frictionjax.parameters.canonical`), so a new value of any parameter,
+    however it is given (`eqx.tree_at(..., 0.2)`, `jnp.asarray(0.2)`), runs
+    the solve already compiled for the system's shape.
 
     Args:
         system: the mechanism with its friction model and input.
@@ -207,7 +212,12 @@ def simulate(
     """
     if duration is None:
         duration = system.default_duration
-    return _solve(system, float(duration), float(dt), solver, adjoint)
+    return _simulate(canonical(system), float(duration), float(dt), solver, adjoint)
+
+
+@eqx.filter_jit
+def _simulate(system, duration, dt, solver, adjoint) -> Trajectory:
+    return _solve(system, duration, dt, solver, adjoint)
 
 
 def simulate_runs(
@@ -263,7 +273,6 @@ def _run_of(systems: AbstractSystem, index) -> AbstractSystem:
     return jax.tree.map(lambda leaf: leaf[index], systems)
 
 
-@eqx.filter_jit
 def simulate_batch(
     systems: AbstractSystem,
     duration: float | None = None,
@@ -289,7 +298,10 @@ def simulate_batch(
     """
     if duration is None:
         duration = systems.default_duration
+    return _simulate_batch(canonical(systems), float(duration), float(dt), solver)
+
+
+@eqx.filter_jit
+def _simulate_batch(systems, duration, dt, solver) -> Trajectory:
     runs = jax.tree.leaves(eqx.filter(systems, eqx.is_array))[0].shape[0]
-    return simulate_runs(
-        _run_of, systems, jnp.arange(runs), float(duration), float(dt), solver
-    )
+    return simulate_runs(_run_of, systems, jnp.arange(runs), duration, dt, solver)

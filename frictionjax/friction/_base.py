@@ -4,10 +4,36 @@ import abc
 from typing import ClassVar
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, ArrayLike, Float
+
+from ..parameters import (
+    SHAPE as SHAPE,
+)
+from ..parameters import (
+    _to_float_array as _to_float_array,
+)
+from ..parameters import (
+    check_bounds,
+)
+from ..parameters import (
+    check_finite as check_finite,
+)
+from ..parameters import (
+    check_positive as check_positive,
+)
+from ..parameters import (
+    check_positive_or_zero as check_positive_or_zero,
+)
+from ..parameters import (
+    is_concrete as is_concrete,
+)
+from ..parameters import (
+    is_shape_parameter as is_shape_parameter,
+)
+from ..parameters import (
+    parameter as parameter,
+)
 
 
 class AbstractFriction(eqx.Module):
@@ -32,6 +58,10 @@ class AbstractFriction(eqx.Module):
     #: states, not for simulations or fits.
     continuous: ClassVar[bool] = True
 
+    def __check_init__(self):
+        # every law's declared bounds (`frictionjax.parameter`)
+        check_bounds(self)
+
     @abc.abstractmethod
     def force(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, ""]:
         """Friction force in N at relative velocity `v` (m/s) and state `z`."""
@@ -52,65 +82,34 @@ class AbstractFriction(eqx.Module):
         return jnp.ones((self.state_size,))
 
 
-def is_concrete(value) -> bool:
-    """True where `value` is a Python number or a concrete array (not traced)."""
-    return not isinstance(value, jax.core.Tracer)
+def bristle_stiffness(default: float = 1e5):
+    """The field of a bristle stiffness `sigma0`, N/m, > 0."""
+    return parameter(default, lower=0.0, unit="N/m")
 
 
-def check_finite(name: str, value) -> None:
-    """Raise `ValueError` if a concrete `value` is not finite."""
-    if is_concrete(value) and not np.all(np.isfinite(np.asarray(value))):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+def bristle_damping(default: float = 2 * 0.5 * (1e5 * 1.0) ** 0.5):
+    """The field of a bristle damping `sigma1`, N s/m, >= 0 (default: half
+    of critical damping of Table 26.2's 1 kg on sigma0 = 1e5 N/m)."""
+    return parameter(default, lower=0.0, closed=True, unit="N s/m")
 
 
-def check_positive(name: str, value) -> None:
-    """Raise `ValueError` if a concrete `value` is not finite and > 0."""
-    check_finite(name, value)
-    if is_concrete(value) and not np.all(np.asarray(value) > 0):
-        raise ValueError(f"{name} must be > 0, got {value!r}")
+def viscous_coefficient(default: float = 0.04):
+    """The field of a viscous coefficient, N s/m, >= 0."""
+    return parameter(default, lower=0.0, closed=True, unit="N s/m")
 
 
-def check_positive_or_zero(name: str, value) -> None:
-    """Raise `ValueError` if a concrete `value` is not finite and >= 0."""
-    check_finite(name, value)
-    if is_concrete(value) and not np.all(np.asarray(value) >= 0):
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
+def force_level(default: float, closed: bool = False):
+    """The field of a friction force level (Fc, Fs), N, > 0 (>= 0 where
+    `closed`)."""
+    return parameter(default, lower=0.0, closed=closed, unit="N")
 
 
-def check_bristles(law) -> None:
-    """Raise `ValueError` unless `law`'s bristle stiffness `sigma0` is > 0 and
-    its damping `sigma1` and viscous coefficient `sigma2` are >= 0 (where
-    concrete): the checks every LuGre-type law shares."""
-    check_positive("sigma0", law.sigma0)
-    check_positive_or_zero("sigma1", law.sigma1)
-    check_positive_or_zero("sigma2", law.sigma2)
+def stribeck_velocity(default: float = 0.01):
+    """The field of a Stribeck velocity `Vs`, m/s, > 0."""
+    return parameter(default, lower=0.0, unit="m/s")
 
 
-def _to_float_array(value):
-    if value is None or isinstance(value, jax.core.Tracer):
-        return value
-    return jnp.asarray(value, dtype=float)
-
-
-#: Field metadata key of a shape parameter (`parameter(..., shape=True)`).
-SHAPE = "shape"
-
-
-def parameter(default=None, shape: bool = False):
-    """A physical-parameter field, stored as a float64 array.
-
-    Arrays (not Python floats) make parameters dynamic under `eqx.filter_jit`,
-    so one compiled solve serves every parameter value.
-
-    A `shape` parameter (a dimensionless exponent or ratio that sets the form
-    of the law rather than its force or stiffness levels) is held at its
-    default by a fit that does not name it.
-    """
-    return eqx.field(
-        default=default, converter=_to_float_array, metadata={SHAPE: shape}
-    )
-
-
-def is_shape_parameter(field) -> bool:
-    """True where the dataclass `field` is a shape parameter (`parameter`)."""
-    return bool(field.metadata.get(SHAPE, False))
+def sigmoid_sharpness(default: float = 5000.0):
+    """The field of a smoothed sign's sharpness `n`, s/m, > 0 (a shape
+    parameter: `tanh(n*v/2)` tends to `sign(v)` as it grows)."""
+    return parameter(default, lower=0.0, unit="s/m", shape=True)

@@ -5,7 +5,12 @@ from typing import ClassVar
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import AbstractFriction, check_positive, check_positive_or_zero, parameter
+from ._base import (
+    AbstractFriction,
+    force_level,
+    sigmoid_sharpness,
+    viscous_coefficient,
+)
 
 
 class AsymmetricCoulombViscous(AbstractFriction):
@@ -34,19 +39,12 @@ class AsymmetricCoulombViscous(AbstractFriction):
 
     direction_dependent: ClassVar[bool] = True
 
-    Fc_pos: float | Float[Array, ""] = parameter(20.0)
-    Fc_neg: float | Float[Array, ""] = parameter(20.0)
-    Fv_pos: float | Float[Array, ""] = parameter(200.0)
-    Fv_neg: float | Float[Array, ""] = parameter(200.0)
-    n: float | Float[Array, ""] = parameter(5000.0, shape=True)
+    Fc_pos: float | Float[Array, ""] = force_level(20.0, closed=True)
+    Fc_neg: float | Float[Array, ""] = force_level(20.0, closed=True)
+    Fv_pos: float | Float[Array, ""] = viscous_coefficient(200.0)
+    Fv_neg: float | Float[Array, ""] = viscous_coefficient(200.0)
+    n: float | Float[Array, ""] = sigmoid_sharpness()
     state_size = 0
-
-    def __check_init__(self):
-        check_positive_or_zero("Fc_pos", self.Fc_pos)
-        check_positive_or_zero("Fc_neg", self.Fc_neg)
-        check_positive_or_zero("Fv_pos", self.Fv_pos)
-        check_positive_or_zero("Fv_neg", self.Fv_neg)
-        check_positive("n", self.n)
 
     def force(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, ""]:
         del z

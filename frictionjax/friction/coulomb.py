@@ -3,7 +3,12 @@
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import AbstractFriction, check_positive, check_positive_or_zero, parameter
+from ._base import (
+    AbstractFriction,
+    force_level,
+    sigmoid_sharpness,
+    viscous_coefficient,
+)
 
 STANDARD_GRAVITY = 9.81  # m/s^2, the value Table 26.1 uses
 
@@ -21,13 +26,9 @@ class CoulombSigmoid(AbstractFriction):
     Reference: Tripathi et al., eq. 26.8-26.9.
     """
 
-    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
-    n: float | Float[Array, ""] = parameter(5000.0, shape=True)
+    Fc: float | Float[Array, ""] = force_level(0.1 * STANDARD_GRAVITY, closed=True)
+    n: float | Float[Array, ""] = sigmoid_sharpness()
     state_size = 0
-
-    def __check_init__(self):
-        check_positive_or_zero("Fc", self.Fc)
-        check_positive("n", self.n)
 
     def force(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, ""]:
         del z
@@ -43,15 +44,10 @@ class CoulombViscous(AbstractFriction):
         n: sigmoid sharpness, s/m.
     """
 
-    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
-    Fv: float | Float[Array, ""] = parameter(0.04)
-    n: float | Float[Array, ""] = parameter(5000.0, shape=True)
+    Fc: float | Float[Array, ""] = force_level(0.1 * STANDARD_GRAVITY, closed=True)
+    Fv: float | Float[Array, ""] = viscous_coefficient()
+    n: float | Float[Array, ""] = sigmoid_sharpness()
     state_size = 0
-
-    def __check_init__(self):
-        check_positive_or_zero("Fc", self.Fc)
-        check_positive_or_zero("Fv", self.Fv)
-        check_positive("n", self.n)
 
     def force(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, ""]:
         del z

@@ -3,7 +3,11 @@
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import AbstractFriction, check_positive, parameter
+from ._base import (
+    AbstractFriction,
+    bristle_stiffness,
+    force_level,
+)
 from .coulomb import STANDARD_GRAVITY
 
 
@@ -19,13 +23,9 @@ class Dahl(AbstractFriction):
     Reference: P. R. Dahl, 1968; Tripathi et al., eq. 26.5-26.6.
     """
 
-    sigma0: float | Float[Array, ""] = parameter(1e5)
-    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
+    sigma0: float | Float[Array, ""] = bristle_stiffness()
+    Fc: float | Float[Array, ""] = force_level(0.1 * STANDARD_GRAVITY)
     state_size = 1
-
-    def __check_init__(self):
-        check_positive("sigma0", self.sigma0)
-        check_positive("Fc", self.Fc)
 
     def state_rhs(self, v: ArrayLike, z: Float[Array, " 1"]) -> Float[Array, " 1"]:
         return v - jnp.abs(v) * self.sigma0 * z / self.Fc

@@ -5,10 +5,12 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._base import (
     AbstractFriction,
-    check_bristles,
-    check_positive,
-    is_concrete,
+    bristle_damping,
+    bristle_stiffness,
+    force_level,
     parameter,
+    stribeck_velocity,
+    viscous_coefficient,
 )
 from .coulomb import STANDARD_GRAVITY
 from .stribeck import stribeck_curve, stribeck_exponent
@@ -72,27 +74,17 @@ class ElastoPlastic(AbstractFriction):
     elastoplastic friction models", IEEE TAC 47(5), 2002, eq. 9-11.
     """
 
-    sigma0: float | Float[Array, ""] = parameter(1e5)
-    sigma1: float | Float[Array, ""] = parameter(2 * 0.5 * (1e5 * 1.0) ** 0.5)
-    sigma2: float | Float[Array, ""] = parameter(0.04)
-    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
-    Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
-    Vs: float | Float[Array, ""] = parameter(0.01)
-    z_ba_ratio: float | Float[Array, ""] = parameter(0.7, shape=True)
+    sigma0: float | Float[Array, ""] = bristle_stiffness()
+    sigma1: float | Float[Array, ""] = bristle_damping()
+    sigma2: float | Float[Array, ""] = viscous_coefficient()
+    Fc: float | Float[Array, ""] = force_level(0.1 * STANDARD_GRAVITY)
+    Fs: float | Float[Array, ""] = force_level(1.5 * 0.1 * STANDARD_GRAVITY)
+    Vs: float | Float[Array, ""] = stribeck_velocity()
+    z_ba_ratio: float | Float[Array, ""] = parameter(
+        0.7, lower=0.0, upper=1.0, shape=True
+    )
     delta: float | Float[Array, ""] = stribeck_exponent()
     state_size = 1
-
-    def __check_init__(self):
-        check_bristles(self)
-        check_positive("Fc", self.Fc)
-        check_positive("Fs", self.Fs)
-        check_positive("Vs", self.Vs)
-        check_positive("z_ba_ratio", self.z_ba_ratio)
-        if is_concrete(self.z_ba_ratio) and not float(self.z_ba_ratio) < 1.0:
-            raise ValueError(
-                f"z_ba_ratio must be < 1 (z_ba below z_ss), got {self.z_ba_ratio!r}"
-            )
-        check_positive("delta", self.delta)
 
     def stribeck(self, v: ArrayLike) -> Float[Array, "..."]:
         """The Stribeck curve `g(v)`, N."""

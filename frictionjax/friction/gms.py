@@ -7,10 +7,11 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._base import (
     AbstractFriction,
-    check_positive,
-    check_positive_or_zero,
-    is_concrete,
+    bristle_damping,
+    force_level,
     parameter,
+    stribeck_velocity,
+    viscous_coefficient,
 )
 from .coulomb import STANDARD_GRAVITY
 from .elastoplastic import breakaway_switch
@@ -74,14 +75,16 @@ class GMS(AbstractFriction):
     compensation", IEEE TAC 50(11), 2005.
     """
 
-    k: Float[Array, " n"] = parameter((6e4, 3e4, 1e4))
-    alpha: Float[Array, " n"] = parameter((0.2, 0.3, 0.5), shape=True)
-    sigma1: float | Float[Array, ""] = parameter(2 * 0.5 * (1e5 * 1.0) ** 0.5)
-    sigma2: float | Float[Array, ""] = parameter(0.04)
-    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
-    Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
-    Vs: float | Float[Array, ""] = parameter(0.01)
-    stick_ratio: float | Float[Array, ""] = parameter(0.95, shape=True)
+    k: Float[Array, " n"] = parameter((6e4, 3e4, 1e4), lower=0.0, unit="N/m")
+    alpha: Float[Array, " n"] = parameter((0.2, 0.3, 0.5), lower=0.0, shape=True)
+    sigma1: float | Float[Array, ""] = bristle_damping()
+    sigma2: float | Float[Array, ""] = viscous_coefficient()
+    Fc: float | Float[Array, ""] = force_level(0.1 * STANDARD_GRAVITY)
+    Fs: float | Float[Array, ""] = force_level(1.5 * 0.1 * STANDARD_GRAVITY)
+    Vs: float | Float[Array, ""] = stribeck_velocity()
+    stick_ratio: float | Float[Array, ""] = parameter(
+        0.95, lower=0.0, upper=1.0, shape=True
+    )
     delta: float | Float[Array, ""] = stribeck_exponent()
     n_elements: int = eqx.field(static=True, default=3)
 
@@ -97,17 +100,6 @@ class GMS(AbstractFriction):
                     f"{name} must have shape (n_elements,) = ({self.n_elements},), "
                     f"got {shape}; give k and alpha with one entry per element"
                 )
-        check_positive("k", self.k)
-        check_positive("alpha", self.alpha)
-        check_positive_or_zero("sigma1", self.sigma1)
-        check_positive_or_zero("sigma2", self.sigma2)
-        check_positive("Fc", self.Fc)
-        check_positive("Fs", self.Fs)
-        check_positive("Vs", self.Vs)
-        check_positive("stick_ratio", self.stick_ratio)
-        if is_concrete(self.stick_ratio) and not float(self.stick_ratio) < 1.0:
-            raise ValueError(f"stick_ratio must be < 1, got {self.stick_ratio!r}")
-        check_positive("delta", self.delta)
 
     @property
     def state_size(self) -> int:

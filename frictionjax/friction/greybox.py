@@ -5,11 +5,17 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from ..parameters import (
+    BLOCK,
+)
 from ._base import (
     AbstractFriction,
-    check_bristles,
+    bristle_damping,
+    bristle_stiffness,
     check_positive,
-    parameter,
+    force_level,
+    stribeck_velocity,
+    viscous_coefficient,
 )
 from .coulomb import STANDARD_GRAVITY
 from .stribeck import stribeck_curve, stribeck_exponent
@@ -75,14 +81,16 @@ class GreyBoxLuGre(AbstractFriction):
     user-oriented road map", IEEE Control Systems 39(6), 2019.
     """
 
-    sigma0: float | Float[Array, ""] = parameter(1e5)
-    sigma1: float | Float[Array, ""] = parameter(2 * 0.5 * (1e5 * 1.0) ** 0.5)
-    sigma2: float | Float[Array, ""] = parameter(0.04)
-    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
-    Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
-    Vs: float | Float[Array, ""] = parameter(0.01)
+    sigma0: float | Float[Array, ""] = bristle_stiffness()
+    sigma1: float | Float[Array, ""] = bristle_damping()
+    sigma2: float | Float[Array, ""] = viscous_coefficient()
+    Fc: float | Float[Array, ""] = force_level(0.1 * STANDARD_GRAVITY)
+    Fs: float | Float[Array, ""] = force_level(1.5 * 0.1 * STANDARD_GRAVITY)
+    Vs: float | Float[Array, ""] = stribeck_velocity()
     delta: float | Float[Array, ""] = stribeck_exponent()
-    correction: eqx.nn.MLP = eqx.field(default_factory=zero_correction)
+    correction: eqx.nn.MLP = eqx.field(
+        default_factory=zero_correction, metadata={BLOCK: True}
+    )
     velocity_scale: float = eqx.field(static=True, default=0.01)
     deflection_scale: float = eqx.field(
         static=True, default=1.5 * 0.1 * STANDARD_GRAVITY / 1e5
@@ -91,11 +99,6 @@ class GreyBoxLuGre(AbstractFriction):
     state_size = 1
 
     def __check_init__(self):
-        check_bristles(self)
-        check_positive("Fc", self.Fc)
-        check_positive("Fs", self.Fs)
-        check_positive("Vs", self.Vs)
-        check_positive("delta", self.delta)
         for name in ("velocity_scale", "deflection_scale", "force_scale"):
             check_positive(name, getattr(self, name))
 

@@ -7,9 +7,11 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._base import (
     AbstractFriction,
-    check_bristles,
-    check_positive,
-    parameter,
+    bristle_damping,
+    bristle_stiffness,
+    force_level,
+    stribeck_velocity,
+    viscous_coefficient,
 )
 from .coulomb import STANDARD_GRAVITY
 from .stribeck import stribeck_curve, stribeck_exponent
@@ -41,21 +43,14 @@ class LuGre(AbstractFriction):
     "A new model for control of systems with friction", IEEE TAC 40(3), 1995.
     """
 
-    sigma0: float | Float[Array, ""] = parameter(1e5)
-    sigma1: float | Float[Array, ""] = parameter(2 * 0.5 * (1e5 * 1.0) ** 0.5)
-    sigma2: float | Float[Array, ""] = parameter(0.04)
-    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
-    Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
-    Vs: float | Float[Array, ""] = parameter(0.01)
+    sigma0: float | Float[Array, ""] = bristle_stiffness()
+    sigma1: float | Float[Array, ""] = bristle_damping()
+    sigma2: float | Float[Array, ""] = viscous_coefficient()
+    Fc: float | Float[Array, ""] = force_level(0.1 * STANDARD_GRAVITY)
+    Fs: float | Float[Array, ""] = force_level(1.5 * 0.1 * STANDARD_GRAVITY)
+    Vs: float | Float[Array, ""] = stribeck_velocity()
     delta: float | Float[Array, ""] = stribeck_exponent()
     state_size = 1
-
-    def __check_init__(self):
-        check_bristles(self)
-        check_positive("Fc", self.Fc)
-        check_positive("Fs", self.Fs)
-        check_positive("Vs", self.Vs)
-        check_positive("delta", self.delta)
 
     @classmethod
     def from_damping_ratio(cls, zeta: float, mass: float = 1.0, **kwargs) -> "LuGre":

@@ -10,10 +10,11 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._base import (
     AbstractFriction,
-    check_bristles,
-    check_finite,
-    check_positive,
+    bristle_damping,
+    bristle_stiffness,
+    force_level,
     parameter,
+    viscous_coefficient,
 )
 from .coulomb import STANDARD_GRAVITY
 
@@ -204,19 +205,16 @@ class SplineLuGre(AbstractSplineLuGre):
     the interpolant: Fritsch and Carlson 1980 (`monotone_curve`).
     """
 
-    sigma0: float | Float[Array, ""] = parameter(1e5)
-    sigma1: float | Float[Array, ""] = parameter(2 * 0.5 * (1e5 * 1.0) ** 0.5)
-    sigma2: float | Float[Array, ""] = parameter(0.04)
-    Fc: float | Float[Array, ""] = parameter(_FLOOR)
+    sigma0: float | Float[Array, ""] = bristle_stiffness()
+    sigma1: float | Float[Array, ""] = bristle_damping()
+    sigma2: float | Float[Array, ""] = viscous_coefficient()
+    Fc: float | Float[Array, ""] = force_level(_FLOOR)
     increments: Float[Array, " k"] = parameter(
         stribeck_increments(DEFAULT_KNOTS, _FC, _FS, _VS)
     )
     knots: tuple[float, ...] = eqx.field(static=True, default=DEFAULT_KNOTS)
 
     def __check_init__(self):
-        check_bristles(self)
-        check_positive("Fc", self.Fc)
-        check_finite("increments", self.increments)
         _check_knots(self.knots, ("increments", self.increments))
 
     @classmethod
@@ -276,11 +274,11 @@ class AsymmetricSplineLuGre(AbstractSplineLuGre):
     and Reference Models of EMPS", 2019, for the asymmetry.
     """
 
-    sigma0: float | Float[Array, ""] = parameter(1e5)
-    sigma1: float | Float[Array, ""] = parameter(2 * 0.5 * (1e5 * 1.0) ** 0.5)
-    sigma2: float | Float[Array, ""] = parameter(0.04)
-    Fc_pos: float | Float[Array, ""] = parameter(_FLOOR)
-    Fc_neg: float | Float[Array, ""] = parameter(_FLOOR)
+    sigma0: float | Float[Array, ""] = bristle_stiffness()
+    sigma1: float | Float[Array, ""] = bristle_damping()
+    sigma2: float | Float[Array, ""] = viscous_coefficient()
+    Fc_pos: float | Float[Array, ""] = force_level(_FLOOR)
+    Fc_neg: float | Float[Array, ""] = force_level(_FLOOR)
     increments_pos: Float[Array, " k"] = parameter(
         stribeck_increments(DEFAULT_KNOTS, _FC, _FS, _VS)
     )
@@ -290,11 +288,6 @@ class AsymmetricSplineLuGre(AbstractSplineLuGre):
     knots: tuple[float, ...] = eqx.field(static=True, default=DEFAULT_KNOTS)
 
     def __check_init__(self):
-        check_bristles(self)
-        check_positive("Fc_pos", self.Fc_pos)
-        check_positive("Fc_neg", self.Fc_neg)
-        check_finite("increments_pos", self.increments_pos)
-        check_finite("increments_neg", self.increments_neg)
         _check_knots(
             self.knots,
             ("increments_pos", self.increments_pos),

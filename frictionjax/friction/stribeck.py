@@ -4,13 +4,18 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import (
+from ..parameters import (
+    INFO,
+    KEEP_NUMBER,
     SHAPE,
-    AbstractFriction,
+    ParameterInfo,
     _to_float_array,
-    check_positive,
-    check_positive_or_zero,
-    parameter,
+)
+from ._base import (
+    AbstractFriction,
+    force_level,
+    stribeck_velocity,
+    viscous_coefficient,
 )
 from .coulomb import STANDARD_GRAVITY
 
@@ -34,7 +39,13 @@ def stribeck_exponent():
     default 2. The Python number 2 is held static (the Gaussian curve, as a
     square); give `jnp.asarray(2.0)` to fit `delta` from there."""
     return eqx.field(
-        default=GAUSSIAN_EXPONENT, converter=_to_exponent, metadata={SHAPE: True}
+        default=GAUSSIAN_EXPONENT,
+        converter=_to_exponent,
+        metadata={
+            SHAPE: True,
+            INFO: ParameterInfo(lower=0.0, shape=True),
+            KEEP_NUMBER: True,
+        },
     )
 
 
@@ -96,20 +107,15 @@ class Stribeck(AbstractFriction):
             curve of de Canudas Wit et al. 1995).
     """
 
-    Fc: float | Float[Array, ""] = parameter(0.1 * STANDARD_GRAVITY)
-    Fs: float | Float[Array, ""] = parameter(1.5 * 0.1 * STANDARD_GRAVITY)
-    Vs: float | Float[Array, ""] = parameter(0.01)
-    sigma2: float | Float[Array, ""] = parameter(0.04)
+    Fc: float | Float[Array, ""] = force_level(0.1 * STANDARD_GRAVITY, closed=True)
+    Fs: float | Float[Array, ""] = force_level(
+        1.5 * 0.1 * STANDARD_GRAVITY, closed=True
+    )
+    Vs: float | Float[Array, ""] = stribeck_velocity()
+    sigma2: float | Float[Array, ""] = viscous_coefficient()
     delta: float | Float[Array, ""] = stribeck_exponent()
     state_size = 0
     continuous = False
-
-    def __check_init__(self):
-        check_positive_or_zero("Fc", self.Fc)
-        check_positive_or_zero("Fs", self.Fs)
-        check_positive("Vs", self.Vs)
-        check_positive_or_zero("sigma2", self.sigma2)
-        check_positive("delta", self.delta)
 
     def force(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, ""]:
         del z

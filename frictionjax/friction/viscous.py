@@ -2,7 +2,10 @@
 
 from jaxtyping import Array, ArrayLike, Float
 
-from ._base import AbstractFriction, check_positive_or_zero, parameter
+from ._base import (
+    AbstractFriction,
+    viscous_coefficient,
+)
 
 
 class Viscous(AbstractFriction):
@@ -12,11 +15,8 @@ class Viscous(AbstractFriction):
         sigma2: viscous coefficient, N s/m.
     """
 
-    sigma2: float | Float[Array, ""] = parameter(0.04)
+    sigma2: float | Float[Array, ""] = viscous_coefficient()
     state_size = 0
-
-    def __check_init__(self):
-        check_positive_or_zero("sigma2", self.sigma2)
 
     def force(self, v: ArrayLike, z: Float[Array, " state"]) -> Float[Array, ""]:
         del z

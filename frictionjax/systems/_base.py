@@ -7,6 +7,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ..friction import AbstractFriction
+from ..parameters import check_bounds
 
 
 class AbstractSystem(eqx.Module):
@@ -18,6 +19,10 @@ class AbstractSystem(eqx.Module):
     """
 
     friction: eqx.AbstractVar[AbstractFriction]
+
+    def __check_init__(self):
+        # every system's declared bounds (`frictionjax.parameter`)
+        check_bounds(self)
 
     @abc.abstractmethod
     def acceleration(self, t: ArrayLike, x, v, friction_force) -> Float[Array, ""]:

@@ -11,7 +11,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ..forcing import AbstractForcing, validated_table
 from ..friction import AbstractFriction, CoulombViscous
-from ..friction._base import check_finite, check_positive, is_concrete, parameter
+from ..parameters import is_concrete, parameter
 from ._base import AbstractSystem
 
 
@@ -68,19 +68,14 @@ class Carriage(AbstractSystem):
     friction: AbstractFriction = eqx.field(
         default_factory=lambda: CoulombViscous(Fc=20.3935, Fv=203.5034)
     )
-    mass: float | Float[Array, ""] = parameter(95.1089)
-    gain: float | Float[Array, ""] = parameter(35.15065188)
-    offset: float | Float[Array, ""] = parameter(-3.1648)
+    mass: float | Float[Array, ""] = parameter(
+        95.1089, lower=0.0, unit="kg", symbol="M"
+    )
+    gain: float | Float[Array, ""] = parameter(35.15065188, unit="N/V", symbol="gtau")
+    offset: float | Float[Array, ""] = parameter(-3.1648, unit="N")
     drive: AbstractForcing | None = None
-    x0: float | Float[Array, ""] = parameter(0.0)
-    v0: float | Float[Array, ""] = parameter(0.0)
-
-    def __check_init__(self):
-        check_positive("mass", self.mass)
-        check_finite("gain", self.gain)
-        check_finite("offset", self.offset)
-        check_finite("x0", self.x0)
-        check_finite("v0", self.v0)
+    x0: float | Float[Array, ""] = parameter(0.0, unit="m")
+    v0: float | Float[Array, ""] = parameter(0.0, unit="m/s")
 
     def voltage(self, t: ArrayLike) -> Float[Array, ""]:
         """The open-loop input `u(t)`, V (0 without a drive)."""

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ..friction import AbstractFriction, CoulombSigmoid
-from ..friction._base import check_finite, check_positive, parameter
+from ..parameters import parameter
 from ._base import AbstractSystem
 
 
@@ -28,16 +28,12 @@ class DragSystem(AbstractSystem):
     """
 
     friction: AbstractFriction = eqx.field(default_factory=CoulombSigmoid)
-    mass: float | Float[Array, ""] = parameter(1.0)
-    stiffness: float | Float[Array, ""] = parameter(5.0)
-    speed: float | Float[Array, ""] = parameter(0.1)
-    x0: float | Float[Array, ""] = parameter(0.0)
-
-    def __check_init__(self):
-        check_positive("mass", self.mass)
-        check_positive("stiffness", self.stiffness)
-        check_finite("speed", self.speed)
-        check_finite("x0", self.x0)
+    mass: float | Float[Array, ""] = parameter(1.0, lower=0.0, unit="kg", symbol="m")
+    stiffness: float | Float[Array, ""] = parameter(
+        5.0, lower=0.0, unit="N/m", symbol="k"
+    )
+    speed: float | Float[Array, ""] = parameter(0.1, unit="m/s", symbol="u")
+    x0: float | Float[Array, ""] = parameter(0.0, unit="m")
 
     def input_force(self, t: ArrayLike, x=None) -> Float[Array, ""]:
         """Spring pull `k*(u*t - x)`, N (with `x = 0` if not given)."""

@@ -6,7 +6,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ..forcing import AbstractForcing, LinearRelease
 from ..friction import AbstractFriction, LuGre
-from ..friction._base import check_finite, check_positive, is_concrete, parameter
+from ..parameters import is_concrete, parameter
 from ._base import AbstractSystem
 
 
@@ -38,20 +38,22 @@ class Linkage(AbstractSystem):
 
     friction: AbstractFriction = eqx.field(default_factory=LuGre)
     forcing: AbstractForcing = eqx.field(default_factory=LinearRelease)
-    mass: float | Float[Array, ""] = parameter(1.0)
-    inertia: float | Float[Array, ""] = parameter(0.01234)
-    pedal_arm: float | Float[Array, ""] = parameter(0.25)
-    cable_arm: float | Float[Array, ""] = parameter(0.06)
-    stiffness: float | Float[Array, ""] = parameter(6600.0)
-    x0: float | Float[Array, ""] = parameter(-0.04)
+    mass: float | Float[Array, ""] = parameter(1.0, lower=0.0, unit="kg", symbol="m")
+    inertia: float | Float[Array, ""] = parameter(
+        0.01234, lower=0.0, unit="kg m^2", symbol="I"
+    )
+    pedal_arm: float | Float[Array, ""] = parameter(
+        0.25, lower=0.0, unit="m", symbol="l1"
+    )
+    cable_arm: float | Float[Array, ""] = parameter(
+        0.06, lower=0.0, unit="m", symbol="l2"
+    )
+    stiffness: float | Float[Array, ""] = parameter(
+        6600.0, lower=0.0, unit="N/m", symbol="k"
+    )
+    x0: float | Float[Array, ""] = parameter(-0.04, unit="m")
 
     def __check_init__(self):
-        check_positive("mass", self.mass)
-        check_positive("inertia", self.inertia)
-        check_positive("pedal_arm", self.pedal_arm)
-        check_positive("cable_arm", self.cable_arm)
-        check_positive("stiffness", self.stiffness)
-        check_finite("x0", self.x0)
         if (
             is_concrete(self.x0)
             and is_concrete(self.cable_arm)
