@@ -1,21 +1,18 @@
-"""From an `EXPERIMENTS.toml` to a fit report: the steps `frictionjax fit` runs."""
+"""From an `EXPERIMENTS.toml` to a fit report: the steps `frictionjax fit`
+runs, for any kind of system."""
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from frictionjax import SolverConfig
+from frictionjax.models import parameter_values
 
-from .experiments import (
-    MODEL_PARAMETERS,
-    DataError,
-    ExperimentFile,
-    check_fit_params,
-    read_record,
-)
-from .fit import DEFAULT_STAGES, FitResult, Problem, fit
-from .model import make_batches
-from .uncertainty import Uncertainty, gauss_newton_uncertainty
+from ._fit import DEFAULT_STAGES, fit
+from .errors import DataError
+from .fitters import AbstractFitter, fitter_from_name
+from .formats.toml import ExperimentFile
+from .kinds import friction_field
+from .solution import FitSolution
+from .uncertainty import Uncertainty
 
 
 def solver_from(spec: ExperimentFile, rtol: float | None = None) -> SolverConfig:
@@ -35,181 +32,183 @@ def solver_from(spec: ExperimentFile, rtol: float | None = None) -> SolverConfig
     )
 
 
+def with_records(spec: ExperimentFile, records: list | None = None) -> ExperimentFile:
+    """`spec` with every experiment's record: `records` (in file order) or
+    read from the experiments' files by their kind.
+
+    Raises:
+        DataError: a bad record (the message names the file, line, column).
+    """
+    if records is None:
+        records = [e.options["kind"].read_record(e) for e in spec.experiments]
+    return spec.with_experiments(
+        e.with_record(r) for e, r in zip(spec.experiments, records)
+    )
+
+
+def file_problem(
+    spec: ExperimentFile,
+    params: tuple | None = None,
+    solver: SolverConfig | None = None,
+    per_experiment: tuple | None = None,
+    source: str = "--params",
+):
+    """The residual problem of `spec`'s experiments (with their records) and
+    the parameters `params` (default `[fit] params`) and `per_experiment`
+    (default `[fit] per_experiment`).
+
+    Raises:
+        DataError: a name no experiment's system has (the message starts
+            with `source`, or `[fit] params` where the file's are used).
+    """
+    if not params:
+        params, source = spec.fit_params, f"{spec.path}: [fit] params"
+    if per_experiment is None:
+        per_experiment = spec.per_experiment
+    solver = solver_from(spec) if solver is None else solver
+    kind = spec.experiments[0].options["kind"]
+    try:
+        return kind.problem(spec.experiments, tuple(params), per_experiment, solver)
+    except ValueError as error:
+        raise DataError(f"{source}: {error}") from None
+
+
 @dataclass
 class FitReport:
-    """A finished fit with its uncertainty and the fitted curves.
+    """A finished fit of an experiments file.
 
     Attributes:
-        spec: the experiments file.
-        result: the `FitResult`.
-        uncertainty: standard errors and identifiability.
-        curves: `{name: (t, x_data, x_model)}` per experiment, s and m.
-        known: every friction parameter not fitted, at its held value, SI.
+        spec: the experiments file (records included).
+        result: the `FitSolution`.
+        problem: the residual problem that was fitted.
+        curves: `{name: (t, data, model)}` per experiment: its first
+            measured signal (the position of open-loop records) recorded and
+            fitted, s and the signal's unit.
+        known: the friction parameters not fitted, at their held values.
         solver: the `SolverConfig` used.
-        n_residuals: number of samples fitted.
     """
 
     spec: ExperimentFile
-    result: FitResult
-    uncertainty: Uncertainty
+    result: FitSolution
+    problem: object
     curves: dict
     known: dict
     solver: SolverConfig
-    n_residuals: int
-    optimizer: str = "lm"
+
+    @property
+    def uncertainty(self) -> Uncertainty:
+        """Standard errors and identifiability."""
+        return self.result.uncertainty
+
+    @property
+    def n_residuals(self) -> int:
+        """Number of residuals fitted."""
+        return self.problem.size
+
+    @property
+    def optimizer(self) -> str:
+        """The fitter's name."""
+        return self.result.optimizer
 
     def to_json(self) -> dict:
-        """The `fit.json` content (the keys every fit writes first; see
-        docs/file-formats.md)."""
-        r, u = self.result, self.uncertainty
-        per_experiment = {}
-        by_name = {e.name: e for e in self.spec.experiments}
-        for name, (_, x_data, x_model) in self.curves.items():
-            rms = float(np.sqrt(np.mean(np.square(x_model - x_data))))
-            per_experiment[name] = {
-                "rms_residual_m": rms,
-                "noise_sd_m": by_name[name].noise_sd,
-                "samples": int(x_data.size),
-            }
-        return {
-            "params": r.params,
-            "stderr": u.stderr,
-            "initial": r.initial,
-            "loss": r.loss,
-            "iterations": r.iterations,
-            "wall_s": r.wall_s,
-            "converged": r.converged,
-            "compile_s": r.compile_s,
-            "message": r.message,
-            "relative_stderr": u.relative_stderr,
-            "correlation": u.correlation,
-            "identifiability": {
-                "eigenvalues": u.eigenvalues,
-                "eigenvalues_note": "of J^T J in log(params): 1/relative variance",
-                "condition_number": u.condition_number,
-                "worst_direction": u.worst_direction,
-                "worst_direction_relative_stderr": u.worst_direction_stderr,
-            },
-            "noise_scale": u.noise_scale,
-            "known": self.known,
-            "optimizer": self.optimizer,
-            "strategy": r.strategy,
-            "strategy_reason": r.strategy_reason,
-            "loss_evaluations": r.loss_evaluations,
-            "samples": self.n_residuals,
-            "reduced_chi2": 2.0 * r.loss / max(self.n_residuals - len(r.names), 1),
-            "stages": [
-                {
-                    "t_end_s": s.t_end,
-                    "iterations": s.iterations,
-                    "loss": s.loss,
-                    "converged": s.converged,
-                    "params": s.params,
-                    "kind": s.kind,
-                }
-                for s in r.stages
-            ],
-            "solver": {
-                "solver": type(self.solver.solver).__name__,
-                "rtol": self.solver.rtol,
-                "atol": self.solver.atol,
-            },
-            "experiments": per_experiment,
-        }
+        """The `fit.json` content (docs/file-formats.md)."""
+        from .formats.fit_json import fit_json
+
+        return fit_json(self)
+
+
+def _in_file_order(spec: ExperimentFile, by_name: dict) -> dict:
+    return {e.name: by_name[e.name] for e in spec.experiments if e.name in by_name}
+
+
+def known_values(spec: ExperimentFile, names) -> dict:
+    """The friction parameters of the experiments' laws that are not fitted,
+    at their values (the first experiment of each law)."""
+    known, seen = {}, set()
+    for experiment in spec.experiments:
+        path = friction_field(experiment.system)
+        if path is None or experiment.model in seen:
+            continue
+        seen.add(experiment.model)
+        law = experiment.system
+        for key in path.split("."):
+            law = getattr(law, key)
+        for name, value in parameter_values(law).items():
+            if name not in names:
+                known[name] = value
+    return known
 
 
 def fit_experiments(
     spec: ExperimentFile,
     params: tuple | None = None,
     solver: SolverConfig | None = None,
-    stages=DEFAULT_STAGES,
+    stages=None,
     progress: bool = True,
-    max_iterations: int = 50,
-    optimizer=None,
+    max_iterations: int | None = None,
+    optimizer: str | AbstractFitter | None = None,
     strategy: str | None = None,
     window_samples: int | None = None,
     records: list | None = None,
+    per_experiment: tuple | None = None,
 ) -> FitReport:
     """Read the records of `spec`, fit `params` jointly, and summarise.
 
     Args:
         spec: a loaded `EXPERIMENTS.toml`.
         params: names to fit (default: `[fit] params`, i.e. sigma0, sigma1,
-            Fs, Vs); every other friction parameter stays at its `[initial]`
-            value.
+            Fs, Vs for open-loop records); every other parameter stays at its
+            value in the experiments' systems (`[initial]`, `known`).
         solver: integrator (default `solver_from(spec)`).
-        stages: the record-length continuation (see `fit`).
+        stages: the record-length continuation (default the kind's:
+            `DEFAULT_STAGES` for open-loop records).
         progress: show a progress bar.
-        max_iterations: the most iterations per stage.
-        optimizer: "lm", "lbfgs", "adam" or an optax transformation (see
-            `fit`); default `[fit] optimizer` of the file, else "lm".
-        strategy: "auto", "continuation" or "multiple-shooting" (see `fit`);
-            default `[fit] strategy`, else "auto".
+        max_iterations: the most iterations per stage (default the fitter's).
+        optimizer: a fitter's name (`identification.fitters.FITTERS`) or a
+            fitter; default `[fit] optimizer` of the file, else the kind's
+            (Levenberg-Marquardt).
+        strategy: "auto", "continuation" or "multiple-shooting" (see
+            `identification.fit`); default `[fit] strategy`, else "auto".
         window_samples: samples per multiple-shooting window; default
             `[fit] window_samples`, else 200.
-        records: the experiments' `Record`s in file order (default: read
-            from their CSV files); `identification.compare` passes the first
+        records: the experiments' records in file order (default: read
+            from their files); `identification.compare` passes the first
             part of each record.
+        per_experiment: names fitted once per experiment (default `[fit]
+            per_experiment`).
 
     Raises:
         DataError: a bad record or parameter name.
         FitFailed: the model cannot be simulated at the start.
     """
-    if params:
-        names = check_fit_params(params, spec.experiments, "--params")
-    else:
-        names = check_fit_params(
-            spec.fit_params, spec.experiments, f"{spec.path}: [fit] params"
-        )
+    spec = with_records(spec, records)
     solver = solver_from(spec) if solver is None else solver
-    if records is None:
-        records = [read_record(e.data) for e in spec.experiments]
-    batches = make_batches(spec.experiments, records, spec.initial)
-    problem = Problem(batches=batches, names=names, solver=solver)
-    noise_given = all(e.noise_sd_given for e in spec.experiments)
+    problem = file_problem(spec, params, solver, per_experiment)
+    kind = spec.experiments[0].options["kind"]
+    defaults = kind.fit_options()
+    chosen = spec.optimizer if optimizer is None else optimizer
+    if isinstance(chosen, str):
+        name = chosen
+        fitter = defaults.get("fitters", {}).get(name) or fitter_from_name(name)
+    else:
+        name, fitter = type(chosen).__name__, chosen
     result = fit(
         problem,
-        spec.initial,
-        stages=stages,
-        progress=progress,
-        max_iterations=max_iterations,
-        optimizer=spec.optimizer if optimizer is None else optimizer,
+        fitter,
+        stages=stages or defaults.get("stages", DEFAULT_STAGES),
+        max_iterations=max_iterations or defaults.get("max_iterations"),
         strategy=spec.strategy if strategy is None else strategy,
         window_samples=(
             spec.window_samples if window_samples is None else window_samples
         ),
-        noise_known=noise_given,
+        progress=progress,
+        optimizer_name=name,
     )
-    chosen = spec.optimizer if optimizer is None else optimizer
-    optimizer_name = chosen if isinstance(chosen, str) else type(chosen).__name__
-    n = problem.size
-    noise_scale = 1.0 if noise_given else 2.0 * result.loss / max(n - len(names), 1)
-    uncertainty = gauss_newton_uncertainty(
-        names, result.params, result.hessian, noise_scale
-    )
-    curves = {}
-    for batch, r in zip(batches, problem.split_residuals(result.residuals)):
-        x_data = np.asarray(batch.x)
-        x_model = x_data + r / np.asarray(batch.weight)[:, None]
-        # index on the host: indexing the JAX array compiles a gather per shape
-        ts = np.asarray(batch.ts)
-        for i, name in enumerate(batch.names):
-            curves[name] = (ts[i], x_data[i], x_model[i])
-    curves = {e.name: curves[e.name] for e in spec.experiments}
-    models = {e.model for e in spec.experiments}
-    known = {
-        name: spec.initial[name]
-        for model in sorted(models)
-        for name in MODEL_PARAMETERS[model]
-        if name not in names
-    }
     return FitReport(
         spec=spec,
         result=result,
-        uncertainty=uncertainty,
-        curves=curves,
-        known=known,
+        problem=problem,
+        curves=_in_file_order(spec, kind.curves(problem, result)),
+        known=known_values(spec, result.names),
         solver=solver,
-        n_residuals=n,
-        optimizer=optimizer_name,
     )

@@ -1,5 +1,6 @@
-"""The one CSV reader of measured records (experiments' `t,x` and the EMPS
-carriage's `t,qm,qg,vir`), with one set of messages.
+"""The one CSV reader of measured records (experiments' `t,x` and their
+other signals, the EMPS carriage's `t,qm,qg,vir`), with one set of messages,
+and the CSV writer of `synth`'s records.
 
 Written by hand rather than with `numpy.loadtxt` or `csv.DictReader` alone
 because every bad cell must be reported as one line naming the file, the line
@@ -14,9 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import DataError
+from ..experiment import Record
 
-class DataError(ValueError):
-    """A bad experiment file or record; the message names file, row and field."""
+#: The fewest samples an experiment's record may have.
+MIN_SAMPLES = 10
 
 
 def read_json_object(
@@ -134,3 +137,34 @@ def read_columns(
         )
     table = np.asarray(values, dtype=float)
     return {column: table[:, i] for i, column in enumerate(columns)}
+
+
+def read_record(path: str | os.PathLike, columns: tuple[str, ...] = ("x",)) -> Record:
+    """Read one CSV record with header `t` and `columns` (default `x`; other
+    columns are allowed, and `v` is kept where the header has it, for
+    `frictionjax score`).
+
+    Raises:
+        DataError: missing file or column, a non-numeric or non-finite value,
+            times not strictly increasing or negative, fewer than
+            `MIN_SAMPLES` rows; the message names the file, line and column.
+    """
+    wanted = tuple(dict.fromkeys(columns))
+    extra = tuple(c for c in ("x", "v") if c not in wanted and has_column(path, c))
+    table = read_columns(path, ("t", *wanted, *extra), MIN_SAMPLES, min_time=0.0)
+    signals = {c: table[c] for c in (*wanted, *extra)}
+    return Record(t=table["t"], x=signals.pop("x", None), columns=signals)
+
+
+def record_csv(t, signals) -> str:
+    """The CSV text of a record: `t` and each signal of `signals` (a dict by
+    column, or the position array alone, written as `x`), full float64
+    precision."""
+    if not isinstance(signals, dict):
+        signals = {"x": signals}
+    names = list(signals)
+    lines = [",".join(["t", *names])]
+    columns = [np.asarray(signals[n], dtype=float) for n in names]
+    for i, ti in enumerate(map(float, t)):
+        lines.append(",".join([repr(ti)] + [repr(float(c[i])) for c in columns]))
+    return "\n".join(lines) + "\n"

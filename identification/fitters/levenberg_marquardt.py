@@ -1,7 +1,9 @@
-"""Levenberg-Marquardt for weighted least squares, the project's one engine.
+"""Levenberg-Marquardt for weighted least squares, the default fitter.
 
-Every system's fit (linkage and drag records, the EMPS carriage) hands it two
-functions of the parameter vector `theta`: a linearisation (loss
+`LevenbergMarquardt` runs a stage of any problem's fit (open-loop records,
+the EMPS carriage's closed loop, multiple shooting's windows) through one
+loop, `levenberg_marquardt`, which takes two functions of the coordinate
+vector `theta`: a linearisation (loss
 `0.5*sum(r^2)`, gradient `J^T r`, Gauss-Newton matrix `J^T J`, a success flag
 and the residuals) and a loss-only trial evaluation. Steps use Marquardt's
 diagonal scaling and Nielsen's damping update; a trial is accepted only if the
@@ -17,18 +19,117 @@ Gauss-Newton is offered beside it (`optimistix_stage`).
 """
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-from .uncertainty import newton_decrement
+from ..uncertainty import newton_decrement
+from ._base import AbstractFitter, StageContext, StageOutcome, StartFailed
 
 #: The largest change of any log(param) in one trial of the output-error fits
 #: (a factor e^2, about 7.4): `max_step` of `levenberg_marquardt`.
 MAX_LOG_STEP = 2.0
 
 
-class StartFailed(RuntimeError):
-    """The model cannot be evaluated at the starting parameters."""
+@dataclass(frozen=True)
+class LevenbergMarquardt(AbstractFitter):
+    """Levenberg-Marquardt with Marquardt's diagonal scaling on forward-mode
+    Jacobians (`levenberg_marquardt`).
+
+    Attributes:
+        loss_rtol: converged when an accepted step lowers the loss by less
+            than this fraction...
+        param_atol: ...and moves no coordinate by more than this (a relative
+            change of a log-fitted parameter); or when
+        decrement_tol: the remaining Gauss-Newton step is shorter than this,
+            in standard errors (`sqrt(g^T H^-1 g)`); `None` skips that test
+            (residuals not weighted by the noise, as the carriage's), and a
+            loss no damping can lower then counts as converged.
+        max_step: the largest change of a coordinate in one trial (`None`:
+            unbounded).
+        loose: `(loss_rtol, param_atol, decrement_tol)` of the intermediate
+            stages of a continuation, which only need to bring the next stage
+            near its minimum.
+    """
+
+    loss_rtol: float = 1e-8
+    param_atol: float = 1e-6
+    decrement_tol: float | None = 1e-2
+    max_step: float | None = MAX_LOG_STEP
+    loose: tuple = (1e-4, 1e-3, 1.0)
+
+    default_max_iterations = 50
+
+    def run_stage(self, theta: np.ndarray, context: StageContext) -> StageOutcome:
+        if context.final:
+            loss_rtol, param_atol, decrement_tol = (
+                self.loss_rtol,
+                self.param_atol,
+                self.decrement_tol,
+            )
+        else:
+            loss_rtol, param_atol, decrement_tol = self.loose
+            if self.decrement_tol is None:
+                decrement_tol = None
+        # A trial that follows an accepted one is linearised at once: where
+        # it is accepted too (every trial of the joint example is), the loop
+        # asks for that linearisation next and gets it without simulating the
+        # trial a second time. After a rejection, trials are simulated
+        # without tangents until one is accepted, so a run of rejections
+        # costs at most one Jacobian; the loss-only program is compiled only
+        # once a trial is rejected.
+        pending: dict = {}
+        accepting = [True]
+        progress = context.progress
+
+        def linearized(th):
+            key = np.asarray(th).tobytes()
+            out = pending.pop(key, None)
+            pending.clear()
+            if out is None:
+                out = context.linearized(th)
+            accepting[0] = True
+            if progress is not None:
+                progress.update(1)
+                progress.set_postfix(
+                    loss=f"{out[0]:.6g}", t_end=f"{context.t_end:.3g}s"
+                )
+            return out
+
+        def trial_loss(th):
+            pending.clear()
+            if accepting[0]:
+                out = context.linearized(th)
+                pending[np.asarray(th).tobytes()] = out
+                # rejected unless linearized() takes it up next
+                accepting[0] = False
+                return out[0], out[3]
+            return context.trial_loss(th)
+
+        theta, value, iterations, evaluations, state, converged, message = (
+            levenberg_marquardt(
+                linearized,
+                trial_loss,
+                np.asarray(theta, dtype=float),
+                context.max_iterations,
+                loss_rtol,
+                param_atol,
+                decrement_tol,
+                [] if context.history is None else context.history,
+                context.stop,
+                self.max_step,
+            )
+        )
+        return StageOutcome(
+            theta=np.asarray(theta),
+            loss=value,
+            iterations=iterations,
+            evaluations=evaluations,
+            hessian=state["hessian"],
+            residuals=state["residuals"],
+            converged=converged,
+            message=message,
+        )
 
 
 def levenberg_marquardt(

@@ -1,4 +1,5 @@
-"""One continuation stage of a fit by an optimistix least-squares solver.
+"""The optimistix fitter: a stage of a fit by an optimistix least-squares
+solver.
 
 `optx.least_squares` linearises the residual function with `jax.linearize`,
 which through diffrax's forward-mode loop keeps nothing of the forward pass,
@@ -17,6 +18,9 @@ pays a Jacobian for every rejected trial), so the project's own stays the
 default. Gauss-Newton has no step rejection: a failed simulation ends it.
 """
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import diffrax
 import equinox as eqx
 import jax
@@ -25,8 +29,8 @@ import lineax as lx
 import numpy as np
 import optimistix as optx
 
-from .levenberg_marquardt import StartFailed
-from .uncertainty import newton_decrement
+from ..uncertainty import newton_decrement
+from ._base import AbstractFitter, StageContext, StageOutcome, StartFailed
 
 #: optimistix solvers by `--optimizer` name.
 OPTIMISTIX_SOLVERS = {
@@ -72,9 +76,46 @@ def _solve(problem, solver, theta, t_end, max_steps):
     return solution.value, solution.result, solution.stats["num_steps"]
 
 
+@dataclass(frozen=True)
+class OptimistixLeastSquares(AbstractFitter):
+    """An optimistix least-squares solver on the problem's residuals, their
+    Jacobian taken whole by forward mode (module docstring).
+
+    Attributes:
+        solver: `tolerance -> optx.AbstractLeastSquaresSolver` (the
+            tolerance is the solver's rtol = atol on residuals and `theta`,
+            1e-8 in the last stage and 1e-4 before it, a traced value so
+            that every stage shares one compilation); default optimistix's
+            Gauss-Newton.
+        decrement_tol: the result counts as converged when the remaining
+            Gauss-Newton step is below this, in standard errors (1 in
+            intermediate stages).
+    """
+
+    solver: Callable = OPTIMISTIX_SOLVERS["gauss-newton"]
+    decrement_tol: float = 1e-2
+
+    default_max_iterations = 50
+
+    def run_stage(self, theta: np.ndarray, context: StageContext) -> StageOutcome:
+        return optimistix_stage(
+            context.problem,
+            self.solver,
+            theta,
+            context.t_end,
+            context.max_iterations,
+            1e-8 if context.final else 1e-4,
+            self.decrement_tol if context.final else 1.0,
+            context.linearized,
+            context.clock,
+            context.progress,
+        )
+
+
 def optimistix_stage(
+
     problem,
-    name: str,
+    make_solver: Callable,
     theta: np.ndarray,
     t_end: float,
     max_iterations: int,
@@ -84,7 +125,8 @@ def optimistix_stage(
     clock,
     progress=None,
 ):
-    """Run the optimistix solver `name` on `problem` windowed at `t_end` (s).
+    """Run the optimistix solver `make_solver(tolerance)` on `problem`
+    windowed at `t_end` (s).
 
     Args:
         tolerance: the solver's rtol = atol (on residuals and log(params));
@@ -94,9 +136,9 @@ def optimistix_stage(
         Others as for `optax_stage`.
 
     Returns:
-        `(theta, loss, iterations, evaluations, state, converged, message)`.
+        A `StageOutcome`.
     """
-    solver = OPTIMISTIX_SOLVERS[name](jnp.asarray(tolerance, dtype=float))
+    solver = make_solver(jnp.asarray(tolerance, dtype=float))
     value, gradient, hessian, ok, residuals = linearized(np.asarray(theta))
     if not ok:
         raise StartFailed("the simulation failed at the starting parameters")
@@ -115,12 +157,13 @@ def optimistix_stage(
     value, gradient, hessian, ok, residuals = linearized(theta_out)
     if not ok:
         # Gauss-Newton has no step rejection: report where it stopped.
-        return (
+        return StageOutcome(
             theta_out,
             value,
             steps,
             0,
-            {"hessian": hessian, "residuals": residuals},
+            hessian,
+            residuals,
             False,
             "the simulation failed at the solver's last step",
         )
@@ -130,5 +173,6 @@ def optimistix_stage(
         if converged
         else f"optimistix: {result}"
     )
-    state = {"hessian": hessian, "residuals": residuals}
-    return theta_out, value, steps, 0, state, converged, message
+    return StageOutcome(
+        theta_out, value, steps, 0, hessian, residuals, converged, message
+    )

@@ -23,7 +23,7 @@ parameters and its own start), and the Gauss-Newton matrix is assembled from
 these blocks without ever forming the full Jacobian. The project's
 Levenberg-Marquardt (`levenberg_marquardt`) minimises the sum; the fit then
 joins the windows by refining the result by plain output error on the full
-records (`identification.fit.fit`, `strategy="multiple-shooting"`).
+records (`identification.fit`, `strategy="multiple-shooting"`).
 """
 
 import diffrax
@@ -35,9 +35,13 @@ from jaxtyping import Array, Float
 
 from frictionjax import AbstractSystem, SolverConfig
 
-from .experiments import DEFAULT_WINDOW_SAMPLES
-from .levenberg_marquardt import levenberg_marquardt
-from .model import batch_axis, solve_states, with_friction
+from ..fields import set_values
+from ..fitters.levenberg_marquardt import levenberg_marquardt
+from ._base import ParameterSet
+from .open_loop import OpenLoopProblem, batch_axis, solve_states
+
+#: Samples per window unless told (`identification.fit`'s `window_samples`).
+DEFAULT_WINDOW_SAMPLES = 200
 
 #: Half-width (samples) of the local quadratic fit that estimates the state
 #: at each window start from the record.
@@ -51,7 +55,7 @@ CONTINUITY_SCALE = 1.0
 
 
 class ShootingBatch(eqx.Module):
-    """The windows of one `ExperimentBatch`, stacked along a leading axis.
+    """The windows of one `RecordBatch`, stacked along a leading axis.
 
     Attributes:
         systems: the system of each window's record (array leaves with a
@@ -68,6 +72,9 @@ class ShootingBatch(eqx.Module):
         state_unit: the unit each fitted window state is measured in,
             shape (windows, state): `Y_w = state_unit * s_w`.
         start: the starting `s_w` (from the record), shape (windows, state).
+        shared_paths, shared_index, row_paths: as the `RecordBatch`'s.
+        row_index: each window's record's own coordinates, shape
+            (windows, q).
     """
 
     systems: AbstractSystem
@@ -77,6 +84,10 @@ class ShootingBatch(eqx.Module):
     continuity_weight: Float[Array, "windows state"]
     state_unit: Float[Array, "windows state"]
     start: Float[Array, "windows state"]
+    shared_paths: tuple = eqx.field(static=True)
+    shared_index: tuple = eqx.field(static=True)
+    row_paths: tuple = eqx.field(static=True)
+    row_index: Array = None
 
     @property
     def windows(self) -> int:
@@ -127,11 +138,12 @@ def _state_from_record(system: AbstractSystem, t, x, index, half_width):
 
 
 def shooting_batch(batch, window_samples: int = DEFAULT_WINDOW_SAMPLES):
-    """Cut every record of an `ExperimentBatch` into windows.
+    """Cut every record of a `RecordBatch` (position measured) into windows.
 
     Args:
-        batch: an `identification.model.ExperimentBatch`, its systems at the
-            starting friction parameters (used for the starting states).
+        batch: an `identification.problems.open_loop.RecordBatch`, its
+            systems at the starting parameters (used for the starting
+            states).
         window_samples: samples per window (the last window of a record
             takes the remainder, at least one interval).
 
@@ -139,7 +151,7 @@ def shooting_batch(batch, window_samples: int = DEFAULT_WINDOW_SAMPLES):
         A `ShootingBatch`.
     """
     ts, xs = np.asarray(batch.ts), np.asarray(batch.x)
-    weights = np.asarray(batch.weight)
+    weights = np.asarray(batch.weight)[:, 0]
     count, size = ts.shape
     n = max(1, min(int(window_samples), size - 1))
     starts = np.arange(0, size - 1, n)
@@ -177,25 +189,33 @@ def shooting_batch(batch, window_samples: int = DEFAULT_WINDOW_SAMPLES):
         continuity_weight=jnp.asarray(np.stack(rows["cw"])),
         state_unit=jnp.asarray(np.stack(rows["unit"])),
         start=jnp.asarray(np.stack(rows["start"])),
+        shared_paths=batch.shared_paths,
+        shared_index=batch.shared_index,
+        row_paths=batch.row_paths,
+        row_index=jnp.asarray(batch.row_index)[record],
     )
 
 
 class ShootingProblem(eqx.Module):
     """Multiple-shooting least squares over the windows of every batch.
 
-    The unknowns are `u = [log(params), s_1, ..., s_W]`: the fitted friction
-    parameters in log space, then each window's start state in its
-    `state_unit`.
+    The unknowns are `u = [theta, s_1, ..., s_W]`: the fitted parameters'
+    coordinates, then each window's start state in its `state_unit`.
 
     Attributes:
         batches: `ShootingBatch`es.
-        names: the fitted friction parameters (static).
+        parameters: the fitted parameters.
         solver: the integrator.
     """
 
     batches: list
-    names: tuple = eqx.field(static=True)
+    parameters: ParameterSet
     solver: SolverConfig
+
+    @property
+    def names(self) -> tuple:
+        """The fitted names."""
+        return self.parameters.names
 
     @property
     def size(self) -> int:
@@ -203,8 +223,8 @@ class ShootingProblem(eqx.Module):
         return len(self.names) + sum(b.windows * b.state_size for b in self.batches)
 
     def start(self, theta: np.ndarray) -> np.ndarray:
-        """The starting unknowns: `theta = log(params)` and the window
-        states estimated from the records."""
+        """The starting unknowns: `theta` and the window states estimated
+        from the records."""
         states = [np.asarray(b.start).reshape(-1) for b in self.batches]
         return np.concatenate([np.asarray(theta, dtype=float), *states])
 
@@ -222,9 +242,9 @@ class ShootingProblem(eqx.Module):
         """Per window: data residuals (n + 1), weighted end state (state),
         success flag."""
 
-        def one(system, s_w, unit, ts, x, dw, cw):
+        def one(system, s_w, unit, ts, x, dw, cw, own):
             (data, end), ok = _window(
-                self, system, theta, s_w, unit, ts, x, dw, cw, adjoint
+                self, batch, system, theta, s_w, unit, ts, x, dw, cw, own, adjoint
             )
             return data, end, ok
 
@@ -310,7 +330,7 @@ def _over_windows(fn):
     """`fn` mapped over the window axis of `_per_window`'s arguments; a
     Python float shared by every system (a static Stribeck exponent) is
     passed as is."""
-    return eqx.filter_vmap(fn, in_axes=(batch_axis,) + (0,) * 6)
+    return eqx.filter_vmap(fn, in_axes=(batch_axis,) + (0,) * 7)
 
 
 def _rows(tree, index):
@@ -320,8 +340,8 @@ def _rows(tree, index):
 
 def _per_window(batch: ShootingBatch, s):
     """What a window's simulation takes, each with a leading window axis:
-    system, start `s_w`, state unit, sample times, data, data weight and
-    continuity weight."""
+    system, start `s_w`, state unit, sample times, data, data weight,
+    continuity weight and the indices of its record's own coordinates."""
     return (
         batch.systems,
         s,
@@ -330,6 +350,7 @@ def _per_window(batch: ShootingBatch, s):
         batch.x,
         batch.data_weight,
         batch.continuity_weight,
+        batch.row_index,
     )
 
 
@@ -340,10 +361,14 @@ def _continuity(batch: ShootingBatch, s, end):
     return end - following * batch.continuity_weight
 
 
-def _window(problem, system, theta, s_w, unit, ts, x, dw, cw, adjoint):
+def _window(problem, batch, system, theta, s_w, unit, ts, x, dw, cw, own, adjoint):
     """One window from `s_w*unit` at `ts[0]`: `((data residuals, weighted end
-    state), ok)` at `theta = log(params)`."""
-    system = with_friction(system, problem.names, jnp.exp(theta))
+    state), ok)` at the coordinates `theta`."""
+    values = problem.parameters.values(theta)
+    system = set_values(
+        system, batch.shared_paths, [values[i] for i in batch.shared_index]
+    )
+    system = set_values(system, batch.row_paths, values[own])
     ys, ok = solve_states(
         system, s_w * unit, ts[0], ts[-1], ts, problem.solver, adjoint
     )
@@ -357,10 +382,11 @@ def _window_jacobians(problem: ShootingProblem, batch: ShootingBatch, theta, s):
     values themselves and the success flags."""
     p = theta.shape[0]
 
-    def one(system, s_w, unit, ts, x, dw, cw):
+    def one(system, s_w, unit, ts, x, dw, cw, own):
         def f(z):
             out, ok = _window(
                 problem,
+                batch,
                 system,
                 z[:p],
                 z[p:],
@@ -369,6 +395,7 @@ def _window_jacobians(problem: ShootingProblem, batch: ShootingBatch, theta, s):
                 x,
                 dw,
                 cw,
+                own,
                 diffrax.ForwardMode(),
             )
             return out, (out, ok)
@@ -415,6 +442,15 @@ def data_chi2(shooting: ShootingProblem, residuals: np.ndarray) -> float:
     return square / max(count - len(shooting.names), 1)
 
 
+def supports_shooting(problem) -> bool:
+    """Whether `problem` can be fitted by multiple shooting: open-loop
+    records whose one measured signal is the position (the window starts are
+    estimated from it)."""
+    return isinstance(problem, OpenLoopProblem) and all(
+        tuple(o.column for o in b.observables) == ("x",) for b in problem.batches
+    )
+
+
 #: Multiple shooting halves its windows (from the same start) while the
 #: joint phase ends with a data chi-square above this (windows long enough to
 #: decorrelate within themselves), down to `MIN_WINDOW_SAMPLES`.
@@ -432,8 +468,8 @@ def multiple_shooting(
     max_iterations: int = 50,
     noise_known: bool = True,
 ) -> tuple[np.ndarray, list]:
-    """Fit `problem` (an `identification.fit.Problem`) by multiple shooting,
-    from `theta = log(params)`.
+    """Fit `problem` (an `OpenLoopProblem` of position records,
+    `supports_shooting`) by multiple shooting, from the coordinates `theta`.
 
     Two phases of Levenberg-Marquardt on the windows: first the window
     states alone with the parameters held (so that the windows start
@@ -448,8 +484,8 @@ def multiple_shooting(
     `theta` with windows half as long.
 
     Args:
-        problem: batches, fitted names, solver.
-        theta: start, log(params).
+        problem: the open-loop problem.
+        theta: start coordinates.
         clock: the fit's compile/run timer (`timed(fn, *args)`).
         progress: a tqdm bar, ticked once per linearisation.
         history: accepted losses of the joint phase are appended here.
@@ -458,7 +494,7 @@ def multiple_shooting(
         noise_known: the residuals are weighted by the true noise levels.
 
     Returns:
-        `(theta, phases)`: the fitted log(params) and, per phase, a dict of
+        `(theta, phases)`: the fitted coordinates and, per phase, a dict of
         `label, iterations, loss_evaluations, loss, converged, message,
         theta, windows, window_samples, data_chi2`.
 
@@ -481,10 +517,10 @@ def multiple_shooting(
 
 def _shoot(problem, theta, clock, progress, history, window, max_iterations, phases):
     """Both phases of `multiple_shooting` at one window length; appends their
-    logs to `phases` and returns the fitted log(params)."""
+    logs to `phases` and returns the fitted coordinates."""
     shooting = ShootingProblem(
         batches=[shooting_batch(b, window) for b in problem.batches],
-        names=problem.names,
+        parameters=problem.parameters,
         solver=problem.solver,
     )
     p = len(problem.names)

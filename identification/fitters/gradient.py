@@ -1,4 +1,4 @@
-"""One continuation stage of a fit by an optax gradient transformation.
+"""The optax fitter: a stage of a fit by any optax gradient transformation.
 
 The loss `0.5*sum(r^2)` of the weighted residuals and its gradient come from
 one reverse-mode pass through the solver (`jax.value_and_grad` with diffrax's
@@ -20,6 +20,7 @@ need it anyway.
 """
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import equinox as eqx
 import jax
@@ -27,29 +28,17 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .levenberg_marquardt import StartFailed
-from .uncertainty import newton_decrement
+from ..uncertainty import newton_decrement
+from ._base import AbstractFitter, StageContext, StageOutcome, StartFailed
 
-OPTAX_OPTIMIZERS: dict[str, Callable[[], optax.GradientTransformation]] = {
-    "lbfgs": lambda: optax.lbfgs(),
-    # In log(params) (not preconditioned): a learning rate of 0.03 moves each
-    # parameter by about 3 % per step, halved every 100 steps so the last
-    # steps resolve a fraction of a standard error.
-    "adam": lambda: optax.adam(
+def adam_in_coordinates() -> optax.GradientTransformation:
+    """The `"adam"` fitter's transformation: in `theta` (not preconditioned),
+    a learning rate of 0.03 moves each log-fitted parameter by about 3 % per
+    step, halved every 100 steps so the last steps resolve a fraction of a
+    standard error. Adam is invariant to each coordinate's scale."""
+    return optax.adam(
         optax.exponential_decay(0.03, transition_steps=100, decay_rate=0.5)
-    ),
-}
-
-
-#: Named optimizers that run in preconditioned coordinates (see above); Adam
-#: is invariant to each coordinate's scale and keeps its learning rate in
-#: log(params).
-PRECONDITIONED = ("lbfgs",)
-
-
-def named_optimizer(name: str) -> optax.GradientTransformation:
-    """The optax transformation behind `--optimizer NAME`."""
-    return OPTAX_OPTIMIZERS[name]()
+    )
 
 
 def strongly_typed(tree):
@@ -132,7 +121,51 @@ def _transform(hessian: np.ndarray) -> np.ndarray:
     return (vectors / np.sqrt(eigenvalues)) / np.sqrt(diagonal)[:, None]
 
 
+@dataclass(frozen=True)
+class Optax(AbstractFitter):
+    """Any optax transformation on reverse-mode gradients (module docstring).
+
+    Attributes:
+        transformation: the optax transformation (made once: `optax.lbfgs()`,
+            `optax.adam(...)`, a chain of the user's).
+        precondition: run in coordinates of unit curvature at each stage's
+            start (one unit = one standard error; what `"lbfgs"` by name
+            does); `False` (the default) runs in `theta` itself, where a
+            learning rate is a relative change of a log-fitted parameter.
+        decrement_tol: converged when the remaining Gauss-Newton step is
+            below this, in standard errors (1 in intermediate stages).
+        refresh: iterations between Gauss-Newton matrix refreshes.
+    """
+
+    transformation: optax.GradientTransformation
+    precondition: bool = False
+    decrement_tol: float = 1e-2
+    refresh: int = 10
+
+    default_max_iterations = 200
+
+    def __hash__(self):
+        return id(self)
+
+    def run_stage(self, theta: np.ndarray, context: StageContext) -> StageOutcome:
+        return optax_stage(
+            context.problem,
+            self.transformation,
+            theta,
+            context.t_end,
+            context.max_iterations,
+            self.decrement_tol if context.final else 1.0,
+            context.linearized,
+            context.clock,
+            context.progress,
+            context.history,
+            refresh=self.refresh,
+            precondition=self.precondition,
+        )
+
+
 def optax_stage(
+
     problem,
     optimizer: optax.GradientTransformation,
     theta: np.ndarray,
@@ -149,9 +182,9 @@ def optax_stage(
     """Run `optimizer` on the loss of `problem` windowed at `t_end` (s).
 
     Args:
-        problem: the `Problem` (residuals of `theta = log(params)`).
+        problem: the residual problem (`residuals(theta, t_end)`).
         optimizer: any optax transformation.
-        theta: start, log(params).
+        theta: start, the problem's coordinates.
         t_end: window end, s.
         max_iterations: the most gradient evaluations.
         decrement_tol: converged when `sqrt(g^T H^-1 g)` is below this, in
@@ -167,9 +200,8 @@ def optax_stage(
             `log(params)`, where a learning rate is a relative change.
 
     Returns:
-        `(theta, loss, iterations, evaluations, state, converged, message)`
-        as the Levenberg-Marquardt stage returns them; `state` holds the
-        Gauss-Newton matrix and residuals at `theta`.
+        A `StageOutcome` with the Gauss-Newton matrix and residuals at its
+        end.
     """
     theta = np.asarray(theta, dtype=float)
     value, gradient, hessian, ok, residuals = linearized(theta)
@@ -237,5 +269,6 @@ def optax_stage(
     loss, gradient, hessian, _, residuals = linearized(theta)
     if not converged:
         converged = newton_decrement(gradient, hessian) < decrement_tol
-    state = {"hessian": hessian, "residuals": residuals}
-    return theta, loss, iterations, evaluations, state, converged, message
+    return StageOutcome(
+        theta, loss, iterations, evaluations, hessian, residuals, converged, message
+    )

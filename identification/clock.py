@@ -1,0 +1,133 @@
+"""Compilation and run time of a fit's compiled functions, apart; and the
+stored programs that let a warm start skip tracing the fit's evaluations."""
+
+import dataclasses
+import hashlib
+import inspect
+import time
+from pathlib import Path
+
+import equinox as eqx
+import jax
+
+from frictionjax._exported import ProgramCache, compile_tree, source_digest
+
+from .evaluate import STORED
+
+#: Compiled `loss` and `normal_equations` programs of this process, by
+#: function and argument shapes (static fields included): a second fit of
+#: the same problem shapes compiles nothing, as the jitted functions' own
+#: caches did (`frictionjax.clear_caches` empties it).
+_PROGRAMS = ProgramCache(16)
+
+#: Where this package's source lies: its digest keys the stored programs.
+_SOURCE = Path(__file__).resolve().parent
+
+#: Packages whose source `frictionjax`'s digest and this one's cover.
+_COVERED = ("frictionjax", "identification", "equinox", "jax", "diffrax")
+
+
+def _module_types(tree) -> set[type]:
+    """The classes of every Module in `tree`."""
+    found: set[type] = set()
+
+    def walk(node):
+        if isinstance(node, eqx.Module):
+            found.add(type(node))
+            for field in dataclasses.fields(node):
+                walk(getattr(node, field.name, None))
+        elif isinstance(node, list | tuple):
+            for child in node:
+                walk(child)
+        elif isinstance(node, dict):
+            for child in node.values():
+                walk(child)
+
+    walk(tree)
+    return found
+
+
+def user_source_digest(tree) -> str:
+    """SHA-1 of the source files of the Module classes in `tree` that come
+    from outside this project (a user's own system): a stored program of a
+    fit through them is stale once they change."""
+    digest = hashlib.sha1()
+    files = set()
+    for cls in _module_types(tree):
+        if cls.__module__.split(".")[0] in _COVERED:
+            continue
+        try:
+            files.add(inspect.getsourcefile(cls))
+        except TypeError:
+            files.add(f"{cls.__module__}.{cls.__qualname__}")
+    for name in sorted(f for f in files if f):
+        digest.update(name.encode())
+        path = Path(name)
+        if path.is_file():
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+class Clock:
+    """Compilation and run time of the jitted functions of a fit, apart, and
+    how often each ran (`calls`, by function name)."""
+
+    def __init__(self):
+        self.seen = set()
+        self.compile_s = 0.0
+        self.run_s = 0.0
+        self.calls: dict = {}
+
+    def timed(self, fn, *args):
+        """`fn(*args)`, finished. The fit's evaluations (`loss`,
+        `normal_equations`) are compiled ahead of their first call, through
+        a stored `jax.export` program where the persistent cache is on, so
+        a warm start skips tracing them. For any other `fn`, the first call
+        traces and compiles, and a second, identical call splits compilation
+        from running (and is not counted in `calls`)."""
+        name = getattr(fn, "__name__", type(fn).__name__)
+        self.calls[name] = self.calls.get(name, 0) + 1
+        if fn in STORED:
+            program = self._stored_program(fn, name, args)
+            start = time.perf_counter()
+            out = jax.block_until_ready(program(*args))
+            self.run_s += time.perf_counter() - start
+            return out
+        start = time.perf_counter()
+        out = jax.block_until_ready(fn(*args))
+        first = time.perf_counter() - start
+        if fn in self.seen:
+            self.run_s += first
+            return out
+        self.seen.add(fn)
+        start = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        second = time.perf_counter() - start
+        self.compile_s += max(first - second, 0.0)
+        self.run_s += second
+        return out
+
+    def _stored_program(self, fn, name, args):
+        """The compiled `fn` for arguments shaped like `args`, made once per
+        process and kept for later fits of the same shapes (its making is
+        counted as compilation)."""
+        shapes = jax.tree.map(
+            lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype) if eqx.is_array(a) else a,
+            args,
+        )
+        key = (fn, repr(shapes))
+        kept = key in _PROGRAMS
+        start = time.perf_counter()
+        program = _PROGRAMS.get(
+            key,
+            lambda: compile_tree(
+                f"fit_{name}",
+                fn,
+                args,
+                key=f"identification.{name}\n{source_digest(_SOURCE)}\n"
+                f"{user_source_digest(args)}",
+            ),
+        )
+        if not kept:
+            self.compile_s += time.perf_counter() - start
+        return program

@@ -1,0 +1,338 @@
+"""Kinds of system an `EXPERIMENTS.toml` can name, and what each reads.
+
+An experiment's `system` key is `"linkage"`, `"drag"`, `"carriage"` (the
+EMPS closed loop, `identification.emps`) or a class path
+`"package.module:Class"` of a user's own `frictionjax.AbstractSystem`
+(importable from the TOML's folder or an installed package). A kind builds
+the system from the experiment's table: its own keys (a linkage's
+`release_time`, a drag's `u`), its fields by name (`[experiment.known]`),
+and its friction law (`model`); it says which parameters a fit takes by
+default and which residual problem its records make.
+"""
+
+import dataclasses
+import importlib
+import inspect
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import equinox as eqx
+
+from frictionjax import AbstractFriction, AbstractSystem, SolverConfig
+from frictionjax.models import (
+    FRICTION_MODELS,
+    RELEASE_PROFILES,
+    friction_from_values,
+    make_forcing,
+)
+from frictionjax.systems import DragSystem, Linkage
+
+from .errors import DataError
+from .fields import UnknownField, leaves, resolve, set_values
+from .problems.open_loop import open_loop_problem
+
+#: The fit's parameters where neither `[fit] params` nor `--params` says.
+DEFAULT_PARAMS = ("sigma0", "sigma1", "Fs", "Vs")
+
+
+def number(value, where: str, name: str) -> float:
+    """`value` as a finite float; `DataError` naming `name` otherwise."""
+    import math
+
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise DataError(f"{where}: {name} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise DataError(f"{where}: {name} must be finite, got {value!r}")
+    return value
+
+
+def checked(tree, where: str):
+    """`tree` after every Module in it checked again (`__check_init__` of each
+    class: declared bounds and the classes' own checks), as values set by
+    `eqx.tree_at` are not; `DataError` with `where` on a bad value."""
+
+    def walk(node):
+        if isinstance(node, eqx.Module):
+            for cls in type(node).__mro__:
+                check = cls.__dict__.get("__check_init__")
+                if check is not None:
+                    check(node)
+            for field in dataclasses.fields(node):
+                walk(getattr(node, field.name, None))
+        elif isinstance(node, list | tuple):
+            for child in node:
+                walk(child)
+
+    try:
+        walk(tree)
+    except ValueError as error:
+        raise DataError(f"{where}: {error}") from None
+    return tree
+
+
+def with_values(system, values: Mapping, where: str, skip_unknown=()):
+    """`system` with the floats named in `values` set (names as
+    `identification.fields` resolves them), checked (`checked`).
+
+    Args:
+        system: any system Module.
+        values: `{name: float}`.
+        where: the start of an error message.
+        skip_unknown: names that may be absent from `system` (the friction
+            parameters of other laws in a table shared by every experiment).
+
+    Raises:
+        DataError: a name `system` has not (and not in `skip_unknown`), or a
+            value its declaration refuses.
+    """
+    paths, numbers = [], []
+    for name, value in values.items():
+        try:
+            found = resolve(system, name)
+        except UnknownField as error:
+            if name in skip_unknown:
+                continue
+            raise DataError(f"{where}: {error}") from None
+        except ValueError as error:
+            raise DataError(f"{where}: {error}") from None
+        if len(found) != 1:
+            raise DataError(f"{where}: {name} names a whole array; give its entries")
+        paths.append(found[0].path)
+        numbers.append(number(value, where, name))
+    return checked(set_values(system, paths, numbers), where) if paths else system
+
+
+class SystemKind:
+    """How an experiment of one kind of system is read and fitted.
+
+    Attributes:
+        name: the `system` key that names it.
+        keys: experiment keys of its own (besides the common ones).
+        default_model: the friction law where `model` is not given (`None`:
+            the class's own default law).
+    """
+
+    name: str = ""
+    keys: frozenset = frozenset()
+    default_model: str | None = "lugre"
+
+    #: Kinds of one family share a file: `"open loop"` records, or the
+    #: carriage's `"closed loop"`.
+    family: str = "open loop"
+
+    def models(self) -> tuple[str, ...]:
+        """The friction laws (registry names) `model` may name."""
+        return tuple(name for name, law in FRICTION_MODELS.items() if law.continuous)
+
+    def apply_known(self, system, known: Mapping, where: str):
+        """`system` with the values of `[experiment.known]` set (any float
+        of the system by name, `identification.fields`)."""
+        return with_values(system, known, f"{where}: known")
+
+    def prepared(self, experiment, raw: dict, where: str):
+        """The experiment once built (a kind may read more from its record)."""
+        return experiment
+
+    def build(self, raw: dict, where: str, friction, folder: Path):
+        """`(system, options)` of an experiment's table `raw`: the system
+        with its friction law `friction` (`None`: its class's) and its kind's
+        keys applied, before `[experiment.known]`."""
+        raise NotImplementedError
+
+    def default_params(self, experiments: Sequence) -> tuple[str, ...]:
+        """The parameters a fit of these experiments takes by default."""
+        return DEFAULT_PARAMS
+
+    def problem(
+        self,
+        experiments: Sequence,
+        params: Sequence[str],
+        per_experiment: Sequence[str],
+        solver: SolverConfig,
+    ):
+        """The residual problem of `experiments` (open-loop records)."""
+        return open_loop_problem(experiments, params, per_experiment, solver)
+
+    def fit_options(self) -> dict:
+        """What `identification.fit` takes for these experiments unless the
+        TOML or the command line says: `{}` for the open-loop defaults."""
+        return {}
+
+    def curves(self, problem, result) -> dict:
+        """`{name: (t, data, model)}` of the fit's figure."""
+        return problem.curves(result.residuals)
+
+    def fit_json(self, report) -> dict:
+        """What this kind adds to a fit.json (`identification.formats.fit_json`)."""
+        return {}
+
+    def read_record(self, experiment):
+        """The experiment's record from its `data` file."""
+        from .formats.csv import read_record
+
+        return read_record(experiment.data, experiment.measured)
+
+
+class LinkageKind(SystemKind):
+    """The chapter's linkage: `release_time` (s) and `profile`."""
+
+    name = "linkage"
+    keys = frozenset({"release_time", "profile"})
+
+    def build(self, raw, where, friction, folder):
+        if "u" in raw:
+            raise DataError(f"{where}: u is for drag experiments, not linkage")
+        if "release_time" not in raw:
+            raise DataError(f"{where}: release_time is missing (linkage)")
+        release_time = number(raw["release_time"], where, "release_time")
+        if not release_time > 0:
+            raise DataError(f"{where}: release_time must be > 0, got {release_time!r}")
+        profile = raw.get("profile", "linear")
+        if profile not in RELEASE_PROFILES:
+            raise DataError(
+                f"{where}: profile must be one of {tuple(RELEASE_PROFILES)}, "
+                f"got {profile!r}"
+            )
+        system = Linkage(friction=friction, forcing=make_forcing(profile, release_time))
+        return system, {"release_time": release_time, "profile": profile}
+
+
+class DragKind(SystemKind):
+    """The chapter's drag system: `u` (m/s)."""
+
+    name = "drag"
+    keys = frozenset({"u"})
+
+    def build(self, raw, where, friction, folder):
+        if "release_time" in raw or "profile" in raw:
+            raise DataError(f"{where}: release_time/profile are for linkage, not drag")
+        if "u" not in raw:
+            raise DataError(f"{where}: u (drag speed, m/s) is missing")
+        speed = number(raw["u"], where, "u")
+        return DragSystem(friction=friction, speed=speed), {"u": speed}
+
+
+class ClassKind(SystemKind):
+    """A user's own `frictionjax.AbstractSystem`, by class path."""
+
+    default_model = None
+
+    def __init__(self, path: str, cls: type):
+        self.name = path
+        self.cls = cls
+
+    def build(self, raw, where, friction, folder):
+        try:
+            system = self.cls() if friction is None else self.cls(friction=friction)
+        except (TypeError, ValueError) as error:
+            raise DataError(
+                f"{where}: system {self.name!r} cannot be built from its defaults: "
+                f"{error}"
+            ) from None
+        return system, {}
+
+
+def import_class(path: str, folder: Path, where: str) -> type:
+    """The class `"package.module:Class"` names, importable from `folder` (the
+    TOML's) or an installed package; it must be a `frictionjax.AbstractSystem`.
+
+    Raises:
+        DataError: a malformed path, a module that does not import, a missing
+            class or one that is not a system; one line naming `system`.
+    """
+    module_name, colon, class_name = path.partition(":")
+    if not colon or not module_name or not class_name:
+        raise DataError(
+            f"{where}: system must be 'linkage', 'drag', 'carriage' or "
+            f"'package.module:Class', got {path!r}"
+        )
+    added = str(folder.resolve())
+    sys.path.insert(0, added)
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as error:  # an import of user code can raise anything
+        raise DataError(
+            f"{where}: system {path!r}: module {module_name!r} does not import "
+            f"({type(error).__name__}: {error})"
+        ) from None
+    finally:
+        if added in sys.path:
+            sys.path.remove(added)
+    cls = getattr(module, class_name, None)
+    if not (inspect.isclass(cls) and issubclass(cls, AbstractSystem)):
+        raise DataError(
+            f"{where}: system {path!r}: {module_name} has no frictionjax."
+            f"AbstractSystem subclass {class_name!r}"
+        )
+    return cls
+
+
+#: The kinds named by a word.
+KINDS: dict[str, SystemKind] = {"linkage": LinkageKind(), "drag": DragKind()}
+
+
+def kind_of(name, folder: Path, where: str) -> SystemKind:
+    """The kind the `system` key `name` names (`KINDS`, `"carriage"`, or a
+    class path)."""
+    if name == "carriage":
+        from .emps.kind import CARRIAGE
+
+        return CARRIAGE
+    if name in KINDS:
+        return KINDS[name]
+    if not isinstance(name, str) or ":" not in name:
+        raise DataError(
+            f"{where}: system must be one of ['carriage', 'drag', 'linkage'] or "
+            f"'package.module:Class', got {name!r}"
+        )
+    return ClassKind(name, import_class(name, folder, where))
+
+
+def law_of(model: str, initial: Mapping) -> AbstractFriction:
+    """The friction law `model` with the values of `initial` that are its
+    parameters (the rest its class defaults)."""
+    return friction_from_values(model, initial)
+
+
+def friction_field(system) -> str | None:
+    """The dotted path of the (first) friction law in `system`."""
+    for field in dataclasses.fields(system):
+        value = getattr(system, field.name, None)
+        if isinstance(value, AbstractFriction):
+            return field.name
+        if isinstance(value, eqx.Module):
+            inner = friction_field(value)
+            if inner is not None:
+                return f"{field.name}.{inner}"
+    return None
+
+
+def replace_friction(system, law: AbstractFriction):
+    """`system` with its friction law (`friction_field`) replaced by `law`."""
+    path = friction_field(system)
+    if path is None:
+        raise ValueError(f"{type(system).__name__} has no friction law")
+    keys = path.split(".")
+
+    def where(tree):
+        node = tree
+        for key in keys:
+            node = getattr(node, key)
+        return node
+
+    return eqx.tree_at(where, system, law)
+
+
+def parameter_names(system) -> list[str]:
+    """The short names of every float of `system` (for messages)."""
+    return [leaf.name for leaf in leaves(system)]
+
+
+__all__ = [
+    "FRICTION_MODELS",
+    "KINDS",
+    "SystemKind",
+    "kind_of",
+]

@@ -1,0 +1,93 @@
+"""From the names of the fitted parameters to coordinates and field paths in
+every experiment's system."""
+
+from collections.abc import Sequence
+
+from ..fields import resolve
+from ._base import FittedParameter, ParameterSet
+
+
+def _expand(name: str, found) -> list[tuple[str, object]]:
+    """`(reported name, leaf)` of each leaf a name resolves to: the name as
+    given for one leaf, `name_i` per entry for a whole array field."""
+    if len(found) == 1:
+        return [(name, found[0])]
+    return [(f"{name}_{leaf.path.entry + 1}", leaf) for leaf in found]
+
+
+def resolve_parameters(
+    experiments: Sequence, params: Sequence[str], per_experiment: Sequence[str] = ()
+) -> tuple[ParameterSet, dict]:
+    """The `ParameterSet` of `params` (shared by every experiment) and
+    `per_experiment` (one value per experiment) over `experiments`, and where
+    each coordinate lies in each experiment's system.
+
+    Args:
+        experiments: `Experiment`s (their systems are searched).
+        params: names every experiment shares (`identification.fields`).
+        per_experiment: names fitted once per experiment, reported as
+            `name[experiment]`.
+
+    Returns:
+        `(parameters, placement)`: `placement[experiment name]` is a list of
+        `(theta index, FieldPath)`.
+
+    Raises:
+        ValueError: a name that does not resolve in some experiment's system,
+            resolves to leaves of different kinds in two experiments, or is
+            given twice; the message names the experiment and the field.
+    """
+    names = list(params) + list(per_experiment)
+    for name in names:
+        if names.count(name) > 1:
+            raise ValueError(f"params: {name!r} is listed twice")
+    if not names:
+        raise ValueError("params: give at least one parameter to fit")
+    parameters: list[FittedParameter] = []
+    start: list[float] = []
+    placement: dict = {e.name: [] for e in experiments}
+
+    def found_in(experiment, name):
+        try:
+            return resolve(experiment.system, name)
+        except ValueError as error:
+            raise ValueError(f"experiment {experiment.name!r}: {error}") from None
+
+    for name in params:
+        first = None
+        for experiment in experiments:
+            expanded = _expand(name, found_in(experiment, name))
+            if first is None:
+                first = expanded
+                offset = len(parameters)
+                for reported, leaf in expanded:
+                    parameters.append(
+                        FittedParameter(reported, leaf.transform, None, leaf.unit)
+                    )
+                    start.append(
+                        leaf.transform.to_theta(leaf.path.value(experiment.system))
+                    )
+            elif [r for r, _ in expanded] != [r for r, _ in first] or [
+                leaf.transform for _, leaf in expanded
+            ] != [leaf.transform for _, leaf in first]:
+                raise ValueError(
+                    f"experiment {experiment.name!r}: {name!r} is not the same kind "
+                    f"of parameter as in experiment {experiments[0].name!r} "
+                    "(other entries or bounds)"
+                )
+            for i, (_, leaf) in enumerate(expanded):
+                placement[experiment.name].append((offset + i, leaf.path))
+    for name in per_experiment:
+        for experiment in experiments:
+            for reported, leaf in _expand(name, found_in(experiment, name)):
+                placement[experiment.name].append((len(parameters), leaf.path))
+                parameters.append(
+                    FittedParameter(
+                        f"{reported}[{experiment.name}]",
+                        leaf.transform,
+                        experiment.name,
+                        leaf.unit,
+                    )
+                )
+                start.append(leaf.transform.to_theta(leaf.path.value(experiment.system)))
+    return ParameterSet(parameters=tuple(parameters), start=tuple(start)), placement
