@@ -20,6 +20,7 @@ __version__ = "0.1.0"
 
 # Public name -> the module that defines it.
 _EXPORTS = {
+    "ClosedLoop": ".controllers",
     "EMPSController": ".controllers",
     "SampledRecord": ".controllers",
     "simulate_closed_loop": ".controllers",
@@ -108,6 +109,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
+    from .controllers import ClosedLoop as ClosedLoop
     from .controllers import EMPSController as EMPSController
     from .controllers import SampledRecord as SampledRecord
     from .controllers import simulate_closed_loop as simulate_closed_loop

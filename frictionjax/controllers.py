@@ -289,6 +289,47 @@ def simulate_closed_loop(
     return _record(carriage, ys, voltage, applied, dt)
 
 
+class ClosedLoop(eqx.Module):
+    """A carriage under a sampled position loop, as one PyTree: the plant's
+    and the controller's parameters are its fields (`carriage.mass`,
+    `carriage.friction.Fc`, `controller.latency`), so a fit reaches any of
+    them by name.
+
+    Args:
+        carriage: the plant; it starts from `carriage.initial_state()`.
+        controller: the loop.
+        substeps: integrator steps per sample period (static).
+        integrator: `"rk4"` or `"rodas5p"` (`HOLD_INTEGRATORS`, static).
+    """
+
+    carriage: Carriage
+    controller: EMPSController
+    substeps: int = eqx.field(static=True, default=2)
+    integrator: str = eqx.field(static=True, default="rk4")
+
+    def __check_init__(self):
+        _check_substeps(self.substeps, self.integrator)
+
+    def simulate(
+        self,
+        reference: Float[ArrayLike, " n"],
+        history: Float[ArrayLike, " 2"],
+        initial_outputs: Float[ArrayLike, " delay"] | None = None,
+        added_output: Float[ArrayLike, " n"] | None = None,
+    ) -> "SampledRecord":
+        """`simulate_closed_loop` of this loop (arguments as there)."""
+        return simulate_closed_loop(
+            self.carriage,
+            self.controller,
+            reference,
+            history,
+            initial_outputs,
+            substeps=self.substeps,
+            integrator=self.integrator,
+            added_output=added_output,
+        )
+
+
 @eqx.filter_jit
 def simulate_open_loop(
     carriage: Carriage,

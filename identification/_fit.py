@@ -385,4 +385,5 @@ def _solution(
         strategy_reason=reason,
         samples=n,
         optimizer=optimizer_name or type(fitter).__name__,
+        systems=problem.systems_at(theta),
     )

@@ -3,9 +3,12 @@
 Each law is fitted by the one fit engine (`pipeline.fit_experiments`) to the
 first part of every record, then simulated over the whole record with the
 fitted parameters and scored on the part it never saw (the hold-out, the last
-third by default). The fit part gives the loss, the reduced chi-square and
-the information criteria; the hold-out gives an error that does not reward
-parameters spent on noise.
+third by default), for any kind of system (open-loop records of any
+mechanism, the carriage's closed loop). The fit part gives the loss, the
+reduced chi-square and the information criteria; the hold-out gives an error
+that does not reward parameters spent on noise: the RMS residual in noise
+standard deviations, and the relative error `100*||y - y_sim||/||y||` of
+each recorded signal over the held-out samples (the carriage's force error).
 
 Information criteria (Akaike 1974, Schwarz 1978), with `k` fitted
 parameters, `n` fitted samples and `chi2 = sum(((x_model - x_data)/noise_sd)^2)`
@@ -26,24 +29,17 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-import jax.numpy as jnp
 import numpy as np
 
 from frictionjax import SolverConfig
 from frictionjax.models import friction_parameters
 
-from .experiments import (
-    IDENTIFIABLE_MODELS,
-    MIN_SAMPLES,
-    DataError,
-    ExperimentFile,
-    Record,
-    check_fit_params,
-    read_record,
-)
-from .fit import DEFAULT_STAGES, FitFailed
-from .model import make_batches, simulated_positions
-from .pipeline import fit_experiments, solver_from
+from .errors import DataError
+from .formats.csv import MIN_SAMPLES
+from .formats.toml import IDENTIFIABLE_MODELS, ExperimentFile
+from .pipeline import fit_experiments, solver_from, with_records
+from .score import relative_error
+from .solution import FitFailed
 
 #: The laws `frictionjax compare` fits when `--models` is not given.
 DEFAULT_MODELS = ("lugre", "elastoplastic", "gms", "dahl", "coulomb")
@@ -163,10 +159,13 @@ class ModelScore:
         reduced_chi2: `chi2/(n - k)`.
         aic: Akaike information criterion (module docstring).
         bic: Bayesian (Schwarz) information criterion.
-        holdout_rms_m: RMS of `x_model - x_data` over every held-out sample, m.
+        holdout_rms_m: RMS of `model - data` of the first measured signal over
+            every held-out sample, in its unit (m for a position).
         holdout_rms_sd: the same residuals divided by each experiment's
             noise_sd (dimensionless; about 1 for a law that predicts to the
             noise level).
+        holdout_errors: relative error `100*||y - y_sim||/||y||` of each
+            recorded signal over the held-out samples of every record, percent.
         experiments: per experiment, fit and hold-out RMS errors, m.
         wall_s: time of the fit's iterations, s (compilation excluded).
         curves: `{experiment: (t, x_data, x_model)}` over the whole record,
@@ -186,6 +185,7 @@ class ModelScore:
     bic: float = math.nan
     holdout_rms_m: float = math.nan
     holdout_rms_sd: float = math.nan
+    holdout_errors: dict = field(default_factory=dict)
     experiments: dict = field(default_factory=dict)
     wall_s: float = math.nan
     curves: dict = field(default_factory=dict)
@@ -210,18 +210,30 @@ class Comparison:
         holdout: the held-out fraction of each record.
         split_times: the first held-out time of each experiment, s.
         noise_known: every experiment gave `noise_sd` (AIC and BIC forms).
+        main_signal: the signal whose hold-out relative error ranks the laws
+            where the noise is not known (the carriage's `force`).
     """
 
     scores: list
     holdout: float
     split_times: dict
     noise_known: bool
+    main_signal: str = "x"
+
+    def _value(self, score: ModelScore, key: str) -> float:
+        if key == "holdout":
+            if self.noise_known:
+                return score.holdout_rms_sd
+            return score.holdout_errors.get(self.main_signal, math.nan)
+        return getattr(score, key)
 
     def ranking(self, key: str) -> list[str]:
         """The laws that did not fail, best (lowest `key`) first: `key` is
-        "bic", "aic" or "holdout_rms_sd"."""
-        usable = [s for s in self.scores if math.isfinite(getattr(s, key))]
-        return [s.model for s in sorted(usable, key=lambda s: getattr(s, key))]
+        "bic", "aic", "holdout_rms_sd", or "holdout" (the RMS in noise
+        standard deviations where the noise is known, else the hold-out
+        relative error of `main_signal`)."""
+        usable = [s for s in self.scores if math.isfinite(self._value(s, key))]
+        return [s.model for s in sorted(usable, key=lambda s: self._value(s, key))]
 
     def to_json(self) -> dict:
         """The `compare.json` content (docs/file-formats.md)."""
@@ -237,7 +249,7 @@ class Comparison:
             "ranking": {
                 "bic": self.ranking("bic"),
                 "aic": self.ranking("aic"),
-                "holdout": self.ranking("holdout_rms_sd"),
+                "holdout": self.ranking("holdout"),
             },
             "models": {s.model: s.to_json() for s in self.scores},
         }
@@ -247,9 +259,9 @@ class Comparison:
         best = min((s.bic for s in self.scores if math.isfinite(s.bic)), default=0.0)
         lines = [
             "| model | status | parameters (value +- stderr) | loss | reduced "
-            "chi2 | AIC | BIC | delta BIC | hold-out RMS, um | hold-out RMS / "
-            "noise sd |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "chi2 | AIC | BIC | delta BIC | hold-out RMS | hold-out RMS / "
+            "noise sd | hold-out error (%) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         order = self.ranking("bic")
         order += [s.model for s in self.scores if s.model not in order]
@@ -257,16 +269,17 @@ class Comparison:
         for model in order:
             s = by_model[model]
             if s.status == "failed":
-                lines.append(f"| {model} | failed: {s.error} |" + " |" * 8)
+                lines.append(f"| {model} | failed: {s.error} |" + " |" * 9)
                 continue
             params = ", ".join(
                 f"{n} = {s.params[n]:.4g} +- {s.stderr[n]:.2g}" for n in s.names
             )
+            errors = ", ".join(f"{k} {v:.4g}" for k, v in s.holdout_errors.items())
             lines.append(
                 f"| {model} | {s.status} | {params} | {s.loss:.6g} | "
                 f"{s.reduced_chi2:.4g} | {s.aic:.6g} | {s.bic:.6g} | "
-                f"{s.bic - best:.4g} | {1e6 * s.holdout_rms_m:.4g} | "
-                f"{s.holdout_rms_sd:.4g} |"
+                f"{s.bic - best:.4g} | {s.holdout_rms_m:.4g} | "
+                f"{s.holdout_rms_sd:.4g} | {errors} |"
             )
         return "\n".join(lines) + "\n"
 
@@ -284,33 +297,44 @@ def _rms(values) -> float:
     return float(np.sqrt(np.mean(np.square(values)))) if values.size else math.nan
 
 
-def _score(model, names, report, spec, records, splits, solver) -> ModelScore:
-    """Simulate `spec` (experiments of law `model`) over the full `records`
-    at the fitted values of `report` and score the fit and hold-out parts."""
+def _score(model, names, report, spec, splits, solver) -> ModelScore:
+    """Simulate the experiments of `spec` (law `model`, whole records) at the
+    fitted values of `report` and score the fit and hold-out parts."""
     r = report.result
     k, n = len(names), report.n_residuals
     chi2 = 2.0 * r.loss
-    noise_known = all(e.noise_sd_given for e in spec.experiments)
+    noise_known = report.problem.noise_known
     aic, bic = information_criteria(chi2, n, k, noise_known)
-    values = dict(spec.initial) | r.params
-    batches = make_batches(spec.experiments, records, values)
-    fitted = jnp.asarray([r.params[name] for name in names])
+    fitted = spec.with_experiments(
+        e.with_system(r.systems[e.name]) for e in spec.experiments
+    )
+    kind = spec.experiments[0].options["kind"]
+    problem = kind.problem(fitted.experiments, (), (), solver)
     by_name = {e.name: e for e in spec.experiments}
     curves, per_experiment, held_m, held_sd = {}, {}, [], []
-    for batch in batches:
-        x, _ = simulated_positions(batch, names, fitted, solver)
-        x = np.asarray(x)
-        for i, name in enumerate(batch.names):
-            t, x_data = np.asarray(batch.ts[i]), np.asarray(batch.x[i])
-            curves[name] = (t, x_data, x[i])
-            residual = x[i] - x_data
-            first = splits[name]
-            held_m.append(residual[first:])
-            held_sd.append(residual[first:] / by_name[name].noise_sd)
-            per_experiment[name] = {
-                "fit_rms_m": _rms(residual[:first]),
-                "holdout_rms_m": _rms(residual[first:]),
-            }
+    held_signals: dict = {}
+    for signals in problem.signals(np.zeros((0,))):
+        name = signals.name
+        first = splits[name]
+        columns = list(signals.measured)
+        data = signals.measured[columns[0]]
+        model_x = signals.simulated[columns[0]]
+        curves[name] = (signals.t, data, model_x)
+        residual = model_x - data
+        held_m.append(residual[first:])
+        held_sd.append(residual[first:] / by_name[name].noise_sd[0])
+        per_experiment[name] = {
+            "fit_rms_m": _rms(residual[:first]),
+            "holdout_rms_m": _rms(residual[first:]),
+        }
+        for column in columns:
+            measured, simulated = held_signals.setdefault(column, ([], []))
+            measured.append(signals.measured[column][first:])
+            simulated.append(signals.simulated[column][first:])
+    holdout_errors = {
+        column: relative_error(np.concatenate(m), np.concatenate(s))
+        for column, (m, s) in held_signals.items()
+    }
     return ModelScore(
         model=model,
         names=names,
@@ -325,9 +349,10 @@ def _score(model, names, report, spec, records, splits, solver) -> ModelScore:
         bic=bic,
         holdout_rms_m=_rms(np.concatenate(held_m)),
         holdout_rms_sd=_rms(np.concatenate(held_sd)),
+        holdout_errors=holdout_errors,
         experiments=per_experiment,
         wall_s=r.wall_s,
-        curves={e.name: curves[e.name] for e in spec.experiments},
+        curves={e.name: curves[e.name] for e in spec.experiments if e.name in curves},
     )
 
 
@@ -337,8 +362,8 @@ def compare_models(
     holdout: float = DEFAULT_HOLDOUT,
     params: dict[str, tuple[str, ...]] | None = None,
     solver: SolverConfig | None = None,
-    stages=DEFAULT_STAGES,
-    max_iterations: int = 50,
+    stages=None,
+    max_iterations: int | None = None,
     optimizer=None,
     progress: bool = True,
     on_model=None,
@@ -346,15 +371,19 @@ def compare_models(
     """Fit every law of `models` to the experiments of `spec` and score it.
 
     Every experiment is refitted with each law in turn (the TOML's `model`
-    keys are overridden), from the `[initial]` values, on the samples before
-    its hold-out; then simulated over its whole record at the fitted values.
+    keys are overridden; `SystemKind.with_model` builds the law from the
+    file's starting values), on the samples before its hold-out; then
+    simulated over its whole record at the fitted values.
 
     Args:
         spec: a loaded `EXPERIMENTS.toml`.
-        models: registry names of the laws (`IDENTIFIABLE_MODELS`).
+        models: registry names of the laws (those the file's kind of system
+            takes: `IDENTIFIABLE_MODELS` for open-loop records).
         holdout: fraction of each record held out of the fit, in (0, 1)
             (its last samples: `split_index`).
-        params: fitted parameters by law (default `compared_parameters`).
+        params: fitted parameters by law (default `compared_parameters`, or
+            the kind's own defaults: the carriage's model parameters, `n`
+            and the latency).
         solver: integrator (default `solver_from(spec)`).
         stages, max_iterations, optimizer: as `pipeline.fit_experiments`.
         progress: show each fit's progress bar.
@@ -373,34 +402,50 @@ def compare_models(
     holdout = check_holdout(holdout)
     if not models:
         raise DataError("--models: give at least one model")
+    kind = spec.experiments[0].options["kind"]
+    spec = with_records(spec)
     chosen = {}
     for model in models:
-        if model not in IDENTIFIABLE_MODELS:
-            raise DataError(f"--models: unknown model {model!r}")
-        names = (params or {}).get(model) or compared_parameters(model)
-        experiments = [dataclasses.replace(e, model=model) for e in spec.experiments]
-        source = f"--params for {model}"
-        chosen[model] = (check_fit_params(names, experiments, source), experiments)
-    records = [read_record(e.data) for e in spec.experiments]
-    splits = {}
-    for experiment, record in zip(spec.experiments, records):
-        first = split_index(record.t.size, holdout)
-        if first < MIN_SAMPLES or first >= record.t.size:
+        if model not in kind.models():
+            raise DataError(
+                f"--models: unknown model {model!r} (allowed: "
+                f"{', '.join(kind.models())})"
+            )
+        model_spec = spec.with_experiments(
+            kind.with_model(e, model, spec.initial) for e in spec.experiments
+        )
+        names = (params or {}).get(model) or kind.compared_params(
+            model, model_spec.experiments
+        )
+        chosen[model] = (tuple(names), model_spec)
+    splits, heads = {}, []
+    for experiment in spec.experiments:
+        size = len(experiment.record.t)
+        first = split_index(size, holdout)
+        if first < MIN_SAMPLES or first >= size:
             raise DataError(
                 f"experiment {experiment.name!r}: a hold-out of {holdout:g} leaves "
-                f"{first} of {record.t.size} samples to fit (at least "
-                f"{MIN_SAMPLES}) and {record.t.size - first} to score (at least 1)"
+                f"{first} of {size} samples to fit (at least "
+                f"{MIN_SAMPLES}) and {size - first} to score (at least 1)"
             )
         splits[experiment.name] = first
-    fit_records = [
-        Record(t=r.t[: splits[e.name]], x=r.x[: splits[e.name]])
-        for e, r in zip(spec.experiments, records)
-    ]
+        heads.append(kind.head(experiment.record, first))
     solver = solver_from(spec) if solver is None else solver
+    for model, (names, model_spec) in chosen.items():
+        # every name checked before any fit starts
+        from .pipeline import file_problem
+
+        file_problem(
+            model_spec.with_experiments(
+                e.with_record(h) for e, h in zip(model_spec.experiments, heads)
+            ),
+            names,
+            solver,
+            source=f"--params for {model}",
+        )
     scores = []
     for model in models:
-        names, experiments = chosen[model]
-        model_spec = dataclasses.replace(spec, experiments=experiments)
+        names, model_spec = chosen[model]
         try:
             report = fit_experiments(
                 model_spec,
@@ -410,9 +455,12 @@ def compare_models(
                 progress=progress,
                 max_iterations=max_iterations,
                 optimizer=optimizer,
-                records=fit_records,
+                records=heads,
+                follow_up=False,
             )
-            score = _score(model, names, report, model_spec, records, splits, solver)
+            score = _score(
+                model, report.result.names, report, model_spec, splits, solver
+            )
         except (FitFailed, DataError, FloatingPointError, RuntimeError) as error:
             message = str(error).splitlines()[0] if str(error) else type(error).__name__
             score = ModelScore(model=model, names=names, status="failed", error=message)
@@ -423,8 +471,8 @@ def compare_models(
         scores=scores,
         holdout=holdout,
         split_times={
-            e.name: float(r.t[splits[e.name]])
-            for e, r in zip(spec.experiments, records)
+            e.name: float(e.record.t[splits[e.name]]) for e in spec.experiments
         },
         noise_known=all(e.noise_sd_given for e in spec.experiments),
+        main_signal=kind.main_signal,
     )

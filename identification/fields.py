@@ -203,8 +203,7 @@ def resolve(tree, name: str) -> list[Leaf]:
         {leaf.name if leaf.path.entry is None else leaf.path.keys[-1] for leaf in found}
     )
     raise UnknownField(
-        f"{name}: not a field of {type(tree).__name__} (its fields: "
-        f"{', '.join(known)})"
+        f"{name}: not a field of {type(tree).__name__} (its fields: {', '.join(known)})"
     )
 
 
@@ -224,8 +223,12 @@ def set_values(tree, paths, values):
             replaced.append(jnp.asarray(values[members[-1]], dtype=float))
             continue
         flat, rebuild = _flat(current)
-        for i in members:
-            flat = flat.at[paths[i].entry].set(values[i])
+        if [paths[i].entry for i in members] == list(range(flat.size)):
+            # every entry, in order: one stack instead of a scatter each
+            flat = jnp.stack([jnp.asarray(values[i], dtype=float) for i in members])
+        else:
+            for i in members:
+                flat = flat.at[paths[i].entry].set(values[i])
         replaced.append(rebuild(flat))
     locations = [paths[members[0]] for members in groups.values()]
     return eqx.tree_at(

@@ -122,6 +122,10 @@ class SystemKind:
     #: carriage's `"closed loop"`.
     family: str = "open loop"
 
+    #: The signal whose hold-out error ranks laws where the noise is not
+    #: known (`identification.compare`).
+    main_signal: str = "x"
+
     def models(self) -> tuple[str, ...]:
         """The friction laws (registry names) `model` may name."""
         return tuple(name for name, law in FRICTION_MODELS.items() if law.continuous)
@@ -130,6 +134,29 @@ class SystemKind:
         """`system` with the values of `[experiment.known]` set (any float
         of the system by name, `identification.fields`)."""
         return with_values(system, known, f"{where}: known")
+
+    def with_model(self, experiment, model: str, initial: Mapping):
+        """`experiment` with its friction law replaced by `model`'s, at the
+        file's starting values (Table 26.2's where `initial` says nothing)."""
+        from dataclasses import replace
+
+        from .formats.toml import INITIAL_VALUES
+
+        law = law_of(model, {**INITIAL_VALUES, **initial})
+        system = checked(
+            replace_friction(experiment.system, law), f"experiment {experiment.name!r}"
+        )
+        return replace(experiment, system=system, model=model)
+
+    def compared_params(self, model: str, experiments: Sequence) -> tuple[str, ...]:
+        """The parameters `compare` fits for the law `model` unless told."""
+        from .compare import compared_parameters
+
+        return compared_parameters(model)
+
+    def head(self, record, count: int):
+        """The first `count` samples of `record`."""
+        return record.head(count)
 
     def prepared(self, experiment, raw: dict, where: str):
         """The experiment once built (a kind may read more from its record)."""
@@ -167,6 +194,23 @@ class SystemKind:
     def fit_json(self, report) -> dict:
         """What this kind adds to a fit.json (`identification.formats.fit_json`)."""
         return {}
+
+    def follow_up(self, report, refit) -> dict:
+        """What this kind runs after a file's fit (`refit(records)` fits the
+        same file on other records): nothing, for open-loop records."""
+        return {}
+
+    def scored_system(self, experiment, fit):
+        """`(experiment as scored with the fit.json `fit`, the names of
+        `fit.params` it took)` (`identification.score`)."""
+        from .score import default_scored_system
+
+        return default_scored_system(experiment, fit)
+
+    def score_extras(self, experiment) -> tuple[dict, list, dict]:
+        """What a score adds for this kind: table columns, notes under the
+        table, and keys of `score.json`'s entry."""
+        return {}, [], {}
 
     def read_record(self, experiment):
         """The experiment's record from its `data` file."""

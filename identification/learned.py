@@ -1,30 +1,36 @@
 """Fitting flexible friction laws (a spline curve, a network correction) by
-optax through the stiff solve, with early stopping on a held-out part of the
-records.
+optax through the solve, with early stopping on a held-out part of the
+records, for any residual problem (open-loop records, the carriage's closed
+loop).
 
-The fitted fields are whole fields of the law (`fields`): a positive scalar
-(`Fc`, `sigma2`, ...) is fitted as its logarithm, an array field (a spline's
-`increments`) or a network field (the grey-box `correction`) as it is, since
-those are unconstrained by construction. With dozens to hundreds of such
-parameters the gradient comes from one reverse-mode pass through the solver
-(`jax.value_and_grad`, diffrax's checkpointed adjoint, exact because the step
-sizes are rounded to a lattice: `frictionjax.solvers.resumable`), where
-forward mode would cost one tangent per parameter. The Levenberg-Marquardt
-engine of `identification.fit` needs those tangents and log-positive
-parameters, so it is not used here.
+The fitted parameters are named like any fit's (`identification.fields`): a
+whole array or network field (a spline's `increments`, the grey-box
+`correction`) is all its entries, a scalar one value; each moves in the
+coordinate its field declares (`identification.transforms`: log for a
+positive level, none for raw increments and weights, `dt*sigmoid` for a
+latency). With dozens to hundreds of such parameters the gradient comes from
+one reverse-mode pass through the solver (`jax.value_and_grad`, diffrax's
+checkpointed adjoint, exact because the step sizes are rounded to a
+lattice: `frictionjax.solvers.resumable`), where forward mode would cost one
+tangent per parameter.
 
 The objective on the fitted part of the records is
 
-    L(u) = 0.5*mean(r^2) + regularization*roughness(law)
+    L(theta) = 0.5*sum(r^2)/scale + regularization*roughness(law)
 
-with `r` the residuals weighted by `1/noise_sd` (so `sqrt(2 L)` is the RMS
-residual in noise standard deviations: 1 at the noise level) and `roughness`
-the squared second differences of a spline's knot values relative to their
+over the fitted residuals `r` (those up to the stage's window end and not
+held out), with `scale` the problem's (`objective_scale`): their count for
+open-loop records weighted by `1/noise_sd` (so `sqrt(2 L)` is the RMS
+residual in noise standard deviations: 1 at the noise level), and the
+squared norm of the recorded signal over the same rows for the carriage (so
+`L` is half the squared relative error in percent); `roughness` is the
+squared second differences of a spline's knot values relative to their
 mean (a smoothness penalty) or the squared weights of a network (weight
-decay). The records' last `holdout` fraction is never fitted: it is
-simulated every `check_every` iterations of the last stage, and the
-parameters with the lowest hold-out RMS are returned (early stopping; the
-fit stops after `patience` checks without improvement).
+decay). The records' last `holdout` fraction is never fitted
+(`holdout_split` of the problem): it is scored every `check_every`
+iterations of the last stage, and the parameters with the lowest held-out
+score are returned (early stopping; the fit stops after `patience` checks
+without improvement).
 
 As in `identification.fit`, the fit runs as a continuation in record length:
 its stages fit the first `stages[i]` of the fitted part of every record, each
@@ -36,7 +42,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -46,10 +51,13 @@ from jaxtyping import Array, Float
 
 from frictionjax import AbstractFriction, SolverConfig
 from frictionjax.friction import AsymmetricSplineLuGre, GreyBoxLuGre, SplineLuGre
+from frictionjax.friction.greybox import DEFAULT_WIDTH, zero_correction
 
-from .fit import _Clock
-from .model import ExperimentBatch, batch_axis, solve_at
-from .optax_stage import init_state, strongly_typed
+from .clock import Clock
+from .fields import FieldPath, set_values
+from .fitters.gradient import init_state, strongly_typed
+from .kinds import friction_field, replace_friction
+from .problems import AbstractResidualProblem, open_loop_problem
 
 #: Continuation stages: fractions of the fitted part of the records.
 DEFAULT_STAGES = (0.25, 0.5, 1.0)
@@ -72,114 +80,57 @@ def roughness(law: AbstractFriction) -> Float[Array, ""]:
     return jnp.asarray(0.0)
 
 
-def _is_scalar(value) -> bool:
-    return eqx.is_array(value) and value.ndim == 0
-
-
-def unconstrained(law: AbstractFriction, fields: Sequence[str]) -> dict:
-    """The fitted coordinates of `law`: `log` of each scalar field, the
-    inexact arrays of each array or network field as they are."""
-    out = {}
-    for name in fields:
-        value = getattr(law, name)
-        out[name] = (
-            jnp.log(value)
-            if _is_scalar(value)
-            else eqx.filter(value, eqx.is_inexact_array)
-        )
-    return out
-
-
-def constrained(law: AbstractFriction, u: dict) -> AbstractFriction:
-    """`law` with the fields of `u` (`unconstrained`'s coordinates) put back."""
-    names = tuple(u)
-    if not names:
-        return law
-    values = []
-    for name in names:
-        current = getattr(law, name)
-        if _is_scalar(current):
-            values.append(jnp.exp(u[name]))
-        else:
-            _, static = eqx.partition(current, eqx.is_inexact_array)
-            values.append(eqx.combine(u[name], static))
-    return eqx.tree_at(
-        lambda law: tuple(getattr(law, n) for n in names), law, replace=tuple(values)
-    )
-
-
 class LearnedObjective(eqx.Module):
-    """The fit's objective and hold-out score over batches of experiments.
+    """The learned fit's objective and scores over a residual problem.
 
     Attributes:
-        batches: the `ExperimentBatch`es (their systems' friction laws are
-            replaced by the fitted one).
-        law: the friction law at the start; its fields not in `u` stay.
-        solver: the integrator.
+        problem: the residual problem (its coordinates are the fitted ones).
+        held: which residuals are held out (never fitted).
+        times: each residual's time, s.
+        law: the friction law at the start (for its roughness).
+        law_paths: where the fitted coordinates lie within the law.
+        law_index: their `theta` indices.
         regularization: weight of `roughness` in the objective.
-        holdout: the fraction of every record (its end) left out of the fit.
-        adjoint: how the solve is differentiated (diffrax's checkpointed
-            reverse mode by default; `diffrax.ForwardMode()` for `jacfwd`).
     """
 
-    batches: list
+    problem: AbstractResidualProblem
+    held: Array
+    times: Array
     law: AbstractFriction
-    solver: SolverConfig
+    law_paths: tuple = eqx.field(static=True)
+    law_index: tuple = eqx.field(static=True)
     regularization: float | Float[Array, ""] = 0.0
-    holdout: float = eqx.field(static=True, default=1.0 / 3.0)
-    adjoint: diffrax.AbstractAdjoint = diffrax.RecursiveCheckpointAdjoint()
 
-    def split_times(self) -> list:
-        """Per batch, each record's first held-out time, s: samples after it
-        are held out."""
-        return [b.ts[:, -1] * (1.0 - self.holdout) for b in self.batches]
+    def law_at(self, theta) -> AbstractFriction:
+        """The friction law at `theta`."""
+        values = self.problem.parameters.values(theta)
+        return set_values(self.law, self.law_paths, [values[i] for i in self.law_index])
 
-    def residuals(self, u: dict, t_end=None) -> tuple[list, Array]:
-        """Weighted residuals `(x_model - x)/noise_sd` per batch (shaped like
-        its records) of the law at `u`, integrated to `t_end` (s, all by
-        default), and whether every solve succeeded."""
-        law = constrained(self.law, u)
-        parts, oks = [], []
-        for batch in self.batches:
-
-            def one(system, ts):
-                system = eqx.tree_at(lambda s: s.friction, system, law)
-                return solve_at(system, ts, self.solver, self.adjoint, t_end)
-
-            x, ok = eqx.filter_vmap(one, in_axes=(batch_axis, 0))(
-                batch.systems, batch.ts
-            )
-            parts.append((x - batch.x) * batch.weight[:, None])
-            oks.append(jnp.all(ok))
-        return parts, jnp.all(jnp.stack(oks))
-
-    def loss(self, u: dict, t_end) -> Float[Array, ""]:
-        """`0.5*mean(r^2)` over the fitted samples up to `t_end` (s) plus the
-        penalty; infinite where a solve failed (a line search backs off)."""
-        parts, ok = self.residuals(u, t_end)
-        total, count = 0.0, 0.0
-        for batch, r, split in zip(self.batches, parts, self.split_times()):
-            mask = (batch.ts <= t_end) & (batch.ts <= split[:, None])
-            total = total + jnp.sum(jnp.where(mask, jnp.square(r), 0.0))
-            count = count + jnp.sum(mask, dtype=float)
-        value = 0.5 * total / count
-        value = value + self.regularization * roughness(constrained(self.law, u))
+    def loss(self, theta, t_end) -> Float[Array, ""]:
+        """The objective over the fitted residuals up to `t_end` (s, traced)
+        plus the penalty; infinite where a simulation failed (a line search
+        backs off)."""
+        r, ok = self.problem.residuals(theta, t_end)
+        mask = (self.times <= t_end) & ~self.held
+        value = 0.5 * jnp.sum(jnp.where(mask, jnp.square(r), 0.0))
+        value = value / self.problem.objective_scale(mask)
+        value = value + self.regularization * roughness(self.law_at(theta))
         return jnp.where(ok & jnp.isfinite(value), value, jnp.inf)
 
-    def scores(self, u: dict) -> tuple[Float[Array, ""], Float[Array, ""]]:
-        """RMS weighted residual (noise standard deviations) over the fitted
-        part and over the held-out part of the records (NaN if a solve
-        failed)."""
-        parts, ok = self.residuals(u)
-        sums = [0.0, 0.0]
-        counts = [0.0, 0.0]
-        for batch, r, split in zip(self.batches, parts, self.split_times()):
-            fitted = batch.ts <= split[:, None]
-            for i, mask in enumerate((fitted, ~fitted)):
-                sums[i] = sums[i] + jnp.sum(jnp.where(mask, jnp.square(r), 0.0))
-                counts[i] = counts[i] + jnp.sum(mask, dtype=float)
-        rms = [jnp.sqrt(s / jnp.maximum(c, 1.0)) for s, c in zip(sums, counts)]
-        return tuple(jnp.where(ok, value, jnp.nan) for value in rms)
+    def scores(self, theta) -> tuple[Float[Array, ""], Float[Array, ""]]:
+        """`sqrt(sum(r^2)/scale)` over the fitted and over the held-out
+        residuals (the RMS residual in noise standard deviations of open-loop
+        records, the relative error in percent of the carriage's); the
+        fitted score twice where nothing is held out; NaN where a simulation
+        failed."""
+        r, ok = self.problem.residuals(theta)
+        out = []
+        for mask in (~self.held, self.held):
+            total = jnp.sum(jnp.where(mask, jnp.square(r), 0.0))
+            scale = self.problem.objective_scale(mask)
+            out.append(jnp.sqrt(total / jnp.maximum(scale, 1e-300)))
+        out[1] = jnp.where(jnp.any(self.held), out[1], out[0])
+        return tuple(jnp.where(ok & jnp.isfinite(v), v, jnp.nan) for v in out)
 
 
 @eqx.filter_jit
@@ -220,23 +171,32 @@ class LearnedFit:
 
     Attributes:
         law: the fitted friction law (the early-stopping choice).
-        fields: the fitted fields.
-        train_rms: RMS weighted residual over the fitted part of the
-            records, noise standard deviations.
+        names: the fitted parameters, in `theta` order.
+        params: their values, by name.
+        theta: their coordinates.
+        systems: every experiment's system at them, by name.
+        train_rms: the score of the fitted part of the records (the RMS
+            residual in noise standard deviations of open-loop records, the
+            relative error in percent of the carriage's).
         holdout_rms: the same over the held-out part.
+        start_scores: `(fitted, held out)` scores at the start.
         iterations: optimizer steps over all stages.
         best_iteration: the step whose parameters were kept.
         message: why the last stage stopped.
         wall_s: time of the iterations, s (compilation excluded).
         compile_s: tracing and compilation, s.
         history: `(iteration, t_end, loss)` after every step, and
-        checks: `(iteration, train_rms, holdout_rms)` at every hold-out check.
+        checks: `(iteration, fitted score, held-out score)` at every check.
     """
 
     law: AbstractFriction
-    fields: tuple
+    names: tuple
+    params: dict
+    theta: np.ndarray
+    systems: dict
     train_rms: float
     holdout_rms: float
+    start_scores: tuple
     iterations: int
     best_iteration: int
     message: str
@@ -245,12 +205,42 @@ class LearnedFit:
     history: list = field(default_factory=list)
     checks: list = field(default_factory=list)
 
+    @property
+    def size(self) -> int:
+        """The number of fitted scalars."""
+        return len(self.names)
+
+
+def learned_objective(
+    problem: AbstractResidualProblem, holdout: float, regularization: float = 0.0
+) -> tuple[LearnedObjective, float]:
+    """The objective of `problem` with its last `holdout` held out, and the
+    end of the fitted part, s (`AbstractResidualProblem.holdout_split`)."""
+    held, fitted_end = problem.holdout_split(holdout)
+    experiment, placed = next(iter(problem.placements().items()))
+    system = problem.systems_at(problem.start())[experiment]
+    prefix = friction_field(system)
+    if prefix is None:
+        raise ValueError(f"experiment {experiment!r}: the system has no friction law")
+    keys = tuple(prefix.split("."))
+    law = system
+    for key in keys:
+        law = getattr(law, key)
+    inside = [(i, p) for i, p in placed if p.keys[: len(keys)] == keys]
+    objective = LearnedObjective(
+        problem=problem,
+        held=jnp.asarray(held),
+        times=jnp.asarray(problem.layout().times),
+        law=law,
+        law_paths=tuple(FieldPath(p.keys[len(keys) :], p.entry) for _, p in inside),
+        law_index=tuple(i for i, _ in inside),
+        regularization=jnp.asarray(regularization, dtype=float),
+    )
+    return objective, fitted_end
+
 
 def fit_learned(
-    batches: list[ExperimentBatch],
-    law: AbstractFriction,
-    fields: Sequence[str],
-    solver: SolverConfig,
+    problem: AbstractResidualProblem,
     optimizer: optax.GradientTransformation | None = None,
     stages: Sequence[float] = DEFAULT_STAGES,
     max_iterations: int = 100,
@@ -260,15 +250,13 @@ def fit_learned(
     patience: int = 4,
     loss_rtol: float = 1e-9,
 ) -> LearnedFit:
-    """Fit the `fields` of `law` to the records of `batches` by `optimizer`.
+    """Fit `problem`'s parameters (a flexible law's fields among them) by
+    `optimizer` on reverse-mode gradients, with early stopping.
 
     Args:
-        batches: experiments of one shape each (`identification.make_batches`),
-            whose friction laws are replaced by `law` in every simulation.
-        law: the starting law (its other fields stay as they are).
-        fields: the fitted fields, by name (`"increments"`, `"correction"`,
-            `"Fc"`, ...); scalars are fitted as their logarithm.
-        solver: the integrator (`SolverConfig`).
+        problem: a residual problem (`learned_problem` makes one of open-loop
+            records with a flexible law; `identification.emps.learned` the
+            carriage's) whose fitted parameters include the law's.
         optimizer: any optax transformation (default `optax.lbfgs()`, with
             its zoom line search).
         stages: fractions of the fitted part of every record fitted in turn
@@ -276,29 +264,25 @@ def fit_learned(
         max_iterations: the most optimizer steps per stage.
         regularization: weight of the `roughness` penalty (dimensionless).
         holdout: fraction of every record, at its end, left out of the fit
-            and used for early stopping (0 < holdout < 1).
+            and used for early stopping (`0 <= holdout < 1`; 0 for none, the
+            fitted score then choosing).
         check_every: steps between hold-out checks in the last stage.
         patience: the last stage stops after this many checks without a
-            lower hold-out RMS.
+            lower held-out score.
         loss_rtol: a stage also stops when a step lowers the objective by
             less than this fraction.
 
     Returns:
-        A `LearnedFit` with the law of the lowest hold-out RMS seen.
+        A `LearnedFit` with the parameters of the lowest held-out score seen.
     """
-    if not 0.0 < holdout < 1.0:
-        raise ValueError(f"holdout must be between 0 and 1, got {holdout!r}")
-    objective = LearnedObjective(
-        batches=list(batches),
-        law=law,
-        solver=solver,
-        regularization=jnp.asarray(regularization, dtype=float),
-        holdout=float(holdout),
-    )
-    fitted_end = max(float(np.max(b.ts)) for b in batches) * (1.0 - holdout)
+    if not 0.0 <= holdout < 1.0:
+        raise ValueError(f"holdout must be in [0, 1), got {holdout!r}")
+    objective, fitted_end = learned_objective(problem, holdout, regularization)
+    start = jnp.asarray(problem.start(), dtype=float)
+    start_scores = tuple(float(s) for s in scores(objective, strongly_typed(start)))
     run = minimize_with_early_stopping(
         objective,
-        unconstrained(law, fields),
+        start,
         fitted_end,
         optimizer=optimizer,
         stages=stages,
@@ -307,11 +291,16 @@ def fit_learned(
         patience=patience,
         loss_rtol=loss_rtol,
     )
+    theta = np.asarray(run.u)
     return LearnedFit(
-        law=constrained(law, run.u),
-        fields=tuple(fields),
+        law=objective.law_at(jnp.asarray(theta)),
+        names=problem.names,
+        params=problem.parameters.values_dict(theta),
+        theta=theta,
+        systems=problem.systems_at(theta),
         train_rms=run.train,
         holdout_rms=run.held,
+        start_scores=start_scores,
         iterations=run.iterations,
         best_iteration=run.best_iteration,
         message=run.message,
@@ -320,6 +309,19 @@ def fit_learned(
         history=run.history,
         checks=run.checks,
     )
+
+
+def learned_problem(
+    experiments: Sequence,
+    law: AbstractFriction,
+    fields: Sequence[str],
+    solver: SolverConfig | None = None,
+):
+    """The open-loop problem of `experiments` with their friction laws
+    replaced by `law`, fitting its `fields` (whole fields: `"increments"`,
+    `"correction"`, `"Fc"`)."""
+    experiments = [e.with_system(replace_friction(e.system, law)) for e in experiments]
+    return open_loop_problem(experiments, tuple(fields), solver=solver)
 
 
 class EarlyStoppingObjective(Protocol):
@@ -382,7 +384,7 @@ def minimize_with_early_stopping(
     """
     optimizer = optax.lbfgs() if optimizer is None else optimizer
     u = strongly_typed(u)
-    clock = _Clock()
+    clock = Clock()
     history, checks = [], []
     iterations, best_iteration = 0, 0
     best_u, best_holdout = u, np.inf
@@ -443,11 +445,9 @@ def minimize_with_early_stopping(
 
 def learned_fit_json(result: LearnedFit, model: str) -> dict:
     """A fit.json for `result` (`frictionjax score --params` reads its
-    `params`): every parameter of the fitted law by the registry's names
-    (`frictionjax.models.parameter_values`), a spline's knots, the scores and
-    the times. The registry builds a spline law on its default knots, so
-    `score` takes a spline fit only where it has those knots (other knots give
-    increments the registry law has not: `score` refuses them by name)."""
+    `model`, `params` and `structure`): every parameter of the fitted law by
+    the registry's names (`frictionjax.models.parameter_values`), the other
+    fitted values, the law's shape (`structure`), the scores and the times."""
     from frictionjax.models import FRICTION_MODELS, parameter_values
 
     if not isinstance(result.law, FRICTION_MODELS.get(model, ())):
@@ -456,11 +456,15 @@ def learned_fit_json(result: LearnedFit, model: str) -> dict:
             f"{type(result.law).__name__}"
         )
     knots = getattr(result.law, "knots", None)
+    law_values = parameter_values(result.law)
+    others = {n: v for n, v in result.params.items() if n not in law_values}
     return {
         "model": model,
-        "params": parameter_values(result.law),
+        "params": {**law_values, **others},
+        "structure": structure(result.law),
         "knots": None if knots is None else list(knots),
-        "fields": list(result.fields),
+        "fields": list(result.names),
+        "size": result.size,
         "train_rms": result.train_rms,
         "holdout_rms": result.holdout_rms,
         "iterations": result.iterations,
@@ -469,3 +473,49 @@ def learned_fit_json(result: LearnedFit, model: str) -> dict:
         "wall_s": result.wall_s,
         "compile_s": result.compile_s,
     }
+
+
+#: The flexible laws (registry names) whose shape a fit.json's `structure`
+#: records.
+LEARNED_MODELS = ("spline_lugre", "spline_lugre_asymmetric", "greybox_lugre")
+
+
+def structure(law: AbstractFriction) -> dict:
+    """What rebuilds `law`'s shape besides its parameters: a spline's knots
+    (m/s), the grey-box network's width and depth and its scales."""
+    if isinstance(law, SplineLuGre | AsymmetricSplineLuGre):
+        return {"knots": list(law.knots)}
+    if isinstance(law, GreyBoxLuGre):
+        return {
+            "width": int(law.correction.width_size),
+            "depth": int(law.correction.depth),
+            "velocity_scale": law.velocity_scale,
+            "deflection_scale": law.deflection_scale,
+            "force_scale": law.force_scale,
+        }
+    return {}
+
+
+def template_law(model: str, shape: dict) -> AbstractFriction:
+    """A law of `model` with the structure `shape` (`structure`'s dict; the
+    class defaults where it is empty) and placeholder parameters."""
+    if model in ("spline_lugre", "spline_lugre_asymmetric"):
+        knots = tuple(float(k) for k in shape.get("knots", SplineLuGre().knots))
+        zeros = jnp.zeros(len(knots) - 1)
+        if model == "spline_lugre":
+            return SplineLuGre(increments=zeros, knots=knots)
+        return AsymmetricSplineLuGre(
+            increments_pos=zeros, increments_neg=zeros, knots=knots
+        )
+    if model == "greybox_lugre":
+        scales = {
+            k: float(shape[k])
+            for k in ("velocity_scale", "deflection_scale", "force_scale")
+            if k in shape
+        }
+        network = zero_correction(
+            width=int(shape.get("width", DEFAULT_WIDTH)),
+            depth=int(shape.get("depth", 1)),
+        )
+        return GreyBoxLuGre(correction=network, **scales)
+    raise ValueError(f"model: expected one of {LEARNED_MODELS}, got {model!r}")

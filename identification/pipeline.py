@@ -1,7 +1,7 @@
 """From an `EXPERIMENTS.toml` to a fit report: the steps `frictionjax fit`
 runs, for any kind of system."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from frictionjax import SolverConfig
 from frictionjax.models import parameter_values
@@ -86,6 +86,8 @@ class FitReport:
             fitted, s and the signal's unit.
         known: the friction parameters not fitted, at their held values.
         solver: the `SolverConfig` used.
+        follow_up: what the experiments' kind adds after the fit (the
+            carriage's hold-out fit).
     """
 
     spec: ExperimentFile
@@ -94,6 +96,7 @@ class FitReport:
     curves: dict
     known: dict
     solver: SolverConfig
+    follow_up: dict = field(default_factory=dict)
 
     @property
     def uncertainty(self) -> Uncertainty:
@@ -151,6 +154,7 @@ def fit_experiments(
     window_samples: int | None = None,
     records: list | None = None,
     per_experiment: tuple | None = None,
+    follow_up: bool = True,
 ) -> FitReport:
     """Read the records of `spec`, fit `params` jointly, and summarise.
 
@@ -176,6 +180,8 @@ def fit_experiments(
             part of each record.
         per_experiment: names fitted once per experiment (default `[fit]
             per_experiment`).
+        follow_up: run what the kind adds after the fit (the carriage's
+            hold-out refit where its experiment asks for one).
 
     Raises:
         DataError: a bad record or parameter name.
@@ -204,7 +210,7 @@ def fit_experiments(
         progress=progress,
         optimizer_name=name,
     )
-    return FitReport(
+    report = FitReport(
         spec=spec,
         result=result,
         problem=problem,
@@ -212,3 +218,23 @@ def fit_experiments(
         known=known_values(spec, result.names),
         solver=solver,
     )
+    if follow_up:
+
+        def refit(records):
+            return fit_experiments(
+                spec,
+                params,
+                solver,
+                stages,
+                progress,
+                max_iterations,
+                optimizer,
+                strategy,
+                window_samples,
+                records,
+                per_experiment,
+                follow_up=False,
+            )
+
+        report.follow_up = kind.follow_up(report, refit)
+    return report

@@ -1,4 +1,5 @@
-"""Figure of a fit: measured against fitted positions, one column per experiment."""
+"""Figures of fits and scores: recorded against fitted signals, one column per
+experiment (matplotlib), in the signals' own units."""
 
 import math
 
@@ -8,19 +9,56 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+#: How a signal's unit is plotted: `(label, factor)` of the signal and of a
+#: residual (a thousandth and a millionth of a metre or radian).
+SCALES = {
+    "m": (("mm", 1e3), ("um", 1e6)),
+    "rad": (("mrad", 1e3), ("urad", 1e6)),
+    "V": (("V", 1.0), ("mV", 1e3)),
+}
 
-def fit_figure(curves: dict, params: dict | None = None, title: str | None = None):
+
+def signal_unit(experiment) -> str:
+    """The unit of an experiment's first measured signal: the system's
+    position unit for `x` (and per second for `v`), V for a carriage's
+    controller output, none for a sensor method of the user's."""
+    column = experiment.measured[0]
+    unit = getattr(type(experiment.system), "position_unit", "")
+    if column == "x":
+        return unit
+    if column == "v":
+        return f"{unit}/s"
+    if column == "vir":
+        return "V"
+    return ""
+
+
+def _scales(unit: str):
+    return SCALES.get(unit, ((unit, 1.0), (unit, 1.0)))
+
+
+def fit_figure(
+    curves: dict,
+    params: dict | None = None,
+    title: str | None = None,
+    unit: str = "m",
+    signal: str = "x",
+):
     """Data against the fitted model for every experiment, with residuals.
 
     Args:
-        curves: `{name: (t, x_data, x_model)}`, t in s, x in m.
+        curves: `{name: (t, data, model)}`, t in s, the signal in `unit`.
         params: fitted values to print in the title (optional).
         title: figure title (optional).
+        unit: the signal's unit (`"m"`: shown in mm with residuals in um;
+            `"rad"`: mrad and urad).
+        signal: the signal's name, for the axis.
 
     Returns:
-        A matplotlib `Figure`: per experiment, position (mm) on top and the
-        residual `data - model` (um) below.
+        A matplotlib `Figure`: per experiment, the signal on top and the
+        residual `data - model` below.
     """
+    (label, factor), (residual_label, residual_factor) = _scales(unit)
     names = list(curves)
     columns = min(4, len(names))
     rows = math.ceil(len(names) / columns)
@@ -35,16 +73,16 @@ def fit_figure(curves: dict, params: dict | None = None, title: str | None = Non
         t, x_data, x_model = (np.asarray(a) for a in curves[name])
         row, column = divmod(index, columns)
         top, bottom = axes[2 * row, column], axes[2 * row + 1, column]
-        top.plot(t, 1e3 * x_data, ".", ms=1.5, color="0.55", label="data")
-        top.plot(t, 1e3 * x_model, "-", lw=1.0, color="C3", label="fitted model")
+        top.plot(t, factor * x_data, ".", ms=1.5, color="0.55", label="data")
+        top.plot(t, factor * x_model, "-", lw=1.0, color="C3", label="fitted model")
         top.set_title(name, fontsize=10)
-        top.set_ylabel("x (mm)")
+        top.set_ylabel(f"{signal} ({label})")
         top.tick_params(labelbottom=False)
-        residual = 1e6 * (x_data - x_model)
+        residual = residual_factor * (x_data - x_model)
         bottom.plot(t, residual, ".", ms=1.0, color="C0")
         bottom.axhline(0.0, color="k", lw=0.6)
         bottom.set_xlabel("t (s)")
-        bottom.set_ylabel("data - model (um)")
+        bottom.set_ylabel(f"data - model ({residual_label})")
         top.sharex(bottom)
         if index == 0:
             top.legend(loc="best", fontsize=8, markerscale=6)
@@ -61,23 +99,30 @@ def fit_figure(curves: dict, params: dict | None = None, title: str | None = Non
 
 
 def residuals_figure(
-    curves: dict, split_times: dict, title: str | None = None, labels=None
+    curves: dict,
+    split_times: dict,
+    title: str | None = None,
+    labels=None,
+    unit: str = "m",
 ):
     """Residuals of several fitted models side by side, one column per model.
 
     Args:
-        curves: `{model: {experiment: (t, x_data, x_model)}}`, t in s, x in m;
-            a model with no curves (a failed fit) gets an empty column.
+        curves: `{model: {experiment: (t, data, model)}}`, t in s, the signal
+            in `unit`; a model with no curves (a failed fit) gets an empty
+            column.
         split_times: `{experiment: t}`, the first held-out time, s: the
             held-out part is shaded.
         title: figure title (optional).
         labels: `{model: column title}` (default: the model names).
+        unit: the signal's unit (residuals in um of m, urad of rad).
 
     Returns:
         A matplotlib `Figure`: one row per experiment, the residual
-        `data - model` (um) against time, each panel on its own y scale
-        with the RMS over its held-out part.
+        `data - model` against time, each panel on its own y scale with the
+        RMS over its held-out part.
     """
+    _, (residual_label, residual_factor) = _scales(unit)
     models = list(curves)
     experiments = list(split_times)
     figure, axes = plt.subplots(
@@ -92,14 +137,14 @@ def residuals_figure(
             ax = axes[row, column]
             if name in curves[model]:
                 t, x_data, x_model = (np.asarray(a) for a in curves[model][name])
-                residual = 1e6 * (x_data - x_model)
+                residual = residual_factor * (x_data - x_model)
                 ax.plot(t, residual, ".", ms=1.0, color="C0")
                 ax.axvspan(split_times[name], t[-1], color="0.9", zorder=0)
                 held = residual[t >= split_times[name]]
                 ax.text(
                     0.02,
                     0.95,
-                    f"hold-out RMS {np.sqrt(np.mean(held**2)):.3g} um",
+                    f"hold-out RMS {np.sqrt(np.mean(held**2)):.3g} {residual_label}",
                     transform=ax.transAxes,
                     va="top",
                     fontsize=7,
@@ -110,7 +155,7 @@ def residuals_figure(
             if row == 0:
                 ax.set_title((labels or {}).get(model, model), fontsize=9)
             if column == 0:
-                ax.set_ylabel(f"{name}\ndata - model (um)", fontsize=8)
+                ax.set_ylabel(f"{name}\ndata - model ({residual_label})", fontsize=8)
             if row == len(experiments) - 1:
                 ax.set_xlabel("t (s)")
             ax.tick_params(labelsize=7)
@@ -118,5 +163,98 @@ def residuals_figure(
         (title or "residuals by model") + "  (shaded: held out of the fit)",
         fontsize=10,
     )
+    figure.tight_layout()
+    return figure
+
+
+def report_figure(report, title: str | None = None):
+    """The figure of a file's fit (`identification.pipeline.FitReport`): the
+    carriage's closed loop against its record, or every experiment's first
+    measured signal against the fitted model."""
+    from .problems import ClosedLoopProblem
+
+    if isinstance(report.problem, ClosedLoopProblem):
+        from .emps.plots import closed_loop_figure
+
+        experiment = report.spec.experiments[0]
+        loop = report.result.systems[experiment.name]
+        start = report.problem.records[0].start
+        return closed_loop_figure(
+            experiment.record,
+            start.simulate(loop),
+            float(loop.carriage.gain),
+            title=f"{experiment.name}: {experiment.model}, closed-loop simulation",
+        )
+    experiment = report.spec.experiments[0]
+    return fit_figure(
+        report.curves,
+        params=report.result.params,
+        title=title,
+        unit=signal_unit(experiment),
+        signal=experiment.measured[0],
+    )
+
+
+#: Units of the carriage's scored signals.
+SIGNAL_UNITS = {"position": "m", "velocity": "m/s", "force": "N"}
+
+
+def score_figure(scores: list, title: str | None = None):
+    """Recorded and simulated signals of every scored experiment (one row
+    per signal) and the first signal's difference (bottom row), one column
+    per experiment (`identification.score.ExperimentScore`)."""
+    columns = len(scores)
+    signals = list(dict.fromkeys(c for s in scores for c in s.signals.measured))
+    rows = len(signals) + 1
+    figure, axes = plt.subplots(
+        rows,
+        columns,
+        figsize=(4.2 * columns, 2.4 * rows + 0.6),
+        squeeze=False,
+        sharex="col",
+    )
+    for j, score in enumerate(scores):
+        t = score.signals.t
+        for i, column in enumerate(signals):
+            ax = axes[i, j]
+            if column not in score.signals.measured:
+                ax.set_visible(False)
+                continue
+            unit = SIGNAL_UNITS.get(column, column)
+            ax.plot(
+                t,
+                score.signals.measured[column],
+                ".",
+                ms=1.5,
+                color="0.55",
+                label="recorded",
+            )
+            ax.plot(
+                t,
+                score.signals.simulated[column],
+                "-",
+                lw=1.0,
+                color="C3",
+                label="simulated",
+            )
+            error = score.errors.get(column, float("nan"))
+            ax.set_ylabel(f"{column} ({unit})" if column in SIGNAL_UNITS else column)
+            ax.set_title(
+                f"{score.name} ({score.model}): {column} {error:.3g} %", fontsize=9
+            )
+            if i == 0 and j == 0:
+                ax.legend(fontsize=8, markerscale=6)
+        first = signals[0]
+        bottom = axes[-1, j]
+        if first in score.signals.measured:
+            bottom.plot(
+                t,
+                score.signals.measured[first] - score.signals.simulated[first],
+                lw=0.8,
+            )
+        bottom.set_ylabel(f"{first}: recorded - simulated")
+        bottom.set_xlabel("t (s)")
+    if title:
+        figure.suptitle(title)
     figure.tight_layout()
     return figure

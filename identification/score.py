@@ -1,75 +1,28 @@
 """Scoring a fit on records: simulate the experiments of a TOML with the
 parameters of a fit.json and report the relative error of every recorded
-signal, without fitting.
+signal, without fitting, for any kind of system.
 
-The relative error of a signal `y` (the recorded position `x`, and the
-velocity `v` where the CSV has a `v` column) is `100*||y - y_sim||/||y||`
-(percent, Euclidean norms over the record's samples), the measure of the EMPS
+The relative error of a signal `y` is `100*||y - y_sim||/||y||` (percent,
+Euclidean norms over the record's samples), the measure of the EMPS
 benchmark (Janot et al. 2019) and of `frictionjax compare`'s hold-out error.
+An open-loop record scores each measured signal (its position `x`, and the
+velocity `v` where the CSV has it); a carriage record scores position,
+velocity and force of its closed loop.
 """
 
 import math
-from dataclasses import dataclass
-from pathlib import Path
+from dataclasses import dataclass, field
 
-import diffrax
-import equinox as eqx
 import numpy as np
 
 from frictionjax import SolverConfig
 
-from .experiments import INITIAL_VALUES, ExperimentFile, read_record
-from .model import ExperimentBatch, batch_axis, make_batches, solve_states
-from .records import DataError, has_column, read_columns, read_json_object
-
-
-def read_fit_params(path: str | Path) -> dict[str, float]:
-    """The `"params"` table of a fit.json (`frictionjax fit`, `compare` or
-    `identification.learned`), by parameter name.
-
-    Raises:
-        DataError: a missing or unreadable file, no `params` table, an unknown
-            parameter name or a value that is not a finite number; the
-            message names the file and the field.
-    """
-    path = Path(path)
-    params = read_json_object(path, what="fit file").get("params")
-    if not isinstance(params, dict) or not params:
-        raise DataError(f"{path}: params: expected a table of parameter values")
-    out = {}
-    for name, value in params.items():
-        if name not in INITIAL_VALUES:
-            raise DataError(f"{path}: params.{name}: not a friction parameter")
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not math.isfinite(value)
-        ):
-            raise DataError(
-                f"{path}: params.{name}: must be a finite number, got {value!r}"
-            )
-        out[name] = float(value)
-    return out
-
-
-@eqx.filter_jit
-def simulated_states(batch: ExperimentBatch, solver: SolverConfig):
-    """Positions (m) and velocities (m/s) of every experiment of `batch` at
-    its sample times, and whether each solve succeeded."""
-
-    def one(system, ts):
-        ys, ok = solve_states(
-            system,
-            system.initial_state(),
-            0.0,
-            ts[-1],
-            ts,
-            solver,
-            diffrax.RecursiveCheckpointAdjoint(),
-        )
-        return ys[:, 0], ys[:, 1], ok
-
-    return eqx.filter_vmap(one, in_axes=(batch_axis, 0))(batch.systems, batch.ts)
+from .errors import DataError
+from .experiment import Experiment
+from .fields import UnknownField, resolve, set_values
+from .formats.fit_json import FitFile
+from .formats.toml import INITIAL_VALUES, ExperimentFile
+from .kinds import checked, law_of, replace_friction
 
 
 def relative_error(measured, simulated) -> float:
@@ -87,125 +40,209 @@ class ExperimentScore:
     Attributes:
         name: the experiment.
         model: its friction law.
-        errors: relative error of each scored signal, percent, by column
-            (`x`, and `v` where the record has it).
+        errors: relative error of each scored signal, percent, by column.
         ok: the simulation succeeded.
-        curves: `{"t", "x", "x_sim", ...}` arrays for the figure.
+        signals: the recorded and simulated signals (`Signals`).
+        columns: what the kind adds to the table's row (a carriage record's
+            pulses), by heading.
+        notes: lines the kind adds under the table.
+        extra: what the kind adds to `score.json`'s entry.
+        data: the record's file.
     """
 
     name: str
-    model: str
+    model: str | None
     errors: dict
     ok: bool
-    curves: dict
+    signals: object
+    columns: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+    extra: dict = field(default_factory=dict)
+    data: str = ""
+
+    @property
+    def curves(self) -> dict:
+        """`{"t", column, column + "_sim", ...}` arrays for the figure."""
+        out = {"t": self.signals.t}
+        for column, values in self.signals.measured.items():
+            out[column] = values
+            out[f"{column}_sim"] = self.signals.simulated[column]
+        return out
+
+
+def law_from_fit(fit: FitFile, model: str):
+    """The friction law a fit.json's `model` names, shaped as its
+    `structure` (or `knots`) says: a flexible law's knots and network, the
+    registry's defaults otherwise."""
+    from .learned import LEARNED_MODELS, template_law
+
+    if model in LEARNED_MODELS:
+        shape = dict(fit.content.get("structure") or {})
+        if fit.content.get("knots") and "knots" not in shape:
+            shape["knots"] = fit.content["knots"]
+        return template_law(model, shape)
+    return law_of(model, INITIAL_VALUES)
+
+
+def apply_fit(experiment: Experiment, values: dict, where: str):
+    """`experiment`'s system with the fit's `values` (by name; a
+    `name[experiment]` only for its experiment) that it has set; and the
+    names it took."""
+    system, used = experiment.system, set()
+    paths, numbers = [], []
+    for name, value in values.items():
+        base, _, own = name.partition("[")
+        if own and own.rstrip("]") != experiment.name:
+            continue
+        try:
+            found = resolve(system, base)
+        except UnknownField:
+            continue
+        except ValueError as error:
+            raise DataError(f"{where}: params.{name}: {error}") from None
+        if len(found) != 1:
+            continue
+        paths.append(found[0].path)
+        numbers.append(float(value))
+        used.add(name)
+    if paths:
+        system = checked(set_values(system, paths, numbers), where)
+    return system, used
+
+
+def scored_experiments(spec: ExperimentFile, fit: FitFile) -> list[Experiment]:
+    """The file's experiments (with their records) as the fit.json says:
+    its `model` (where it names another law than an experiment's), then its
+    parameters, each kind as it reads a fit (`SystemKind.scored_system`).
+
+    Raises:
+        DataError: a parameter no experiment's system has, or a value its
+            declaration refuses; the message names the file and the field.
+    """
+    out, used = [], set()
+    for experiment in spec.experiments:
+        kind = experiment.options["kind"]
+        scored, took = kind.scored_system(experiment, fit)
+        out.append(scored)
+        used |= took
+    for name in fit.params:
+        if name not in used:
+            models = sorted({e.model or e.kind for e in spec.experiments})
+            raise DataError(
+                f"{fit.path}: params.{name}: not a parameter of the experiments' "
+                f"models ({', '.join(models)})"
+            )
+    return out
+
+
+def default_scored_system(experiment: Experiment, fit: FitFile):
+    """An open-loop experiment scored with `fit`: its law replaced where the
+    fit names another `model`, the fit's values set, and every recorded
+    signal it can produce scored (`x`, and `v` where the record has it)."""
+    system = experiment.system
+    model = fit.content.get("model")
+    if isinstance(model, str) and model != experiment.model:
+        try:
+            system = replace_friction(system, law_from_fit(fit, model))
+        except (TypeError, ValueError) as error:
+            raise DataError(f"{fit.path}: model: {error}") from None
+    scored = experiment.with_system(system)
+    system, used = apply_fit(scored, fit.params, f"{fit.path}")
+    measured = tuple(experiment.measured)
+    if "v" not in measured and experiment.record.has("v"):
+        measured += ("v",)
+    from dataclasses import replace
+
+    noise = experiment.noise_sd + (1.0,) * (len(measured) - len(experiment.noise_sd))
+    return (
+        replace(
+            experiment,
+            system=system,
+            measured=measured,
+            noise_sd=noise,
+            model=model if isinstance(model, str) else experiment.model,
+        ),
+        used,
+    )
 
 
 def score_experiments(
-    spec: ExperimentFile, params: dict, solver: SolverConfig
+    spec: ExperimentFile, fit: FitFile, solver: SolverConfig
 ) -> list[ExperimentScore]:
-    """Simulate every experiment of `spec` with the friction parameters
-    `params` (by name; the file's `[initial]` values for the others) over its
-    whole record and score each recorded signal.
+    """Simulate every experiment of `spec` (records read) with the fit.json
+    `fit` over its whole record and score each recorded signal.
 
     Raises:
-        DataError: a bad record (as `read_record`).
+        DataError: a bad record or fit.json (as `scored_experiments`).
     """
-    values = dict(spec.initial)
-    values.update(params)
-    records = [read_record(e.data) for e in spec.experiments]
-    velocities = {}
-    for experiment in spec.experiments:
-        if has_column(experiment.data, "v"):
-            columns = read_columns(experiment.data, ("t", "v"), 1)
-            velocities[experiment.name] = columns["v"]
-    by_name = {e.name: (e, r) for e, r in zip(spec.experiments, records)}
-    scores = {}
-    for batch in make_batches(spec.experiments, records, values):
-        x, v, ok = simulated_states(batch, solver)
-        for i, name in enumerate(batch.names):
-            experiment, record = by_name[name]
-            good = bool(ok[i])
-            x_sim = np.asarray(x[i]) if good else np.full_like(record.x, np.nan)
-            curves = {"t": record.t, "x": record.x, "x_sim": x_sim}
-            errors = {"x": relative_error(record.x, x_sim)}
-            if name in velocities:
-                v_sim = np.asarray(v[i]) if good else np.full_like(record.x, np.nan)
-                curves |= {"v": velocities[name], "v_sim": v_sim}
-                errors["v"] = relative_error(velocities[name], v_sim)
-            scores[name] = ExperimentScore(name, experiment.model, errors, good, curves)
-    return [scores[e.name] for e in spec.experiments]
+    from .pipeline import with_records
+
+    spec = with_records(spec)
+    experiments = scored_experiments(spec, fit)
+    kind = experiments[0].options["kind"]
+    problem = kind.problem(experiments, (), (), solver)
+    by_name = {e.name: e for e in experiments}
+    scores = []
+    for signals in problem.signals(np.zeros((0,))):
+        experiment = by_name[signals.name]
+        errors = {
+            column: relative_error(signals.measured[column], signals.simulated[column])
+            for column in signals.measured
+        }
+        columns, notes, extra = kind.score_extras(experiment)
+        scores.append(
+            ExperimentScore(
+                name=signals.name,
+                model=experiment.model,
+                errors=errors,
+                ok=signals.ok,
+                signals=signals,
+                columns=columns,
+                notes=notes,
+                extra=extra,
+                data=str(experiment.data),
+            )
+        )
+    order = [e.name for e in spec.experiments]
+    return sorted(scores, key=lambda s: order.index(s.name))
 
 
 def score_table(scores: list[ExperimentScore]) -> str:
-    """A Markdown table: experiment, model, relative error per signal (%)."""
-    signals = sorted({s for score in scores for s in score.errors})
-    lines = [
-        "| experiment | model | "
-        + " | ".join(f"{s} error (%)" for s in signals)
-        + " |",
-        "|---|---|" + "---|" * len(signals),
-    ]
+    """A Markdown table: experiment, model, what the kind adds, relative error
+    per signal (%); the kind's notes below it."""
+    signals = list(dict.fromkeys(s for score in scores for s in score.errors))
+    extras = list(dict.fromkeys(c for score in scores for c in score.columns))
+    heads = ["experiment", "model", *extras, *(f"{s} error (%)" for s in signals)]
+    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for score in scores:
         cells = [f"{score.errors[s]:.4g}" if s in score.errors else "" for s in signals]
         if not score.ok:
             cells = ["failed"] * len(signals)
-        lines.append(f"| {score.name} | {score.model} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        extra = [str(score.columns.get(c, "")) for c in extras]
+        lines.append(
+            "| " + " | ".join([score.name, str(score.model), *extra, *cells]) + " |"
+        )
+    notes = [n for score in scores for n in score.notes]
+    text = "\n".join(lines) + "\n"
+    if notes:
+        text += "\n" + "\n".join(dict.fromkeys(notes)) + "\n"
+    return text
 
 
-def score_json(scores: list[ExperimentScore], fit_path: Path) -> dict:
+def score_json(scores: list[ExperimentScore], fit_path) -> dict:
     """What `score.json` holds."""
     return {
         "params_from": str(fit_path),
         "experiments": {
             s.name: {
                 "model": s.model,
-                "ok": s.ok,
+                "data": s.data,
+                **s.extra,
+                "ok": bool(s.ok and all(math.isfinite(v) for v in s.errors.values())),
                 "relative_error_percent": {
-                    k: (v if np.isfinite(v) else None) for k, v in s.errors.items()
+                    k: (v if math.isfinite(v) else None) for k, v in s.errors.items()
                 },
             }
             for s in scores
         },
     }
-
-
-def score_figure(scores: list[ExperimentScore], title: str | None = None):
-    """Measured and simulated position of every experiment (top row) and
-    their difference (bottom row), one column per experiment."""
-    import matplotlib.pyplot as plt
-
-    columns = len(scores)
-    figure, axes = plt.subplots(
-        2, columns, figsize=(4.2 * columns, 5.5), squeeze=False, sharex="col"
-    )
-    for j, score in enumerate(scores):
-        c = score.curves
-        top, bottom = axes[0, j], axes[1, j]
-        top.plot(c["t"], 1e3 * c["x"], ".", ms=2, label="recorded")
-        top.plot(c["t"], 1e3 * c["x_sim"], "-", lw=1.2, label="simulated")
-        top.set_title(f"{score.name} ({score.model}): {score.errors['x']:.3g} %")
-        top.set_ylabel("x (mm)")
-        bottom.plot(c["t"], 1e6 * (c["x"] - c["x_sim"]), lw=0.8)
-        bottom.set_ylabel("x - x_sim (um)")
-        bottom.set_xlabel("t (s)")
-        top.legend(fontsize=8)
-    if title:
-        figure.suptitle(title)
-    figure.tight_layout()
-    return figure
-
-
-def check_scorable(spec: ExperimentFile, params: dict, fit_path: Path) -> None:
-    """Raise `DataError` where `params` names a parameter that no experiment's
-    friction law has (a fit.json of another model)."""
-    from .experiments import MODEL_PARAMETERS
-
-    used = {n for e in spec.experiments for n in MODEL_PARAMETERS[e.model]}
-    for name in params:
-        if name not in used:
-            models = sorted({e.model for e in spec.experiments})
-            raise DataError(
-                f"{fit_path}: params.{name}: not a parameter of the experiments' "
-                f"models ({', '.join(models)})"
-            )

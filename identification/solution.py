@@ -104,6 +104,8 @@ class FitSolution:
             result; strategy_reason: why that strategy ran.
         samples: the number of residuals fitted.
         optimizer: the fitter's name.
+        systems: every experiment's system with the fitted values, by
+            experiment name (the fitted mechanism as a Module).
     """
 
     names: tuple
@@ -127,6 +129,7 @@ class FitSolution:
     strategy_reason: str = ""
     samples: int = 0
     optimizer: str = "lm"
+    systems: dict = field(default_factory=dict)
 
     @property
     def converged(self) -> bool:

@@ -4,8 +4,9 @@ import numpy as np
 
 from frictionjax import SolverConfig
 
-from .experiments import MODEL_PARAMETERS, DataError, Experiment, Record
-from .model import make_batches, simulated_positions
+from .errors import DataError
+from .experiment import Experiment, Record
+from .formats.csv import MIN_SAMPLES
 
 
 def sample_grid(experiment: Experiment) -> np.ndarray:
@@ -16,55 +17,83 @@ def sample_grid(experiment: Experiment) -> np.ndarray:
             f"experiment {experiment.name!r}: synth needs duration and sample_interval"
         )
     n = int(round(experiment.duration / experiment.sample_interval)) + 1
-    if n < 10:
+    if n < MIN_SAMPLES:
         raise DataError(f"experiment {experiment.name!r}: fewer than 10 samples")
     return np.linspace(0.0, experiment.duration, n)
 
 
 def synthesize(
     experiments: list,
-    truth: dict,
     seed: int = 0,
     solver: SolverConfig | None = None,
 ) -> dict:
-    """Noisy position records of `experiments` at the parameters `truth`.
+    """Noisy records of `experiments`, each simulated with its system as it
+    is (at the true parameters: `identification.formats.toml.truth_systems`
+    applies a file's `[truth]`).
 
     Args:
-        experiments: `Experiment`s with `duration`, `sample_interval` and
-            `noise_sd` (m).
-        truth: every friction parameter, SI.
+        experiments: `Experiment`s with `duration`, `sample_interval`,
+            `measured` and `noise_sd` (one per measured signal, in its unit).
         seed: seed of the Gaussian noise (numpy `default_rng`).
         solver: integrator; default rtol 1e-10, far below any noise level.
 
     Returns:
-        `{name: Record}`, the noise-free positions plus N(0, noise_sd^2).
+        `{name: Record}`: each measured signal, noise-free plus
+        N(0, noise_sd^2), the experiments' noise drawn in their order.
 
     Raises:
-        DataError: a failed simulation, naming the experiment.
+        DataError: a kind of system whose records are measured, not made
+            (the carriage), or a failed simulation, naming the experiment.
     """
+    from .problems.open_loop import open_loop_problem, simulated_signals
+
     if solver is None:
         solver = SolverConfig(rtol=1e-10, atol=1e-12, max_steps=2_000_000)
+    for experiment in experiments:
+        kind = experiment.options.get("kind")
+        if kind is not None and kind.family != "open loop":
+            raise DataError(
+                f"experiment {experiment.name!r}: synth makes open-loop records; "
+                f"{kind.name} records are measured"
+            )
     grids = [sample_grid(e) for e in experiments]
-    records = [Record(t=g, x=np.zeros_like(g)) for g in grids]
-    batches = make_batches(experiments, records, truth)
+    blank = [
+        e.with_record(
+            Record(
+                t=g,
+                x=np.zeros_like(g),
+                columns={c: np.zeros_like(g) for c in e.measured if c != "x"},
+            )
+        )
+        for e, g in zip(experiments, grids)
+    ]
+    try:
+        problem = open_loop_problem(blank, (), solver=solver)
+    except ValueError as error:
+        raise DataError(str(error)) from None
     rng = np.random.default_rng(seed)
-    by_name = {e.name: e for e in experiments}
     clean = {}
-    for batch in batches:
-        names = MODEL_PARAMETERS[by_name[batch.names[0]].model]
-        values = np.asarray([truth[n] for n in names], dtype=float)
-        x, ok = simulated_positions(batch, names, values, solver)
-        x, ok = np.asarray(x), np.asarray(ok)
+    for batch, (signals, ok) in zip(
+        problem.batches, simulated_signals(problem, np.zeros((0,)))
+    ):
+        signals, ok, ts = np.asarray(signals), np.asarray(ok), np.asarray(batch.ts)
         for i, name in enumerate(batch.names):
             if not ok[i]:
                 raise DataError(
                     f"experiment {name!r}: simulation failed "
                     "(raise [solver] max_steps?)"
                 )
-            clean[name] = (np.asarray(batch.ts[i]), x[i])
+            clean[name] = (ts[i], signals[i])
     out = {}
     for experiment in experiments:
-        t, x = clean[experiment.name]
-        noise = rng.normal(0.0, experiment.noise_sd, size=x.shape)
-        out[experiment.name] = Record(t=t, x=x + noise)
+        t, signals = clean[experiment.name]
+        noisy = {}
+        for j, column in enumerate(experiment.measured):
+            noise = rng.normal(0.0, experiment.noise_sd[j], size=t.shape)
+            noisy[column] = signals[:, j] + noise
+        out[experiment.name] = Record(
+            t=t,
+            x=noisy.pop("x", None),
+            columns=noisy,
+        )
     return out

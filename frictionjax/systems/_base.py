@@ -1,6 +1,7 @@
 """The interface every mechanical system implements."""
 
 import abc
+from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -19,6 +20,10 @@ class AbstractSystem(eqx.Module):
     """
 
     friction: eqx.AbstractVar[AbstractFriction]
+
+    #: The unit of the position `x` (`"m"`; `"rad"` for a rotary joint, whose
+    #: velocity is then rad/s and its "forces" torques in N m).
+    position_unit: ClassVar[str] = "m"
 
     def __check_init__(self):
         # every system's declared bounds (`frictionjax.parameter`)

@@ -15,7 +15,7 @@ from frictionjax.cli.common import (
     write_text_atomic,
 )
 
-from .fit_cmd import _stages
+from .options import parse_stages
 
 
 def add_parser(subparsers) -> None:
@@ -65,8 +65,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--max-iterations",
         type=int,
-        default=50,
-        help="most iterations per stage (default 50)",
+        default=None,
+        help="most iterations per stage (default 50; the carriage's 40 steps)",
     )
     parser.add_argument(
         "--out", default="results", help="output directory (default results/)"
@@ -86,15 +86,14 @@ def run(args: argparse.Namespace) -> int:
         parse_models,
         parse_params,
     )
-    from identification.fit import DEFAULT_STAGES
     from identification.pipeline import solver_from
-    from identification.plots import residuals_figure
+    from identification.plots import residuals_figure, signal_unit
 
-    if args.max_iterations < 1:
+    if args.max_iterations is not None and args.max_iterations < 1:
         raise UserError(f"--max-iterations must be >= 1, got {args.max_iterations}")
     if args.rtol is not None and not 0 < args.rtol < 1:
         raise UserError(f"--rtol must be in (0, 1), got {args.rtol}")
-    stages = _stages(args.stages) or DEFAULT_STAGES
+    stages = parse_stages(args.stages)
     try:
         models = parse_models(args.models)
         holdout = check_holdout(
@@ -127,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
         {s.model: s.curves for s in comparison.scores},
         comparison.split_times,
         title=f"{spec.path.name}: residuals by model",
+        unit=signal_unit(spec.experiments[0]),
         labels={
             s.model: s.model
             + (" (failed)" if s.status == "failed" else f", BIC {s.bic:.6g}")

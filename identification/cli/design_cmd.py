@@ -15,6 +15,8 @@ from frictionjax.cli.common import (
     write_text_atomic,
 )
 
+from .options import parse_names
+
 #: The TOML of the chosen experiments, written beside design.json.
 DESIGN_TOML = "DESIGN.toml"
 
@@ -109,23 +111,18 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(run=run)
 
 
-def _names(text):
-    if text is None:
-        return None
-    return tuple(part.strip() for part in text.split(",") if part.strip())
-
-
 def run(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
-    from identification import DataError, load_experiments
-    from identification.design import CRITERIA
-    from identification.design_families import (
+    from identification import DataError, experiments_toml, load_experiments
+    from identification.design import (
+        CRITERIA,
         design_families,
-        design_toml,
-        select_families,
+        plan_design,
+        read_fit_json,
     )
-    from identification.design_plan import check_budget, plan_design, read_fit_json
+    from identification.design.families import select_families
+    from identification.design.plan import check_budget
 
     if args.n < 1:
         raise UserError(f"--n must be >= 1, got {args.n}")
@@ -150,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         spec = load_experiments(args.experiments)
         prior = None if args.prior is None else read_fit_json(args.prior)
-        families = _names(args.families)
+        families = parse_names(args.families)
         # Every family and bound is checked before anything is written.
         check_budget(
             select_families(design_families(spec), families), args.n, args.budget
@@ -170,10 +167,10 @@ def run(args: argparse.Namespace) -> int:
                 args.n,
                 args.criterion,
                 families=families,
-                params=_names(args.params),
+                params=parse_names(args.params),
                 prior=prior,
                 add_prior_information=args.add_prior_information,
-                targets=_names(args.targets),
+                targets=parse_names(args.targets),
                 grid_points=args.grid_points,
                 starts=args.starts,
                 iterations=args.iterations,
@@ -193,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
         f"linearised at {report.point_source}). "
         "Data: `frictionjax synth` this file."
     )
-    toml_text = design_toml(spec, report.experiments(), title)
+    toml_text = experiments_toml(spec, report.experiments(), title)
     write_text_atomic(out / DESIGN_TOML, toml_text)
     write_text_atomic(out / "design.json", json.dumps(content, indent=2) + "\n")
     for entry in content["design"]:

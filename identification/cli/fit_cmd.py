@@ -1,4 +1,4 @@
-"""`frictionjax fit EXPERIMENTS.toml`: identify friction parameters.
+"""`frictionjax fit EXPERIMENTS.toml`: identify the parameters of any system.
 
 Registered in the `frictionjax.commands` entry-point group."""
 
@@ -15,13 +15,18 @@ from frictionjax.cli.common import (
     write_text_atomic,
 )
 
+from .options import parse_names, parse_stages
+
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "fit",
-        help="fit friction parameters to the experiments of a TOML file",
-        description="Fit friction parameters jointly to every [[experiment]] of "
-        "EXPERIMENTS.toml by gradient through the solver (Levenberg-Marquardt "
+        help="fit parameters to the experiments of a TOML file",
+        description="Fit parameters (friction, mechanism, input, initial state; "
+        "shared or per experiment) jointly to every [[experiment]] of "
+        "EXPERIMENTS.toml (the chapter's systems, the EMPS carriage, or a "
+        "system = 'module:Class' of your own) by gradient through the solver "
+        "(Levenberg-Marquardt "
         "on forward-mode Jacobians, or optax L-BFGS / Adam on reverse-mode "
         "gradients), starting "
         "from [initial] (default: Table 26.2), with a continuation in record "
@@ -34,8 +39,17 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--params",
         default=None,
-        help="comma list of parameters to fit (default: [fit] params, else "
-        "sigma0,sigma1,Fs,Vs); the others stay at their [initial] values",
+        help="comma list of parameters to fit, any float of the experiments' "
+        "systems by name (friction, mechanism, input, initial state; default: "
+        "[fit] params, else sigma0,sigma1,Fs,Vs); the others stay at their "
+        "[initial] or known values",
+    )
+    parser.add_argument(
+        "--per-experiment",
+        default=None,
+        help="comma list of parameters fitted once per experiment (a per-record "
+        "offset or initial angle), reported as name[experiment] (default: [fit] "
+        "per_experiment)",
     )
     parser.add_argument(
         "--rtol",
@@ -54,7 +68,8 @@ def add_parser(subparsers) -> None:
         "--max-iterations",
         type=int,
         default=None,
-        help="most iterations per stage (default 50 for lm, 200 for lbfgs and adam)",
+        help="most iterations per stage (default 50 for lm, 200 for lbfgs and "
+        "adam; the carriage's 40 steps)",
     )
     parser.add_argument(
         "--optimizer",
@@ -88,45 +103,14 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(run=run)
 
 
-def _stages(text):
-    if text is None:
-        return None
-    try:
-        stages = tuple(float(part) for part in text.split(",") if part.strip())
-    except ValueError:
-        raise UserError(f"--stages: expected a comma list of numbers, got {text!r}")
-    if (
-        not stages
-        or any(not 0 < s <= 1 for s in stages)
-        or list(stages) != sorted(stages)
-        or stages[-1] != 1.0
-    ):
-        raise UserError(
-            f"--stages: fractions must increase in (0, 1] and end in 1, got {text!r}"
-        )
-    return stages
-
-
-def _params(text):
-    if text is None:
-        return None
-    return tuple(part.strip() for part in text.split(",") if part.strip())
-
-
 def run(args: argparse.Namespace) -> int:
-    from identification.emps import is_carriage_file
-
-    if is_carriage_file(args.experiments):  # system = "carriage": closed-loop fit
-        from .carriage_fit import run_fit
-
-        return run_fit(args, _params(args.params))
-    from identification import DataError, load_experiments
-    from identification.experiments import OPTIMIZER_NAMES, STRATEGIES
-    from identification.fit import DEFAULT_STAGES, FitFailed
+    from identification import DataError, FitFailed, load_experiments
+    from identification._fit import STRATEGIES
+    from identification.fitters import OPTIMIZER_NAMES
     from identification.pipeline import fit_experiments, solver_from
-    from identification.plots import fit_figure
+    from identification.plots import report_figure
 
-    stages = _stages(args.stages) or DEFAULT_STAGES
+    stages = parse_stages(args.stages)
     if args.optimizer is not None and args.optimizer not in OPTIMIZER_NAMES:
         raise UserError(
             f"--optimizer must be one of {','.join(OPTIMIZER_NAMES)}, "
@@ -147,18 +131,15 @@ def run(args: argparse.Namespace) -> int:
         solver = solver_from(spec, args.rtol)
         out = prepare_out_dir(args.out)
         enable_compilation_cache()
-        optimizer = args.optimizer or spec.optimizer
-        max_iterations = args.max_iterations or (
-            50 if optimizer in ("lm", "gauss-newton") else 200
-        )
         report = fit_experiments(
             spec,
-            params=_params(args.params),
+            params=parse_names(args.params),
+            per_experiment=parse_names(args.per_experiment),
             solver=solver,
             stages=stages,
             progress=not args.no_progress,
-            max_iterations=max_iterations,
-            optimizer=optimizer,
+            max_iterations=args.max_iterations,
+            optimizer=args.optimizer,
             strategy=args.strategy,
             window_samples=args.window_samples,
         )
@@ -166,12 +147,13 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(str(error))
     except FitFailed as error:
         raise UserError(f"{args.experiments}: {error}")
+    except ValueError as error:  # a strategy the file's kind cannot run
+        raise UserError(str(error).splitlines()[0])
     content = report.to_json()
     converged = content["converged"]
     name = "fit.json" if converged else "fit.unconverged.json"
-    figure = fit_figure(
-        report.curves,
-        params=content["params"],
+    figure = report_figure(
+        report,
         title=f"{spec.path.name}: data against fitted model"
         + ("" if converged else " (NOT CONVERGED)"),
     )
@@ -182,6 +164,19 @@ def run(args: argparse.Namespace) -> int:
     for param in r.names:
         value, error = content["params"][param], content["stderr"][param]
         print(f"{param:>7} = {value:.6g} +- {error:.3g}")
+    errors = content.get("errors_percent")
+    if errors:
+        print(
+            f"closed-loop errors: position {errors['position']:.4f} %, velocity "
+            f"{errors['velocity']:.3f} %, force {errors['force']:.2f} %"
+        )
+    held = (content.get("holdout") or {}).get("errors_percent_held_out")
+    if held:
+        print(
+            f"hold-out (rows {content['holdout']['first_row']}..): position "
+            f"{held['position']:.4f} %, velocity {held['velocity']:.3f} %, "
+            f"force {held['force']:.2f} %"
+        )
     print(
         f"{report.optimizer}: loss {r.loss:.6g}, {r.iterations} iterations, "
         f"{r.wall_s:.1f} s "

@@ -41,7 +41,13 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from frictionjax import SolverConfig
-    from identification import DataError, load_experiments, record_csv, synthesize
+    from identification import (
+        DataError,
+        load_experiments,
+        record_csv,
+        synthesize,
+        truth_systems,
+    )
 
     enable_compilation_cache()
     try:
@@ -56,14 +62,15 @@ def run(args: argparse.Namespace) -> int:
         solver = SolverConfig(
             rtol=args.rtol, atol=args.rtol * 1e-2, max_steps=5_000_000
         )
-        records = synthesize(spec.experiments, spec.truth, seed=seed, solver=solver)
+        records = synthesize(truth_systems(spec), seed=seed, solver=solver)
     except DataError as error:
         raise UserError(str(error))
     for experiment in spec.experiments:
         record = records[experiment.name]
         try:
             experiment.data.parent.mkdir(parents=True, exist_ok=True)
-            write_text_atomic(experiment.data, record_csv(record.t, record.x))
+            signals = {c: record.signal(c) for c in experiment.measured}
+            write_text_atomic(experiment.data, record_csv(record.t, signals))
         except OSError as error:
             raise UserError(f"{experiment.data}: cannot write: {error.strerror}")
         print(f"wrote {experiment.data} ({record.t.size} samples)")

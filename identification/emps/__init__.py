@@ -3,11 +3,12 @@
 Load the record (`load_emps`), get a cheap start by the inverse-model linear
 least squares (`idim_ls`, the published method), and improve it by fitting
 the closed-loop simulation to the record (`fit_closed_loop`, input or output
-error, Levenberg-Marquardt with standard errors). The flexible friction laws
-(a spline Stribeck curve, LuGre plus a network) are fitted through the same
-closed loop by optax in reverse mode (`identification.emps.learned`), and any
-fit is scored on another record, one with known force pulses included
-(`identification.emps.score`).
+error, through the general engine `identification.fit`). The carriage is one
+system of that engine (`identification.emps.kind`: `system = "carriage"`
+in an `EXPERIMENTS.toml`), so `frictionjax fit`, `compare`, `score` and the
+flexible laws' fits (`identification.fit_learned`) are the general ones;
+this package keeps what is the benchmark's own: the record, the rig
+constants, IDIM-LS, the published reference and its comparison table.
 
 Reference: A. Janot, M. Gautier, M. Brunot, "Data Set and Reference Models of
 EMPS", Workshop on Nonlinear System Identification Benchmarks, 2019.
@@ -19,6 +20,8 @@ from .closed_loop import EMPS_CONSTANTS as EMPS_CONSTANTS
 from .closed_loop import MODEL_PARAMETERS as MODEL_PARAMETERS
 from .closed_loop import LoopStart as LoopStart
 from .closed_loop import build_carriage as build_carriage
+from .closed_loop import carriage_loop as carriage_loop
+from .closed_loop import loop_start as loop_start
 from .closed_loop import relative_error as relative_error
 from .closed_loop import simulate_from as simulate_from
 from .closed_loop import simulate_law as simulate_law
@@ -28,11 +31,8 @@ from .data import EMPSDataError as EMPSDataError
 from .data import EMPSRecord as EMPSRecord
 from .data import find_emps_data as find_emps_data
 from .data import load_emps as load_emps
-from .experiment import CarriageExperiment as CarriageExperiment
-from .experiment import is_carriage_file as is_carriage_file
-from .experiment import load_carriage_experiment as load_carriage_experiment
-from .experiment import run_carriage_experiment as run_carriage_experiment
-from .fit import FitResult as FitResult
+from .fit import carriage_experiment as carriage_experiment
+from .fit import closed_loop_errors as closed_loop_errors
 from .fit import fit_closed_loop as fit_closed_loop
 from .fit import holdout_split as holdout_split
 from .fit import initial_guess as initial_guess

@@ -1,12 +1,17 @@
-"""The EMPS carriage models and their closed-loop simulation of a record.
+"""The EMPS rig: its constants, its carriage models by friction law, and
+their closed loop (`frictionjax.ClosedLoop`) built and simulated over a
+record.
 
 A model is named by its friction law's registry name (any law of
 `frictionjax.models.FRICTION_MODELS`: "coulomb_viscous",
 "coulomb_viscous_asymmetric", "lugre", "elastoplastic", "gms", ...) and takes
-its parameters from one flat dict of floats (or JAX scalars, so the same code
-runs under `jax.jacfwd`). The closed loop is started from the record: the
-controller's memory is solved from the first recorded outputs and the carriage
-starts at the measured position and estimated velocity.
+its parameters from one flat dict of floats, by the carriage's names (`M`,
+`offset`, `gtau`, `kp`, `kv`, `vmax`, `latency` and the law's own). The
+closed loop is started from the record (`LoopStart`): the controller's
+memory is solved from the first recorded outputs and the carriage starts at
+the measured position and estimated velocity. Fitting is the general
+engine's (`identification.fit` on an
+`identification.problems.ClosedLoopProblem`).
 """
 
 import equinox as eqx
@@ -17,9 +22,9 @@ from jaxtyping import Array, Float
 from frictionjax import (
     AbstractFriction,
     Carriage,
+    ClosedLoop,
     EMPSController,
     SampledRecord,
-    simulate_closed_loop,
 )
 from frictionjax.models import (
     FRICTION_MODELS,
@@ -27,12 +32,20 @@ from frictionjax.models import (
     friction_parameters,
 )
 
-from ..experiments import UNCONSTRAINED
+from ..fields import leaves
+from ..problems.closed_loop import LoopStart as LoopStart
+from ..transforms import Identity
 from .data import EMPSRecord
 
 
 def _has_unconstrained_fields(model: str) -> bool:
-    return any(name in UNCONSTRAINED for name in friction_parameters(model))
+    # a spline's raw increments or a network's weights: entries with no
+    # bounds, which the learned fits take (`identification.fit_learned`)
+    law = FRICTION_MODELS[model]()
+    return any(
+        isinstance(leaf.transform, Identity) and leaf.path.entry is not None
+        for leaf in leaves(law)
+    )
 
 
 def _carriage_parameters(model: str) -> tuple[str, ...]:
@@ -54,12 +67,6 @@ MODEL_PARAMETERS = {
     for model, law in FRICTION_MODELS.items()
     if law.continuous and not _has_unconstrained_fields(model)
 }
-
-#: Parameters that may take either sign (all others are > 0, fitted in logs).
-SIGNED_PARAMETERS = frozenset({"offset"})
-
-#: Parameters bounded to `[0, dt]`, fitted as `dt*sigmoid(theta)`.
-LATENCY_PARAMETERS = frozenset({"latency"})
 
 #: Known constants of the EMPS rig and of the smoothing, by TOML name.
 EMPS_CONSTANTS = {
@@ -158,51 +165,31 @@ def build_controller(values: dict, delay: int = 1, dt: float = 1e-3) -> EMPSCont
     )
 
 
-class LoopStart(eqx.Module):
-    """What a closed-loop simulation of a record starts from.
+def carriage_loop(
+    law: AbstractFriction,
+    values: dict,
+    delay: int = 1,
+    dt: float = 1e-3,
+    substeps: int = 8,
+    integrator: str = "rk4",
+) -> ClosedLoop:
+    """The EMPS closed loop with the friction law `law` (any
+    `AbstractFriction`, the flexible laws included): carriage `M`, `gtau`,
+    `offset` and controller `kp`, `kv`, `vmax`, `latency` (where `values` has
+    one) from `values`."""
+    return ClosedLoop(
+        carriage=carriage_with(law, values),
+        controller=build_controller(values, delay=delay, dt=dt),
+        substeps=substeps,
+        integrator=integrator,
+    )
 
-    Attributes:
-        reference: `qg`, m, one per sample.
-        history: `(q(-2), q(-1))`, m, solved from the first recorded outputs.
-        initial_outputs: the outputs pending at the start (`delay` of them; the
-            first recorded `vir`, V, stands in for the unknown earlier ones).
-        x0: measured position at the start, m.
-        v0: the controller's velocity estimate at the start, m/s.
-        dt: sample period, s.
-        pulses: the record's known input added to the controller's output
-            after its saturation, V, one per sample (`None`: the record has
-            none); `EMPSRecord.pulse_output`.
-    """
 
-    reference: Float[Array, " n"]
-    history: Float[Array, " 2"]
-    initial_outputs: Float[Array, " delay"]
-    x0: Float[Array, ""]
-    v0: Float[Array, ""]
-    dt: float = eqx.field(static=True)
-    pulses: Float[Array, " n"] | None = None
-
-    @classmethod
-    def from_record(cls, record: EMPSRecord, values: dict, delay: int = 1):
-        """The start of `record` for the loop with gains from `values` (and
-        `gtau`, where the record has pulses in N): the controller's own
-        outputs are `vir` less the pulses (`EMPSRecord.pulse_output`)."""
-        controller = build_controller(values, delay=delay, dt=record.dt)
-        pulses = record.pulse_output(float(values["gtau"]))
-        outputs = record.vir if pulses is None else record.vir - pulses
-        history = controller.history_from_record(record.qm, record.qg, outputs)
-        velocity = controller.velocity_estimate(record.qm[0], history[1], history[0])
-        return cls(
-            reference=jnp.asarray(record.qg),
-            history=jnp.asarray(history),
-            initial_outputs=jnp.full(
-                (delay + (controller.latency is not None),), record.vir[0]
-            ),
-            x0=jnp.asarray(record.qm[0]),
-            v0=jnp.asarray(velocity),
-            dt=record.dt,
-            pulses=None if pulses is None else jnp.asarray(pulses),
-        )
+def loop_start(record: EMPSRecord, values: dict, delay: int = 1) -> LoopStart:
+    """The start of `record` for the loop with gains from `values` (and
+    `gtau`, where the record has pulses in N) and its `latency` if any."""
+    controller = build_controller(values, delay=delay, dt=record.dt)
+    return LoopStart.from_record(record, controller, float(values["gtau"]))
 
 
 def simulate_from(
@@ -266,20 +253,15 @@ def simulate_law(
             (`LoopStart.pulses`, the record's). The returned `voltage` then
             includes the pulses, as a record's `vir` does.
     """
-    controller = build_controller(values, delay=delay, dt=start.dt)
-    carriage = carriage_with(law, values, x0=start.x0, v0=start.v0)
-    if pulses is None:
-        pulses = start.pulses
-    return simulate_closed_loop(
-        carriage,
-        controller,
-        start.reference,
-        start.history,
-        start.initial_outputs,
-        substeps=substeps,
-        integrator=integrator,
-        added_output=pulses,
-    )
+    if pulses is not None:
+        start = eqx.tree_at(
+            lambda s: s.pulses,
+            start,
+            jnp.asarray(pulses, dtype=float),
+            is_leaf=lambda x: x is None,
+        )
+    loop = carriage_loop(law, values, delay, start.dt, substeps, integrator)
+    return start.simulate(loop)
 
 
 def simulate_record(
@@ -296,7 +278,7 @@ def simulate_record(
     output, so to the motor and to the simulated voltage alike.
     """
     values = {**EMPS_CONSTANTS, **values}
-    start = LoopStart.from_record(record, values, delay)
+    start = loop_start(record, values, delay)
     return simulate_from(model, values, start, delay, substeps)
 
 

@@ -11,10 +11,11 @@ and scored there (hold-out).
 import time
 from dataclasses import dataclass
 
+from ..solution import FitSolution
 from . import PUBLISHED
 from .closed_loop import EMPS_CONSTANTS, simulate_record, window_errors
 from .data import EMPSRecord
-from .fit import FitResult, fit_closed_loop, holdout_split, nested_start
+from .fit import closed_loop_errors, fit_closed_loop, holdout_split, nested_start
 from .idim import idim_ls
 
 
@@ -112,7 +113,7 @@ def fit_variant(record: EMPSRecord, row: Variant, fitted: dict | None = None):
     `fitted`.
 
     Returns:
-        The `FitResult`.
+        The `FitSolution` (its `systems["emps"]` the fitted loop).
     """
     fitted = {} if fitted is None else fitted
     initial = None
@@ -188,15 +189,16 @@ def comparison(record: EMPSRecord, variants=VARIANTS, holdout: bool = True) -> l
         rows.append(entry)
     # Fits by label, of the whole record and of its first two thirds: a
     # variant's `start_from` fit is made once and shared.
-    whole: dict[str, FitResult] = {}
-    early_fits: dict[str, FitResult] = {}
+    whole: dict[str, FitSolution] = {}
+    early_fits: dict[str, FitSolution] = {}
     for variant in variants:
         result = whole.get(variant.label) or fit_variant(record, variant, whole)
+        loop = result.systems["emps"]
         entry = {
             "label": variant.label,
             "params": {n: result.params[n] for n in variant.names},
             "stderr": result.stderr,
-            "errors": result.errors,
+            "errors": closed_loop_errors(record, loop),
             "size": len(variant.names),
             "iterations": result.iterations,
             "converged": result.converged,
@@ -209,13 +211,10 @@ def comparison(record: EMPSRecord, variants=VARIANTS, holdout: bool = True) -> l
             early = early_fits.get(variant.label) or fit_variant(
                 record.window(0, row), variant, early_fits
             )
+            early_loop = early.systems["emps"]
             entry["holdout_params"] = {n: early.params[n] for n in variant.names}
-            entry["holdout_errors"] = _errors(
-                variant.model, early.params, record, variant.delay, tail
-            )
-            entry["holdout_fit_errors"] = _errors(
-                variant.model, early.params, record, variant.delay, head
-            )
+            entry["holdout_errors"] = closed_loop_errors(record, early_loop, tail)
+            entry["holdout_fit_errors"] = closed_loop_errors(record, early_loop, head)
             entry["holdout_wall_s"] = early.wall_s
             entry["holdout_iterations"] = early.iterations
             entry["holdout_converged"] = early.converged
@@ -267,7 +266,7 @@ def main(argv=None) -> int:
     import json
     import sys
 
-    from frictionjax.cli.common import write_text_atomic
+    from frictionjax.atomic import write_text_atomic
 
     from .data import DATA_ENV, record_and_output
 

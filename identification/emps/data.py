@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..records import DataError, has_column, read_columns
+from ..errors import DataError
+from ..formats.csv import has_column, read_columns
 
 #: Columns the record must have, in any order.
 COLUMNS = ("t", "qm", "qg", "vir")
@@ -195,8 +196,7 @@ def find_emps_data(
 
 def record_and_output(data: str | Path | None, out: str | Path):
     """What an EMPS script starts from: the record (`data`, else as
-    `find_emps_data` finds it), its path, and the output directory, made
-    ready (`frictionjax.cli.common.prepare_out_dir`).
+    `find_emps_data` finds it), its path, and the output directory, made.
 
     Returns:
         `(record, path, out_dir)`.
@@ -205,8 +205,6 @@ def record_and_output(data: str | Path | None, out: str | Path):
         ValueError: no data file, a bad record, or an unusable output
             directory; the message names which.
     """
-    from frictionjax.cli.common import prepare_out_dir
-
     path = find_emps_data(data)
     if path is None and data is not None:
         raise EMPSDataError(f"--data: no {DATA_NAME} at {data}")
@@ -215,4 +213,9 @@ def record_and_output(data: str | Path | None, out: str | Path):
             f"data: no EMPS data file found (give --data or {DATA_ENV})"
         )
     record = load_emps(path)
-    return record, path, prepare_out_dir(out)
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise EMPSDataError(f"--out: cannot create directory {out}: {error.strerror}")
+    return record, path, out

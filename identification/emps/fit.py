@@ -1,9 +1,10 @@
 """Closed-loop identification of the EMPS carriage by input or output error.
 
-The model's closed loop is simulated over the record (the controller is part
-of the model) and its parameters are adjusted by the project's
-Levenberg-Marquardt (`identification.levenberg_marquardt`, the engine of every
-fit) with forward-mode Jacobians through the whole simulation:
+The carriage's closed loop (`frictionjax.ClosedLoop`, the controller part of
+the model) is simulated over the record and its parameters are adjusted by
+the general engine (`identification.fit` on an
+`identification.problems.ClosedLoopProblem`), with Levenberg-Marquardt on
+forward-mode Jacobians through the whole simulation:
 
 - input error (`loss="input"`, the benchmark authors' recommendation for
   closed-loop data): the simulated controller output against the recorded
@@ -12,11 +13,13 @@ fit) with forward-mode Jacobians through the whole simulation:
   is nearly insensitive to the parameters when the loop tracks well;
 - `loss="both"`: the two stacked, each as a relative error in percent.
 
-Positive parameters are fitted in log space. Standard errors come from the
-Gauss-Newton approximation of the Fisher information at the optimum,
-`s^2*(J^T J)^-1` with `s^2 = ||r||^2/(N - P)`; the residuals of a closed-loop
-record are correlated in time, so these are lower bounds on the real
-uncertainty.
+Each parameter moves in the coordinate its field declares: log for the mass
+and the friction levels, none for the signed `offset`, `dt*sigmoid` for the
+latency in `[0, dt]` (`identification.transforms`). Standard errors come
+from the Gauss-Newton approximation of the Fisher information at the
+optimum, `s^2*(J^T J)^-1` with `s^2 = ||r||^2/(N - P)`; the residuals of a
+closed-loop record are correlated in time, so these are lower bounds on the
+real uncertainty.
 
 Reference: A. Janot, M. Gautier, M. Brunot, "Data Set and Reference Models of
 EMPS", Workshop on Nonlinear System Identification Benchmarks, 2019;
@@ -24,14 +27,9 @@ A. Janot, P.-O. Vandanjon, M. Gautier, "A generic instrumental variable
 approach for industrial robot identification", IEEE TCST 22(1), 2014.
 """
 
-import time
-from dataclasses import dataclass, field
+import math
 
-import equinox as eqx
-import jax
-import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
 
 from frictionjax.models import (
     FRICTION_MODELS,
@@ -39,77 +37,31 @@ from frictionjax.models import (
     friction_parameters,
 )
 
-from ..levenberg_marquardt import levenberg_marquardt
-from ..uncertainty import gauss_newton_uncertainty
+from .._fit import fit
+from ..experiment import Experiment
+from ..fitters import LevenbergMarquardt
+from ..problems.closed_loop import LOSSES as LOSSES
+from ..problems.closed_loop import closed_loop_problem
+from ..solution import FitSolution
 from .closed_loop import (
     EMPS_CONSTANTS,
-    LATENCY_PARAMETERS,
     MODEL_PARAMETERS,
-    SIGNED_PARAMETERS,
-    LoopStart,
+    build_friction,
+    carriage_loop,
     check_model,
-    simulate_from,
-    simulate_record,
+    default_integrator,
+    default_substeps,
     simulation_errors,
 )
 from .data import EMPSRecord
 from .idim import idim_ls
 
-LOSSES = ("input", "output", "both")
-
-
-@dataclass
-class FitResult:
-    """The outcome of one closed-loop fit.
-
-    Attributes:
-        model: carriage model name.
-        params: fitted values (and the fixed ones), by name, SI units.
-        stderr: standard errors of the fitted parameters.
-        initial: the starting values.
-        loss: final `0.5*||r||^2` with `r` in percent of the measured norm.
-        iterations: Levenberg-Marquardt iterations.
-        wall_s: wall time of the fit (compile included), s.
-        converged: whether the relative cost decrease fell below `tol`.
-        errors: relative errors (percent) of position, velocity and force of
-            the closed-loop simulation on the fitted rows.
-        fitted: the names that were fitted.
-        history: cost after each accepted iteration.
-    """
-
-    model: str
-    params: dict
-    stderr: dict
-    initial: dict
-    loss: float
-    iterations: int
-    wall_s: float
-    converged: bool
-    errors: dict
-    fitted: tuple
-    history: list = field(default_factory=list)
-
-    def to_json(self) -> dict:
-        """The `fit.json` contents (the keys every fit writes, docs/file-formats.md,
-        plus `errors`)."""
-        return {
-            "params": {name: self.params[name] for name in self.fitted},
-            "stderr": self.stderr,
-            "initial": {name: self.initial[name] for name in self.fitted},
-            "loss": self.loss,
-            "iterations": self.iterations,
-            "wall_s": self.wall_s,
-            "converged": self.converged,
-            "model": self.model,
-            "known": {k: v for k, v in self.params.items() if k not in self.fitted},
-            "errors_percent": self.errors,
-        }
-
 
 def fittable(model: str) -> tuple:
-    """Names `fit_closed_loop` may fit for `model`: its default parameters
-    (`MODEL_PARAMETERS`), the law's shape parameters, `offset` and the
-    controller `latency`."""
+    """The carriage names a fit of `model` is commonly asked for: its default
+    parameters (`MODEL_PARAMETERS`), the law's shape parameters, `offset`
+    and the controller `latency` (any other float of the loop may be fitted
+    too, by its full path)."""
     check_model(model)
     shape = tuple(
         name
@@ -118,40 +70,6 @@ def fittable(model: str) -> tuple:
     )
     extra = ("offset",) if "offset" not in MODEL_PARAMETERS[model] else ()
     return MODEL_PARAMETERS[model] + shape + extra + ("latency",)
-
-
-def _kind(name: str) -> str:
-    if name in SIGNED_PARAMETERS:
-        return "linear"
-    if name in LATENCY_PARAMETERS:
-        return "fraction"
-    return "log"
-
-
-def _to_theta(kind: str, value: float, dt: float) -> float:
-    if kind == "log":
-        return float(np.log(value))
-    if kind == "fraction":
-        fraction = float(np.clip(value / dt, 1e-6, 1 - 1e-6))
-        return float(np.log(fraction / (1.0 - fraction)))
-    return float(value)
-
-
-def _from_theta(kind: str, theta, dt: float):
-    if kind == "log":
-        return jnp.exp(theta)
-    if kind == "fraction":
-        return dt * jax.nn.sigmoid(theta)
-    return theta
-
-
-def _dvalue_dtheta(kind: str, value: float, dt: float) -> float:
-    if kind == "log":
-        return value
-    if kind == "fraction":
-        fraction = value / dt
-        return dt * fraction * (1.0 - fraction)
-    return 1.0
 
 
 def initial_guess(record: EMPSRecord, model: str, gain: float) -> dict:
@@ -224,54 +142,48 @@ def nested_start(model: str, values: dict) -> dict:
     return start
 
 
-class _Problem(eqx.Module):
-    """The residual of one fit as a function of the transformed parameters."""
-
-    model: str = eqx.field(static=True)
-    names: tuple = eqx.field(static=True)
-    kinds: tuple = eqx.field(static=True)
-    dt: float = eqx.field(static=True)
-    loss: str = eqx.field(static=True)
-    delay: int = eqx.field(static=True)
-    substeps: int | None = eqx.field(static=True)
-    base: dict
-    start: LoopStart
-    vir: Float[Array, " n"]
-    qm: Float[Array, " n"]
-    vir_norm: float = eqx.field(static=True)
-    qm_norm: float = eqx.field(static=True)
-
-    def values(self, theta):
-        values = dict(self.base)
-        for i, (name, kind) in enumerate(zip(self.names, self.kinds)):
-            values[name] = _from_theta(kind, theta[i], self.dt)
-        return values
-
-    def __call__(self, theta):
-        simulated = simulate_from(
-            self.model, self.values(theta), self.start, self.delay, self.substeps
-        )
-        parts = []
-        if self.loss in ("input", "both"):
-            parts.append(100.0 * (self.vir - simulated.voltage) / self.vir_norm)
-        if self.loss in ("output", "both"):
-            parts.append(100.0 * (self.qm - simulated.position) / self.qm_norm)
-        return jnp.concatenate(parts)
+#: The carriage fit's Levenberg-Marquardt: converged when an accepted step
+#: lowers the loss by less than `tol` (relative) or no step lowers it; no
+#: test in standard errors (the residuals are percent, not weighted by a
+#: noise level) and no bound on a step.
+def carriage_fitter(tol: float = 1e-6) -> LevenbergMarquardt:
+    """The Levenberg-Marquardt of the carriage fit (`fit_closed_loop`)."""
+    return LevenbergMarquardt(
+        loss_rtol=tol, param_atol=math.inf, decrement_tol=None, max_step=None
+    )
 
 
-@eqx.filter_jit
-def _residual(problem: _Problem, theta):
-    return problem(theta)
-
-
-@eqx.filter_jit
-def _residual_and_jacobian(problem: _Problem, theta):
-    def with_aux(theta):
-        r = problem(theta)
-        return r, r
-
-    jacobian, residual = jax.jacfwd(with_aux, has_aux=True)(theta)
-    return residual, jacobian
+def carriage_experiment(
+    record: EMPSRecord,
+    model: str,
+    values: dict,
+    delay: int = 1,
+    substeps: int | None = None,
+    name: str = "emps",
+    law=None,
+    integrator: str | None = None,
+) -> Experiment:
+    """The `identification.Experiment` of `record` with the carriage model
+    `model` (or the friction law `law` itself) at `values` (the carriage's
+    names, `EMPS_CONSTANTS` completing them)."""
+    values = {**EMPS_CONSTANTS, **values}
+    if law is None:
+        law = build_friction(model, values)
+        substeps = default_substeps(model) if substeps is None else substeps
+        integrator = default_integrator(model) if integrator is None else integrator
+    loop = carriage_loop(
+        law, values, delay, record.dt, substeps or 8, integrator or "rk4"
+    )
+    return Experiment(
+        name=name,
+        system=loop,
+        record=record,
+        measured=("vir",),
+        noise_sd=1.0,
+        noise_sd_given=False,
+        kind="carriage",
+        model=model,
+    )
 
 
 def fit_closed_loop(
@@ -285,7 +197,8 @@ def fit_closed_loop(
     substeps: int | None = None,
     max_iterations: int = 40,
     tol: float = 1e-6,
-) -> FitResult:
+    progress: bool = False,
+) -> FitSolution:
     """Fit the carriage model to a closed-loop record.
 
     Args:
@@ -295,135 +208,64 @@ def fit_closed_loop(
         initial: starting values by name; missing ones from `initial_guess`.
         known: rig constants and fixed parameters (`gtau`, `kp`, `kv`,
             `vmax`, `n`, ...); missing ones from `EMPS_CONSTANTS`.
-        names: parameters to fit (default: the model's, `MODEL_PARAMETERS`).
+        names: parameters to fit (default: the model's, `MODEL_PARAMETERS`);
+            any float of the loop by name.
         loss: "input" (controller output), "output" (position) or "both".
         delay: controller output delay, samples.
         substeps: integrator steps per period (default by model).
-        max_iterations: Levenberg-Marquardt iteration limit.
+        max_iterations: the most Levenberg-Marquardt steps.
         tol: stop when the relative cost decrease of an accepted step is below.
+        progress: show the fit's progress bar.
 
     Returns:
-        A `FitResult`.
+        A `FitSolution`; its `systems[0]` is the fitted closed loop
+        (`closed_loop_errors` scores it on any record).
     """
-    started = time.perf_counter()
     check_model(model)
     if loss not in LOSSES:
         raise ValueError(f"loss: expected one of {LOSSES}, got {loss!r}")
     names = tuple(MODEL_PARAMETERS[model] if names is None else names)
-    allowed = fittable(model)
-    for name in names:
-        if name not in allowed:
-            raise ValueError(
-                f"params: {name!r} cannot be fitted for model {model!r} "
-                f"(choose from {list(allowed)})"
-            )
     constants = {**EMPS_CONSTANTS, **(known or {})}
     start = {**initial_guess(record, model, constants["gtau"]), **(initial or {})}
     base = {**constants, **start}
     if "latency" in names and "latency" not in base:
         base["latency"] = 0.5 * record.dt
     defaults = default_parameters(model)
-    base |= {name: defaults[name] for name in names if name not in base}
-    kinds = tuple(_kind(name) for name in names)
-    for name, kind in zip(names, kinds):
-        if kind == "log" and not base[name] > 0:
-            raise ValueError(f"initial: {name} must be > 0, got {base[name]!r}")
-        if kind == "fraction" and not 0 <= base[name] <= record.dt:
-            raise ValueError(f"initial: {name} must be in [0, dt], got {base[name]!r}")
-    problem = _Problem(
-        model=model,
-        names=names,
-        kinds=kinds,
-        dt=record.dt,
-        loss=loss,
-        delay=delay,
-        substeps=substeps,
-        base={k: jnp.asarray(float(v)) for k, v in base.items()},
-        start=LoopStart.from_record(record, base, delay),
-        vir=jnp.asarray(record.vir),
-        qm=jnp.asarray(record.qm),
-        vir_norm=float(np.linalg.norm(record.vir)),
-        qm_norm=float(np.linalg.norm(record.qm)),
-    )
-    theta = jnp.asarray(
-        [_to_theta(kind, base[n], record.dt) for n, kind in zip(names, kinds)]
-    )
-    theta, iterations, converged, history, jacobian, residual = _levenberg_marquardt(
-        problem, theta, max_iterations, tol
-    )
-    values = {k: float(v) for k, v in problem.values(theta).items()}
-    derivative = [_dvalue_dtheta(k, values[n], record.dt) for n, k in zip(names, kinds)]
-    stderr = _standard_errors(names, derivative, jacobian, residual)
-    simulated = simulate_record(model, values, record, delay, substeps)
-    return FitResult(
-        model=model,
-        params=values,
-        stderr=stderr,
-        initial={k: float(v) for k, v in base.items()},
-        loss=float(0.5 * residual @ residual),
-        iterations=iterations,
-        wall_s=time.perf_counter() - started,
-        converged=bool(converged),
-        errors=simulation_errors(
-            record, simulated.position, simulated.voltage, values["gtau"]
-        ),
-        fitted=names,
-        history=history,
+    base |= {
+        name: defaults[name] for name in names if name in defaults and name not in base
+    }
+    experiment = carriage_experiment(record, model, base, delay, substeps)
+    try:
+        problem = closed_loop_problem([experiment], names, loss=loss)
+    except ValueError as error:
+        raise ValueError(f"params: {error}") from None
+    return fit(
+        problem,
+        carriage_fitter(tol),
+        stages=(1.0,),
+        max_iterations=max_iterations + 1,
+        strategy="continuation",
+        progress=progress,
+        optimizer_name="lm",
     )
 
 
-def _levenberg_marquardt(problem, theta, max_iterations, tol):
-    """The project's Levenberg-Marquardt (`identification.levenberg_marquardt`)
-    on the carriage residuals: converged when an accepted step lowers the
-    cost by less than `tol` (relative), or when no step lowers it."""
+def closed_loop_errors(record: EMPSRecord, loop, rows=slice(None)) -> dict:
+    """The relative errors (percent) of position, velocity and force of the
+    closed loop `loop` (a fitted `frictionjax.ClosedLoop`, e.g.
+    `FitSolution.systems[0]`) simulated over the whole `record`, scored on
+    its rows `rows`."""
+    from ..problems.closed_loop import LoopStart
 
-    history: list = []
-
-    def linearize(th):
-        residual, jacobian = (
-            np.asarray(a) for a in _residual_and_jacobian(problem, jnp.asarray(th))
-        )
-        value = 0.5 * float(residual @ residual)
-        gradient, hessian = jacobian.T @ residual, jacobian.T @ jacobian
-        ok = bool(np.isfinite(value)) and bool(np.all(np.isfinite(jacobian)))
-        if not history:  # the starting cost (the engine appends accepted ones)
-            history.append(value)
-        return value, gradient, hessian, ok, (residual, jacobian)
-
-    def trial_loss(th):
-        residual = np.asarray(_residual(problem, jnp.asarray(th)))
-        value = 0.5 * float(residual @ residual)
-        return value, bool(np.isfinite(value))
-
-    theta, value, iterations, _, state, converged, _ = levenberg_marquardt(
-        linearize,
-        trial_loss,
-        np.asarray(theta),
-        max_iterations + 1,
-        loss_rtol=tol,
-        param_atol=np.inf,
-        decrement_tol=None,
-        history=history,
+    start = LoopStart.from_record(record, loop.controller, float(loop.carriage.gain))
+    simulated = start.simulate(loop)
+    part = record.window(rows.start or 0, rows.stop or len(record))
+    return simulation_errors(
+        part,
+        np.asarray(simulated.position)[rows],
+        np.asarray(simulated.voltage)[rows],
+        float(loop.carriage.gain),
     )
-    residual, jacobian = state["residuals"]
-    return theta, iterations - 1, converged, history, jacobian, residual
-
-
-def _standard_errors(names, derivative, jacobian, residual) -> dict:
-    """Standard errors from the Gauss-Newton Fisher information with the noise
-    variance estimated from the residuals, `s^2 = |r|^2/(N - P)`
-    (`identification.gauss_newton_uncertainty`)."""
-    rows, columns = jacobian.shape
-    variance = float(residual @ residual) / max(rows - columns, 1)
-    # Only dp/dtheta enters the standard errors; the values are placeholders.
-    uncertainty = gauss_newton_uncertainty(
-        names,
-        {n: 1.0 for n in names},
-        jacobian.T @ jacobian,
-        noise_scale=variance,
-        value_derivative=dict(zip(names, derivative)),
-    )
-    return uncertainty.stderr
 
 
 def holdout_split(record: EMPSRecord, fraction: float = 2.0 / 3.0) -> int:

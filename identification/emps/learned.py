@@ -1,8 +1,10 @@
 """The flexible friction laws on the EMPS carriage: a spline Stribeck curve
 (`spline_lugre`, `spline_lugre_asymmetric`) and LuGre plus a network
-correction (`greybox_lugre`), fitted by optax through the closed loop.
+correction (`greybox_lugre`), fitted by the general learned fit
+(`identification.fit_learned`) through the closed loop; what is the
+benchmark's own here is where each law starts and what it fits.
 
-The objective is the input error of `identification.emps.fit` (the simulated
+The objective is the input error of the carriage's problem (the simulated
 controller output against the recorded `vir`), as a squared relative error
 in percent, `0.5*(100*||vir - u_sim||/||vir||)^2` over the fitted rows, plus
 `regularization*roughness(law)` (`identification.learned.roughness`). Its
@@ -35,34 +37,21 @@ nearly flat at `Fc`.
 import time
 from dataclasses import dataclass, field
 
-import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
 
-from frictionjax import AbstractFriction, LuGre, SampledRecord
+from frictionjax import AbstractFriction, LuGre
 from frictionjax.friction import AsymmetricSplineLuGre, GreyBoxLuGre, SplineLuGre
 from frictionjax.friction.greybox import DEFAULT_WIDTH, zero_correction
 from frictionjax.friction.spline import inverse_softplus
 
-from ..learned import (
-    EarlyStoppingRun,
-    constrained,
-    minimize_with_early_stopping,
-    roughness,
-    scores,
-    unconstrained,
-)
-from .closed_loop import (
-    EMPS_CONSTANTS,
-    LoopStart,
-    simulate_law,
-    simulation_errors,
-    window_errors,
-)
+from ..learned import LEARNED_MODELS as LEARNED_MODELS
+from ..learned import LearnedFit, fit_learned, structure
+from ..learned import template_law as _template_law
+from ..problems.closed_loop import closed_loop_problem
+from .closed_loop import EMPS_CONSTANTS
 from .data import EMPSRecord
-from .fit import _from_theta, _kind, _to_theta
+from .fit import carriage_experiment, closed_loop_errors
 
 #: Knot speeds of the carriage's spline curves, m/s: dense where the LuGre
 #: fit's Stribeck curve bends (Vs = 13 mm/s), up to the record's 0.2 m/s.
@@ -87,9 +76,6 @@ LUGRE_VARIANT = "LuGre + latency"
 
 #: The LuGre values a start is made from.
 LUGRE_NAMES = ("sigma0", "sigma1", "sigma2", "Fc", "Fs", "Vs")
-
-#: The flexible laws this module fits.
-LEARNED_MODELS = ("spline_lugre", "spline_lugre_asymmetric", "greybox_lugre")
 
 #: The law's fields fitted with it (scalars in logs, arrays and networks as
 #: they are).
@@ -205,176 +191,39 @@ def start_law(
     return law, how
 
 
-class CarriageObjective(eqx.Module):
-    """Input error of the carriage closed loop as a function of a flexible
-    law's coordinates (`identification.learned.EarlyStoppingObjective`).
-
-    The coordinates are `{"law": unconstrained(law, fields), "carriage":
-    {name: theta}}`, `theta` as `identification.emps.fit` moves M (log),
-    offset (linear) and latency (`dt*sigmoid`).
-
-    Attributes:
-        law: the starting law; its fields not in the coordinates stay.
-        base: every carriage and rig value (`M`, `offset`, `latency`, `gtau`,
-            `kp`, `kv`, `vmax`), SI.
-        carriage_fields: the carriage values in the coordinates.
-        start: the loop's start (`LoopStart.from_record`).
-        vir: the recorded controller output, V.
-        ts: sample times from the first row, s.
-        split: the first validation time, s (rows from it are not fitted).
-        regularization: weight of `roughness`.
-        delay, substeps, integrator: the loop's simulation.
-    """
-
-    law: AbstractFriction
-    base: dict
-    carriage_fields: tuple = eqx.field(static=True)
-    start: LoopStart
-    vir: Float[Array, " n"]
-    ts: Float[Array, " n"]
-    split: float = eqx.field(static=True)
-    regularization: Float[Array, ""]
-    delay: int = eqx.field(static=True, default=0)
-    substeps: int = eqx.field(static=True, default=8)
-    integrator: str = eqx.field(static=True, default="rk4")
-
-    def values(self, u: dict) -> dict:
-        """The carriage values at `u`, SI."""
-        values = dict(self.base)
-        for name in self.carriage_fields:
-            values[name] = _from_theta(_kind(name), u["carriage"][name], self.start.dt)
-        return values
-
-    def simulate(self, u: dict) -> SampledRecord:
-        """The closed loop over the rows at `u`."""
-        law = constrained(self.law, u["law"])
-        return simulate_law(
-            law, self.values(u), self.start, self.delay, self.substeps, self.integrator
-        )
-
-    def _squared_fraction(self, voltage, mask) -> Float[Array, ""]:
-        # ||vir - voltage||^2/||vir||^2 over the rows of `mask`.
-        r = jnp.where(mask, self.vir - voltage, 0.0)
-        reference = jnp.sum(jnp.where(mask, jnp.square(self.vir), 0.0))
-        return jnp.sum(jnp.square(r)) / reference
-
-    def loss(self, u: dict, t_end) -> Float[Array, ""]:
-        """`0.5*(force error %)^2` over the fitted rows up to `t_end` (s from
-        the first row) plus the penalty; infinite where the loop diverged."""
-        mask = (self.ts <= t_end) & (self.ts < self.split)
-        voltage = self.simulate(u).voltage
-        value = 0.5 * 1e4 * self._squared_fraction(voltage, mask)
-        value = value + self.regularization * roughness(constrained(self.law, u["law"]))
-        return jnp.where(jnp.isfinite(value), value, jnp.inf)
-
-    def scores(self, u: dict) -> tuple[Float[Array, ""], Float[Array, ""]]:
-        """The force errors (percent) of the fitted and validation rows;
-        without validation rows (`split` infinite) the fitted rows' twice,
-        so that the fitted error picks the parameters."""
-        voltage = self.simulate(u).voltage
-        fitted = self.ts < self.split
-        out = [
-            100.0 * jnp.sqrt(self._squared_fraction(voltage, mask))
-            for mask in (fitted, ~fitted)
-        ]
-        if not np.isfinite(self.split):
-            out[1] = out[0]
-        return tuple(jnp.where(jnp.isfinite(s), s, jnp.nan) for s in out)
-
-
-def carriage_objective(
-    record: EMPSRecord,
-    law: AbstractFriction,
-    values: dict,
-    fields,
-    carriage_fields=("M", "offset", "latency"),
-    validation: float = 0.25,
-    regularization: float = 0.0,
-    delay: int = 0,
-    substeps: int = 8,
-    integrator: str = "rk4",
-) -> tuple[CarriageObjective, dict]:
-    """The objective over `record` and its starting coordinates.
-
-    Args:
-        record: the rows handed to the fit; its last `validation` fraction
-            is not fitted (early stopping only).
-        law: the starting law.
-        fields: its fitted fields (`LAW_FIELDS`).
-        values: M, offset, latency (s) and the rig constants (missing ones
-            from `EMPS_CONSTANTS`).
-        carriage_fields: the carriage values fitted with the law.
-        validation: fraction of the rows at their end kept for early
-            stopping (0 <= validation < 1).
-        regularization: weight of `roughness`.
-        delay, substeps, integrator: the loop's simulation.
-    """
-    if not 0.0 <= validation < 1.0:
-        raise ValueError(f"validation must be in [0, 1), got {validation!r}")
-    values = {**EMPS_CONSTANTS, **values}
-    ts = record.t - record.t[0]
-    split = np.inf
-    if validation:
-        split = float(ts[int(round((1.0 - validation) * len(record)))])
-    objective = CarriageObjective(
-        law=law,
-        base={k: jnp.asarray(float(v)) for k, v in values.items()},
-        carriage_fields=tuple(carriage_fields),
-        start=LoopStart.from_record(record, values, delay),
-        vir=jnp.asarray(record.vir),
-        ts=jnp.asarray(ts),
-        split=float(split),
-        regularization=jnp.asarray(float(regularization)),
-        delay=delay,
-        substeps=substeps,
-        integrator=integrator,
-    )
-    u = {
-        "law": unconstrained(law, tuple(fields)),
-        "carriage": {
-            n: jnp.asarray(_to_theta(_kind(n), float(values[n]), record.dt))
-            for n in carriage_fields
-        },
-    }
-    return objective, u
-
-
 @dataclass
 class CarriageLearnedFit:
-    """Outcome of `fit_learned_carriage`.
+    """A flexible law's fit to the carriage (`fit_learned_carriage`).
 
     Attributes:
         model: the law's registry name.
-        law: the fitted law (the early-stopping choice).
-        values: the carriage and rig values of the fit, SI.
-        fields: the law's fitted fields; carriage_fields: the carriage's.
-        size: the number of fitted scalars.
+        fit: the general learned fit (`identification.LearnedFit`): the law,
+            the fitted values, the scores (force errors, percent, of the
+            fitted and validation rows), the iterations and times.
+        values: every carriage and rig value at the result, SI.
         start: how the starting law was made.
-        start_scores, scores: force errors (percent) of the fitted and
-            validation rows at the start and at the end.
-        errors: `simulation_errors` over the rows handed to the fit.
-        run: the optimizer's record (`EarlyStoppingRun`: iterations,
-            history, wall_s of the iterations and compile_s apart).
-        options: integrator, substeps, delay, regularization, validation.
+        errors: the closed-loop errors (percent) over the rows handed to the
+            fit.
+        options: integrator, substeps, delay, regularization, validation,
+            stages.
     """
 
     model: str
-    law: AbstractFriction
+    fit: LearnedFit
     values: dict
-    fields: tuple
-    carriage_fields: tuple
-    size: int
     start: str
-    start_scores: tuple
-    scores: tuple
     errors: dict
-    run: EarlyStoppingRun
     options: dict = field(default_factory=dict)
 
+    @property
+    def law(self) -> AbstractFriction:
+        """The fitted law."""
+        return self.fit.law
 
-def fitted_size(u) -> int:
-    """The number of scalars in the coordinates `u`."""
-    return int(sum(np.size(leaf) for leaf in jax.tree.leaves(u)))
+    @property
+    def loop(self):
+        """The fitted closed loop."""
+        return next(iter(self.fit.systems.values()))
 
 
 def fit_learned_carriage(
@@ -400,8 +249,9 @@ def fit_learned_carriage(
         record: the rows handed to the fit (its last `validation` fraction
             picks the stopping point and is not fitted).
         model: one of `LEARNED_MODELS`.
-        lugre_values: the LuGre + latency fit's values (`FitResult.params`:
-            LuGre's parameters, M, offset, latency and the rig constants).
+        lugre_values: the LuGre + latency fit's values (LuGre's parameters,
+            M, offset, latency; the rig constants from `EMPS_CONSTANTS` where
+            missing).
         knots: spline knot speeds, m/s.
         width: grey-box hidden units.
         regularization: weight of `roughness` (default `REGULARIZATION`).
@@ -417,52 +267,36 @@ def fit_learned_carriage(
     """
     if model not in LEARNED_MODELS:
         raise ValueError(f"model: expected one of {LEARNED_MODELS}, got {model!r}")
+    if not 0.0 <= validation < 1.0:
+        raise ValueError(f"validation must be in [0, 1), got {validation!r}")
     if regularization is None:
         regularization = REGULARIZATION[model]
     law, how = start_law(model, lugre_values, knots, width)
-    objective, u = carriage_objective(
-        record,
-        law,
-        lugre_values,
-        LAW_FIELDS[model],
-        CARRIAGE_FIELDS[model],
-        validation,
-        regularization,
-        delay,
-        substeps,
-        integrator,
+    values = {**EMPS_CONSTANTS, **lugre_values}
+    experiment = carriage_experiment(
+        record, model, values, delay, substeps, law=law, integrator=integrator
     )
-    # (the loop's own compiled scores: the start costs no second compile)
-    start_scores = tuple(float(s) for s in scores(objective, u))
-    fitted_end = float(objective.ts[-1]) if not validation else objective.split
-    run = minimize_with_early_stopping(
-        objective,
-        u,
-        fitted_end,
+    problem = closed_loop_problem(
+        [experiment], LAW_FIELDS[model] + CARRIAGE_FIELDS[model]
+    )
+    fit = fit_learned(
+        problem,
         stages=stages,
         max_iterations=max_iterations,
+        regularization=regularization,
+        holdout=validation,
         check_every=check_every,
         patience=patience,
     )
-    values = {k: float(v) for k, v in objective.values(run.u).items()}
-    fitted_law = constrained(law, run.u["law"])
-    simulated = simulate_law(
-        fitted_law, values, objective.start, delay, substeps, integrator
-    )
+    loop = next(iter(fit.systems.values()))
+    from .kind import carriage_values
+
     return CarriageLearnedFit(
         model=model,
-        law=fitted_law,
-        values=values,
-        fields=LAW_FIELDS[model],
-        carriage_fields=CARRIAGE_FIELDS[model],
-        size=fitted_size(u),
+        fit=fit,
+        values=carriage_values(loop),
         start=how,
-        start_scores=start_scores,
-        scores=(run.train, run.held),
-        errors=simulation_errors(
-            record, simulated.position, simulated.voltage, values["gtau"]
-        ),
-        run=run,
+        errors=closed_loop_errors(record, loop),
         options={
             "integrator": integrator,
             "substeps": substeps,
@@ -474,45 +308,10 @@ def fit_learned_carriage(
     )
 
 
-def structure(law: AbstractFriction) -> dict:
-    """What rebuilds `law`'s shape besides its parameters: a spline's knots
-    (m/s), the grey-box network's width and depth and its scales."""
-    if isinstance(law, SplineLuGre | AsymmetricSplineLuGre):
-        return {"knots": list(law.knots)}
-    if isinstance(law, GreyBoxLuGre):
-        return {
-            "width": int(law.correction.width_size),
-            "depth": int(law.correction.depth),
-            "velocity_scale": law.velocity_scale,
-            "deflection_scale": law.deflection_scale,
-            "force_scale": law.force_scale,
-        }
-    return {}
-
-
 def template_law(model: str, shape: dict) -> AbstractFriction:
-    """A law of `model` with the structure `shape` (`structure`'s dict; the
-    class defaults where it is empty) and placeholder parameters."""
-    if model in ("spline_lugre", "spline_lugre_asymmetric"):
-        knots = tuple(float(k) for k in shape.get("knots", CARRIAGE_KNOTS))
-        zeros = jnp.zeros(len(knots) - 1)
-        if model == "spline_lugre":
-            return SplineLuGre(increments=zeros, knots=knots)
-        return AsymmetricSplineLuGre(
-            increments_pos=zeros, increments_neg=zeros, knots=knots
-        )
-    if model == "greybox_lugre":
-        scales = {
-            k: float(shape[k])
-            for k in ("velocity_scale", "deflection_scale", "force_scale")
-            if k in shape
-        }
-        network = zero_correction(
-            width=int(shape.get("width", DEFAULT_WIDTH)),
-            depth=int(shape.get("depth", 1)),
-        )
-        return GreyBoxLuGre(correction=network, **scales)
-    raise ValueError(f"model: expected one of {LEARNED_MODELS}, got {model!r}")
+    """A law of `model` with the structure `shape` (`structure`'s dict) and
+    placeholder parameters; a spline without knots takes `CARRIAGE_KNOTS`."""
+    return _template_law(model, {"knots": CARRIAGE_KNOTS, **shape})
 
 
 def fit_json(fit: CarriageLearnedFit, holdout: dict | None = None) -> dict:
@@ -524,30 +323,31 @@ def fit_json(fit: CarriageLearnedFit, holdout: dict | None = None) -> dict:
     from frictionjax.models import parameter_values
 
     carriage = ("M", "offset", "latency")
+    run = fit.fit
     return {
         "model": fit.model,
         "params": {**parameter_values(fit.law), **{k: fit.values[k] for k in carriage}},
         "known": {k: fit.values[k] for k in ("gtau", "kp", "kv", "vmax")},
         "structure": structure(fit.law),
-        "fields": list(fit.fields) + list(fit.carriage_fields),
-        "size": fit.size,
+        "fields": list(LAW_FIELDS[fit.model]) + list(CARRIAGE_FIELDS[fit.model]),
+        "size": run.size,
         "start": fit.start,
         "delay_samples": fit.options["delay"],
         "substeps": fit.options["substeps"],
         "integrator": fit.options["integrator"],
         "options": fit.options,
         "start_force_percent": {
-            "fitted": fit.start_scores[0],
-            "validation": fit.start_scores[1],
+            "fitted": run.start_scores[0],
+            "validation": run.start_scores[1],
         },
-        "force_percent": {"fitted": fit.scores[0], "validation": fit.scores[1]},
+        "force_percent": {"fitted": run.train_rms, "validation": run.holdout_rms},
         "errors_percent": fit.errors,
-        "iterations": fit.run.iterations,
-        "best_iteration": fit.run.best_iteration,
-        "message": fit.run.message,
-        "wall_s": fit.run.wall_s,
-        "compile_s": fit.run.compile_s,
-        "checks": fit.run.checks,
+        "iterations": run.iterations,
+        "best_iteration": run.best_iteration,
+        "message": run.message,
+        "wall_s": run.wall_s,
+        "compile_s": run.compile_s,
+        "checks": run.checks,
         "holdout": holdout,
     }
 
@@ -579,23 +379,12 @@ def holdout_row(record: EMPSRecord, models=LEARNED_MODELS, **options) -> list[di
         started = time.perf_counter()
         fit = fit_learned_carriage(part, model, lugre.params, **options)
         total = time.perf_counter() - started
-        whole = simulate_law(
-            fit.law,
-            fit.values,
-            LoopStart.from_record(record, fit.values, fit.options["delay"]),
-            fit.options["delay"],
-            fit.options["substeps"],
-            fit.options["integrator"],
-        )
-        gain = fit.values["gtau"]
-        held = window_errors(record, whole, gain, tail)
+        held = closed_loop_errors(record, fit.loop, tail)
         holdout = {
             "first_row": row,
-            "errors_percent_fit_part": window_errors(record, whole, gain, head),
+            "errors_percent_fit_part": closed_loop_errors(record, fit.loop, head),
             "errors_percent_held_out": held,
-            "errors_percent_whole_record": simulation_errors(
-                record, whole.position, whole.voltage, gain
-            ),
+            "errors_percent_whole_record": closed_loop_errors(record, fit.loop),
             "lugre_start_params": lugre.params,
             "lugre_start_wall_s": lugre_s,
         }
@@ -603,17 +392,17 @@ def holdout_row(record: EMPSRecord, models=LEARNED_MODELS, **options) -> list[di
             {
                 "label": model,
                 "model": model,
-                "size": fit.size,
+                "size": fit.fit.size,
                 "fit_errors": holdout["errors_percent_fit_part"],
                 "holdout_errors": held,
                 "whole_errors": holdout["errors_percent_whole_record"],
-                "compile_s": fit.run.compile_s,
-                "iterations_s": fit.run.wall_s,
+                "compile_s": fit.fit.compile_s,
+                "iterations_s": fit.fit.wall_s,
                 "total_s": total,
                 "lugre_start_s": lugre_s,
-                "iterations": fit.run.iterations,
-                "best_iteration": fit.run.best_iteration,
-                "message": fit.run.message,
+                "iterations": fit.fit.iterations,
+                "best_iteration": fit.fit.best_iteration,
+                "message": fit.fit.message,
                 "fit_json": fit_json(fit, holdout),
             }
         )
@@ -646,7 +435,7 @@ def main(argv=None) -> int:
     import json
     import sys
 
-    from frictionjax.cli.common import write_text_atomic
+    from frictionjax.atomic import write_text_atomic
 
     from .data import DATA_ENV, record_and_output
     from .fit import holdout_split

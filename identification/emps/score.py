@@ -1,39 +1,35 @@
-"""Scoring a carriage fit on a record: `frictionjax score` for `system =
-"carriage"` files.
+"""A carriage fit.json read back into a closed loop, for `frictionjax score`
+on `system = "carriage"` files (the scoring itself is the general one,
+`identification.score`).
 
-The record's closed loop is simulated with the parameters of a fit.json (any
-carriage model of `identification.emps.fit`, or a flexible law of
-`identification.emps.learned`), without fitting, and scored by the relative
-errors `100*||y - y_sim||/||y||` of position, velocity and force
-(`simulation_errors`). A record with a `pulses_N` column (a known input added
-to the controller's output after its saturation, already in its `vir`) has
-the pulses added to the simulated output, so to the motor force and the
-simulated voltage alike; the column is read in volts unless the experiment's
-`[experiment.controller] pulses_unit = "N"` says newtons (docs/experiments.md).
+The loop takes the fit's model (any carriage model of
+`identification.emps.fit`, or a flexible law of the learned fits, shaped by
+its `structure`), its parameters and held values, its delay and integrator;
+the rig constants (`gtau`, `kp`, `kv`, `vmax`) are the scored record's, from
+its TOML. A record with a `pulses_N` column (a known input added to the
+controller's output after its saturation, already in its `vir`) has the
+pulses added to the simulated output, so to the motor force and the
+simulated voltage alike; the column is read in volts unless the
+experiment's `[experiment.controller] pulses_unit = "N"` says newtons
+(docs/experiments.md).
 """
 
-import math
-from dataclasses import dataclass
-from pathlib import Path
+from dataclasses import replace
 
-import numpy as np
-
-from frictionjax import SampledRecord
 from frictionjax.models import parameter_values, replace_parameters
 
-from ..records import read_json_object
+from ..formats.fit_json import FitFile
+from ..learned import LEARNED_MODELS, template_law
 from .closed_loop import (
     EMPS_CONSTANTS,
     MODEL_PARAMETERS,
-    LoopStart,
-    simulate_law,
-    simulate_record,
-    simulation_errors,
+    build_friction,
+    carriage_loop,
+    default_integrator,
+    default_substeps,
 )
 from .data import EMPSDataError, EMPSRecord
-from .experiment import CarriageExperiment
 from .fit import fittable
-from .learned import LEARNED_MODELS, template_law
 
 #: Rig constants: the scored record's (its TOML's), not the fit's.
 RIG = ("gtau", "kp", "kv", "vmax")
@@ -41,48 +37,21 @@ RIG = ("gtau", "kp", "kv", "vmax")
 #: Carriage values every model takes besides its law's.
 CARRIAGE = ("M", "offset", "latency", "n")
 
-
-def _number(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise EMPSDataError(f"{where}: must be a finite number, got {value!r}")
-    if not math.isfinite(value):
-        raise EMPSDataError(f"{where}: must be a finite number, got {value!r}")
-    return float(value)
+#: A flexible law's knot speeds where its fit.json gives none, m/s: the EMPS
+#: fits' (`identification.emps.learned.CARRIAGE_KNOTS`).
+DEFAULT_KNOTS = (0.0, 0.005, 0.01, 0.02, 0.03, 0.045, 0.065, 0.09, 0.13, 0.2)
 
 
-@dataclass(frozen=True)
-class CarriageFit:
-    """What a fit.json says about a carriage model.
-
-    Attributes:
-        model: the friction law's registry name.
-        params: the fitted values by name, SI.
-        known: the fit's other values (the rig constants left out).
-        structure: a flexible law's shape (`identification.emps.learned.structure`).
-        delay: controller delay, samples.
-        substeps: integrator steps per period of a flexible law.
-        integrator: its integrator.
-    """
-
-    model: str
-    params: dict
-    known: dict
-    structure: dict
-    delay: int
-    substeps: int = 8
-    integrator: str = "rk4"
-
-
-def read_carriage_fit(path: str | Path, experiment: CarriageExperiment) -> CarriageFit:
-    """Read a carriage fit.json; its `model` (the experiment's if absent).
+def scored_loop(experiment, fit: FitFile):
+    """The carriage `experiment` (its record and rig) with the loop of the
+    fit.json `fit`.
 
     Raises:
-        EMPSDataError: a missing or unreadable file, no `params` table, an
-            unknown model or parameter, a value that is not a finite number;
-            the message names the file and the field.
+        EMPSDataError: an unknown model, a parameter the model has not, no
+            mass, a bad delay, substeps or integrator; one line naming the
+            file and the field.
     """
-    path = Path(path)
-    content = read_json_object(path, EMPSDataError, "fit file")
+    path, content = fit.path, fit.content
     model = content.get("model", experiment.model)
     if model not in MODEL_PARAMETERS and model not in LEARNED_MODELS:
         raise EMPSDataError(
@@ -92,123 +61,65 @@ def read_carriage_fit(path: str | Path, experiment: CarriageExperiment) -> Carri
     shape = content.get("structure") or {}
     if not isinstance(shape, dict):
         raise EMPSDataError(f"{path}: structure: expected a table")
+    template = None
     if model in LEARNED_MODELS:
+        shape = {"knots": DEFAULT_KNOTS, **shape}
         try:
-            allowed = set(parameter_values(template_law(model, shape))) | set(CARRIAGE)
+            template = template_law(model, shape)
         except (TypeError, ValueError) as error:
             raise EMPSDataError(f"{path}: structure: {error}") from None
+        allowed = set(parameter_values(template)) | set(CARRIAGE)
     else:
         allowed = set(fittable(model)) | set(CARRIAGE)
-    params = content.get("params")
-    if not isinstance(params, dict) or not params:
-        raise EMPSDataError(f"{path}: params: expected a table of parameter values")
-    values = {}
-    for name, value in params.items():
+    for name in fit.params:
         if name not in allowed:
             raise EMPSDataError(
                 f"{path}: params.{name}: not a parameter of model {model!r}"
             )
-        values[name] = _number(value, f"{path}: params.{name}")
-    if "M" not in values:
+    if "M" not in fit.params:
         raise EMPSDataError(f"{path}: params.M: the carriage mass is missing")
-    known = {}
-    raw_known = content.get("known") or {}
-    if not isinstance(raw_known, dict):
+    known = content.get("known") or {}
+    if not isinstance(known, dict):
         raise EMPSDataError(f"{path}: known: expected a table")
-    for name, value in raw_known.items():
+    held = {}
+    for name, value in known.items():
         if name in RIG:
             continue
         if name not in allowed:
             raise EMPSDataError(f"{path}: known.{name}: not a parameter of {model!r}")
-        known[name] = _number(value, f"{path}: known.{name}")
-    delay = content.get("delay_samples", experiment.delay)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise EMPSDataError(f"{path}: known.{name}: must be a finite number")
+        held[name] = float(value)
+    delay = content.get("delay_samples", experiment.options["delay"])
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
         raise EMPSDataError(f"{path}: delay_samples: an integer >= 0, got {delay!r}")
-    substeps = content.get("substeps", 8)
+    loop = experiment.system
+    rig = {
+        "gtau": float(loop.carriage.gain),
+        "kp": float(loop.controller.kp),
+        "kv": float(loop.controller.kv),
+        "vmax": float(loop.controller.vmax),
+    }
+    values = {**EMPS_CONSTANTS, **held, **fit.params, **rig}
+    if template is None:
+        law = build_friction(model, values)
+        substeps = default_substeps(model)
+        integrator = default_integrator(model)
+    else:
+        names = [n for n in parameter_values(template) if n in values]
+        law = replace_parameters(template, names, [values[n] for n in names])
+        substeps = content.get("substeps", 8)
+        integrator = content.get("integrator", "rk4")
     if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
         raise EMPSDataError(f"{path}: substeps: an integer >= 1, got {substeps!r}")
-    integrator = content.get("integrator", "rk4")
     if integrator not in ("rk4", "rodas5p"):
         raise EMPSDataError(
             f"{path}: integrator: 'rk4' or 'rodas5p', got {integrator!r}"
         )
-    return CarriageFit(model, values, known, shape, delay, substeps, integrator)
-
-
-def simulate_fit(fit: CarriageFit, record: EMPSRecord, rig: dict) -> SampledRecord:
-    """The closed loop over `record` with `fit`'s parameters and the rig
-    constants `rig` (gtau, kp, kv, vmax; `EMPS_CONSTANTS` for missing ones);
-    the record's pulses included."""
-    values = {**EMPS_CONSTANTS, **fit.known, **fit.params}
-    values |= {k: rig[k] for k in RIG if k in rig}
-    if fit.model not in LEARNED_MODELS:
-        return simulate_record(fit.model, values, record, fit.delay)
-    template = template_law(fit.model, fit.structure)
-    names = [n for n in parameter_values(template) if n in values]
-    law = replace_parameters(template, names, [values[n] for n in names])
-    return simulate_law(
-        law,
-        values,
-        LoopStart.from_record(record, values, fit.delay),
-        fit.delay,
-        fit.substeps,
-        fit.integrator,
+    scored = carriage_loop(
+        law, values, delay, experiment.record.dt, substeps, integrator
     )
-
-
-@dataclass
-class CarriageScore:
-    """One scored carriage record: the relative errors (percent) of
-    position, velocity and force, the simulation and what was simulated."""
-
-    name: str
-    model: str
-    errors: dict
-    record: EMPSRecord
-    simulated: SampledRecord
-    gain: float
-
-
-def score_carriage(
-    experiment: CarriageExperiment, fit_path: str | Path
-) -> CarriageScore:
-    """Simulate `experiment`'s record with the fit.json at `fit_path`.
-
-    Raises:
-        EMPSDataError: a bad record or fit file (the message names the field).
-    """
-    fit = read_carriage_fit(fit_path, experiment)
-    record = experiment.load_record()
-    rig = {k: experiment.known[k] for k in RIG if k in experiment.known}
-    simulated = simulate_fit(fit, record, rig)
-    gain = float(rig.get("gtau", EMPS_CONSTANTS["gtau"]))
-    errors = simulation_errors(record, simulated.position, simulated.voltage, gain)
-    return CarriageScore(experiment.name, fit.model, errors, record, simulated, gain)
-
-
-def carriage_score_table(score: CarriageScore) -> str:
-    """Markdown: experiment, model, position, velocity, force error (%)."""
-    e = score.errors
-    table = (
-        "| experiment | model | pulses | position error (%) | velocity error (%) "
-        "| force error (%) |\n|---|---|---|---|---|---|\n"
-        f"| {score.name} | {score.model} | {pulse_reading(score.record)} | "
-        f"{e['position']:.4g} | {e['velocity']:.4g} | {e['force']:.4g} |\n"
-    )
-    if score.record.pulses is not None:
-        table += (
-            f"\nThe record's `pulses_N` column was read in "
-            f"{score.record.pulses_unit} "
-            + (
-                "(added to the controller's saturated output as it is; the "
-                "motor force gains gtau times it)."
-                if score.record.pulses_unit == "V"
-                else "(a motor force: pulses/gtau added to the controller's "
-                "saturated output)."
-            )
-            + "\n"
-        )
-    return table
+    return replace(experiment, system=scored, model=model)
 
 
 def pulse_reading(record: EMPSRecord) -> str:
@@ -217,22 +128,14 @@ def pulse_reading(record: EMPSRecord) -> str:
     return "no" if record.pulses is None else f"yes ({record.pulses_unit})"
 
 
-def carriage_score_json(score: CarriageScore, fit_path: Path) -> dict:
-    """What `score.json` holds for a carriage record."""
-    return {
-        "params_from": str(fit_path),
-        "experiments": {
-            score.name: {
-                "model": score.model,
-                "data": str(score.record.path),
-                "pulses": score.record.pulses is not None,
-                "pulses_unit": (
-                    None if score.record.pulses is None else score.record.pulses_unit
-                ),
-                "ok": bool(all(np.isfinite(v) for v in score.errors.values())),
-                "relative_error_percent": {
-                    k: (v if np.isfinite(v) else None) for k, v in score.errors.items()
-                },
-            }
-        },
-    }
+def pulse_note(record: EMPSRecord) -> str | None:
+    """The line a score says under its table about the record's pulses."""
+    if record.pulses is None:
+        return None
+    how = (
+        "(added to the controller's saturated output as it is; the motor force "
+        "gains gtau times it)."
+        if record.pulses_unit == "V"
+        else "(a motor force: pulses/gtau added to the controller's saturated output)."
+    )
+    return f"The record's `pulses_N` column was read in {record.pulses_unit} {how}"

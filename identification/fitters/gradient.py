@@ -31,6 +31,7 @@ import optax
 from ..uncertainty import newton_decrement
 from ._base import AbstractFitter, StageContext, StageOutcome, StartFailed
 
+
 def adam_in_coordinates() -> optax.GradientTransformation:
     """The `"adam"` fitter's transformation: in `theta` (not preconditioned),
     a learning rate of 0.03 moves each log-fitted parameter by about 3 % per
@@ -165,7 +166,6 @@ class Optax(AbstractFitter):
 
 
 def optax_stage(
-
     problem,
     optimizer: optax.GradientTransformation,
     theta: np.ndarray,

@@ -113,7 +113,6 @@ class OptimistixLeastSquares(AbstractFitter):
 
 
 def optimistix_stage(
-
     problem,
     make_solver: Callable,
     theta: np.ndarray,

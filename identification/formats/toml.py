@@ -237,7 +237,7 @@ def _experiment(raw, index, base: Path, path: Path, initial: dict) -> Experiment
         data=None if raw.get("data") is None else (base / raw["data"]).resolve(),
         duration=duration,
         sample_interval=sample_interval,
-        options={"kind": kind, **options},
+        options={"kind": kind, "known": dict(known), **options},
         truth=truth,
     )
     return kind.prepared(experiment, raw, where)
@@ -403,8 +403,9 @@ def truth_systems(spec: ExperimentFile) -> list[Experiment]:
             experiment.system, spec.truth, where, skip_unknown=set(spec.truth)
         )
         system = with_values(
-            system, experiment.truth, f"{spec.path}: experiment "
-            f"{experiment.name!r}: truth"
+            system,
+            experiment.truth,
+            f"{spec.path}: experiment {experiment.name!r}: truth",
         )
         out.append(experiment.with_system(system))
     for name in spec.truth:
@@ -417,3 +418,100 @@ def truth_systems(spec: ExperimentFile) -> list[Experiment]:
     return out
 
 
+def _toml_value(value) -> str:
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(float(value))
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} to TOML")
+
+
+def _law_values(experiment) -> dict:
+    from frictionjax.models import parameter_values
+
+    from ..kinds import friction_field
+
+    path = friction_field(experiment.system)
+    law = experiment.system
+    for key in path.split("."):
+        law = getattr(law, key)
+    return parameter_values(law)
+
+
+def experiments_toml(spec: ExperimentFile, experiments: list, title: str) -> str:
+    """An `EXPERIMENTS.toml` of (open-loop) `experiments` that `synth` and
+    `fit` read: `[initial]` (each law's starting values), `[truth]`,
+    `[synth]`, `[fit]` and `[solver]` of `spec`; each experiment's kind
+    keys, noise, synth grid and `[experiment.known]` (a designed setting of
+    a user's system among them)."""
+    by_name = {e.name: e for e in spec.experiments}
+    lines = [f"# {line}" for line in title.splitlines()] + [""]
+    initial: dict = {}
+    for experiment in experiments:
+        initial |= _law_values(experiment)
+    lines.append("[initial]")
+    lines += [f"{n} = {_toml_value(float(v))}" for n, v in initial.items()]
+    lines += [
+        f"{n} = {_toml_value(float(v))}"
+        for n, v in spec.initial.items()
+        if n not in initial
+    ]
+    if spec.truth is not None:
+        truth = {}
+        for experiment in truth_systems(spec):
+            truth |= _law_values(experiment)
+        truth |= {n: v for n, v in spec.truth.items() if n not in truth}
+        lines += ["", "[truth]"]
+        lines += [f"{n} = {_toml_value(float(v))}" for n, v in truth.items()]
+    lines += ["", "[synth]", f"seed = {spec.seed}", "", "[fit]"]
+    lines.append(f"params = {_toml_value(list(spec.fit_params))}")
+    if spec.per_experiment:
+        lines.append(f"per_experiment = {_toml_value(list(spec.per_experiment))}")
+    lines.append(f"optimizer = {_toml_value(spec.optimizer)}")
+    lines.append(f"strategy = {_toml_value(spec.strategy)}")
+    lines.append(f"window_samples = {spec.window_samples}")
+    if spec.solver:
+        lines += ["", "[solver]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in spec.solver.items()]
+    for e in experiments:
+        lines += ["", "[[experiment]]", f"name = {_toml_value(e.name)}"]
+        lines.append(f"system = {_toml_value(e.kind)}")
+        if e.model is not None:
+            lines.append(f"model = {_toml_value(e.model)}")
+        lines.append(f"data = {_toml_value(Path(e.data).as_posix())}")
+        if e.kind == "linkage":
+            lines.append(
+                f"release_time = {_toml_value(float(e.options['release_time']))}"
+            )
+            lines.append(f"profile = {_toml_value(e.options['profile'])}")
+        elif e.kind == "drag":
+            lines.append(f"u = {_toml_value(float(e.options['u']))}")
+        if tuple(e.measured) != ("x",):
+            lines.append(f"measured = {_toml_value(list(e.measured))}")
+        if e.noise_sd_given:
+            if len(e.measured) == 1:
+                lines.append(f"noise_sd = {_toml_value(float(e.noise_sd[0]))}")
+            else:
+                table = ", ".join(
+                    f"{c} = {_toml_value(float(v))}"
+                    for c, v in zip(e.measured, e.noise_sd)
+                )
+                lines.append(f"noise_sd = {{ {table} }}")
+        lines.append(f"duration = {_toml_value(float(e.duration))}")
+        lines.append(f"sample_interval = {_toml_value(float(e.sample_interval))}")
+        known = e.options.get("known", {})
+        if known:
+            lines.append("[experiment.known]")
+            lines += [f"{k} = {_toml_value(float(v))}" for k, v in known.items()]
+        template = by_name.get(e.name)
+        truth = e.truth if template is None else template.truth
+        if truth:
+            lines.append("[experiment.truth]")
+            lines += [f"{k} = {_toml_value(float(v))}" for k, v in truth.items()]
+    return "\n".join(lines) + "\n"

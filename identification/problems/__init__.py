@@ -13,7 +13,11 @@ from ._base import FittedParameter as FittedParameter
 from ._base import ParameterSet as ParameterSet
 from ._base import ResidualLayout as ResidualLayout
 from ._base import Signals as Signals
+from ._make import make_problem as make_problem
 from ._resolve import resolve_parameters as resolve_parameters
+from .closed_loop import ClosedLoopProblem as ClosedLoopProblem
+from .closed_loop import LoopStart as LoopStart
+from .closed_loop import closed_loop_problem as closed_loop_problem
 from .open_loop import OpenLoopProblem as OpenLoopProblem
 from .open_loop import RecordBatch as RecordBatch
 from .open_loop import open_loop_problem as open_loop_problem

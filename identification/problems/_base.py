@@ -58,6 +58,8 @@ class ParameterSet(eqx.Module):
 
     def values(self, theta) -> Float[Array, " p"]:
         """The fitted values at `theta` (traceable)."""
+        if not self.parameters:
+            return jnp.zeros((0,))
         return jnp.stack(
             [p.transform.to_value(theta[i]) for i, p in enumerate(self.parameters)]
         )
@@ -158,6 +160,16 @@ class AbstractResidualProblem(eqx.Module):
     def signals(self, theta) -> list[Signals]:
         """Every experiment's recorded and simulated signals at `theta`."""
 
+    @abc.abstractmethod
+    def placements(self) -> dict:
+        """Where the coordinates lie in each experiment's system, by
+        experiment name: a list of `(theta index, FieldPath)`."""
+
+    @abc.abstractmethod
+    def systems_at(self, theta) -> dict:
+        """Every experiment's system with the fitted values at `theta` set,
+        by experiment name: the fitted mechanism as a Module."""
+
     @property
     def names(self) -> tuple[str, ...]:
         """The fitted names."""
@@ -178,15 +190,15 @@ class AbstractResidualProblem(eqx.Module):
         residuals, so that `sqrt` of the ratio is the RMS residual."""
         return jnp.sum(mask, dtype=float)
 
-    def holdout_mask(self, fraction: float) -> np.ndarray:
-        """The residuals in the last `fraction` of every record (the part a
+    def holdout_split(self, fraction: float) -> tuple[np.ndarray, float]:
+        """The residuals in the last `fraction` of every record (what a
         learned fit holds out), by time: after `(1 - fraction)` of the
-        record's last time."""
+        record's last time; and the end of the fitted part, s (`(1 -
+        fraction)` of the latest time)."""
         layout = self.layout()
-        out = np.zeros(layout.times.shape, dtype=bool)
+        held = np.zeros(layout.times.shape, dtype=bool)
         for series in np.unique(layout.series):
             where = layout.series == series
-            out[where] = layout.times[where] > layout.times[where][-1] * (
-                1.0 - fraction
-            )
-        return out
+            last = layout.times[where][-1]
+            held[where] = layout.times[where] > last * (1.0 - fraction)
+        return held, float(np.max(layout.times)) * (1.0 - fraction)

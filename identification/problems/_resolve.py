@@ -41,8 +41,6 @@ def resolve_parameters(
     for name in names:
         if names.count(name) > 1:
             raise ValueError(f"params: {name!r} is listed twice")
-    if not names:
-        raise ValueError("params: give at least one parameter to fit")
     parameters: list[FittedParameter] = []
     start: list[float] = []
     placement: dict = {e.name: [] for e in experiments}
@@ -89,5 +87,7 @@ def resolve_parameters(
                         leaf.unit,
                     )
                 )
-                start.append(leaf.transform.to_theta(leaf.path.value(experiment.system)))
+                start.append(
+                    leaf.transform.to_theta(leaf.path.value(experiment.system))
+                )
     return ParameterSet(parameters=tuple(parameters), start=tuple(start)), placement

@@ -224,6 +224,36 @@ class OpenLoopProblem(AbstractResidualProblem):
                 out[name] = (ts[i], data[i], model[i])
         return out
 
+    def placements(self) -> dict:
+        out = {}
+        for batch in self.batches:
+            shared = list(zip(batch.shared_index, batch.shared_paths))
+            index = np.asarray(batch.row_index)
+            for i, name in enumerate(batch.names):
+                out[name] = shared + list(zip(index[i].tolist(), batch.row_paths))
+        return out
+
+    def systems_at(self, theta) -> dict:
+        values = np.asarray(self.parameters.values(jnp.asarray(theta, dtype=float)))
+        out = {}
+        for batch in self.batches:
+            index = np.asarray(batch.row_index)
+            for i, name in enumerate(batch.names):
+                # rows taken on the host: indexing JAX arrays compiles a
+                # gather per shape
+                system = jax.tree.map(
+                    lambda a: (
+                        jnp.asarray(np.asarray(a)[i]) if batch_axis(a) == 0 else a
+                    ),
+                    batch.systems,
+                )
+                paths = batch.shared_paths + batch.row_paths
+                own = [values[j] for j in batch.shared_index] + [
+                    values[j] for j in index[i]
+                ]
+                out[name] = set_values(system, paths, [float(v) for v in own])
+        return out
+
     def layout(self) -> ResidualLayout:
         times, series, names = [], [], []
         for batch in self.batches:
@@ -233,7 +263,9 @@ class OpenLoopProblem(AbstractResidualProblem):
             ids = len(names) + np.arange(rows * signals).reshape(rows, 1, signals)
             series.append(np.broadcast_to(ids, (rows, n, signals)).ravel())
             names += [name for name in batch.names for _ in range(signals)]
-        return ResidualLayout(np.concatenate(times), np.concatenate(series), tuple(names))
+        return ResidualLayout(
+            np.concatenate(times), np.concatenate(series), tuple(names)
+        )
 
     def signals(self, theta) -> list[Signals]:
         simulated = simulated_signals(self, jnp.asarray(theta, dtype=float))
@@ -331,7 +363,9 @@ def open_loop_problem(
 def _batch(members, parameters: ParameterSet, placement: dict) -> RecordBatch:
     """The `RecordBatch` of experiments of one shape."""
     first = placement[members[0].name]
-    shared = [(i, path) for i, path in first if parameters.parameters[i].experiment is None]
+    shared = [
+        (i, path) for i, path in first if parameters.parameters[i].experiment is None
+    ]
     own = [path for i, path in first if parameters.parameters[i].experiment is not None]
     rows = []
     for experiment in members:
@@ -344,7 +378,9 @@ def _batch(members, parameters: ParameterSet, placement: dict) -> RecordBatch:
     return RecordBatch(
         names=tuple(e.name for e in members),
         systems=stack_systems([e.system for e in members]),
-        ts=jnp.asarray(np.stack([np.asarray(e.record.t, dtype=float) for e in members])),
+        ts=jnp.asarray(
+            np.stack([np.asarray(e.record.t, dtype=float) for e in members])
+        ),
         data=jnp.asarray(
             np.stack(
                 [

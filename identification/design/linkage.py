@@ -24,11 +24,12 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from jaxtyping import Array, Float
 
 from frictionjax import BlendedRelease, Linkage, LuGre, SolverConfig, simulate
 from frictionjax.metrics import BAND_FRACTION, trajectory_metrics
+
+from .projected_adam import projected_adam
 
 #: The design variables, in order, and their default bounds: stiffness
 #: (N/m) from half to twice Table 26.2's 6600, the chapter's release times
@@ -207,32 +208,12 @@ def optimise_linkage(
 
         return jnp.mean(jax.vmap(one, in_axes=(axes,))(drawn))
 
-    optimizer = optax.adam(learning_rate)
-
-    @eqx.filter_jit
-    def step(units, state):
-        values, grads = jax.vmap(jax.value_and_grad(surrogate))(units)
-        with jax.numpy_dtype_promotion("standard"):
-            updates, state = jax.vmap(optimizer.update)(grads, state)
-        units = jnp.clip(optax.apply_updates(units, updates), 0.0, 1.0)
-        return units, state, values
-
     starts = jnp.asarray(starts, dtype=float)
     units = (starts - lower) / (upper - lower)
-    state = jax.vmap(optimizer.init)(units)
-    kept_value = np.full(units.shape[0], np.inf)
-    kept_units = np.asarray(units).copy()
-    history = []
-    for _ in range(iterations + 1):
-        new_units, state, values = step(units, state)
-        values = np.asarray(values)
-        better = np.isfinite(values) & (values < kept_value)
-        kept_value = np.where(better, values, kept_value)
-        kept_units[better] = np.asarray(units)[better]
-        history.append(values.tolist())
-        units = new_units
-        if progress is not None:
-            progress(1)
+    kept_value, kept_units, values = projected_adam(
+        surrogate, units, iterations, learning_rate, progress
+    )
+    history = [row.tolist() for row in values]
     finals = np.asarray(lower) + (np.asarray(upper) - np.asarray(lower)) * kept_units
     true = settling_times(finals, friction, solver)
     best = int(np.nanargmin(true))

@@ -2,7 +2,6 @@
 design` runs (families, linearisation point, optimisation, comparison with
 the file's own experiments)."""
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -13,14 +12,18 @@ import numpy as np
 
 from frictionjax import SolverConfig
 
-from .design import CRITERIA, DesignResult, optimise_design, relative_standard_errors
-from .design_budget import (
+from ..errors import DataError
+from ..formats.fit_json import read_fit_json as _read_fit_json
+from ..formats.toml import ExperimentFile
+from ..pipeline import solver_from
+from .budget import (
     DurationResult,
     RecordCurve,
     allocate_durations,
     cumulative_information,
 )
-from .design_families import (
+from .criteria import CRITERIA, DesignResult, optimise_design, relative_standard_errors
+from .families import (
     FamilySpec,
     design_families,
     designed_experiments,
@@ -29,8 +32,6 @@ from .design_families import (
     record_jacobians,
     select_families,
 )
-from .experiments import DataError, ExperimentFile, check_fit_params
-from .pipeline import solver_from
 
 
 @dataclass(frozen=True)
@@ -51,33 +52,10 @@ class PriorFit:
 
 def read_fit_json(path: str | Path) -> PriorFit:
     """Read the `params`, `relative_stderr` and `correlation` of a
-    `fit.json`; `DataError` naming the file and key on a bad one."""
-    path = Path(path)
-    try:
-        content = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DataError(f"{path}: fit file not found")
-    except (OSError, ValueError) as error:
-        raise DataError(f"{path}: not a readable fit.json: {error}")
-    for key in ("params", "relative_stderr", "correlation"):
-        if not isinstance(content.get(key), dict):
-            raise DataError(f"{path}: {key} is missing (not a fit.json?)")
-    names = tuple(content["relative_stderr"])
-    params = {}
-    for name, value in content["params"].items():
-        if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-            raise DataError(f"{path}: params.{name} must be a positive number")
-        params[name] = float(value)
-    try:
-        rse = np.asarray([float(content["relative_stderr"][n]) for n in names])
-        corr = np.asarray(
-            [[float(content["correlation"][a][b]) for b in names] for a in names]
-        )
-    except (KeyError, TypeError, ValueError):
-        raise DataError(f"{path}: relative_stderr/correlation are incomplete")
-    if not np.all(np.isfinite(rse)) or not np.all(rse > 0):
-        raise DataError(f"{path}: relative_stderr must be finite and > 0")
-    return PriorFit(params=params, covariance=corr * np.outer(rse, rse), names=names)
+    `fit.json` (`identification.formats.fit_json.read_fit_json`);
+    `DataError` naming the file and key on a bad one."""
+    fit = _read_fit_json(path, covariance=True, positive=True)
+    return PriorFit(params=fit.params, covariance=fit.covariance, names=fit.names)
 
 
 @dataclass
@@ -130,7 +108,7 @@ class DesignReport:
         return tuple(float(f.template.duration) for f, _ in self.chosen)
 
     def _summary(self, information) -> dict:
-        from .design import criterion_value
+        from .criteria import criterion_value
 
         rse = relative_standard_errors(information)
         mask = None
@@ -166,7 +144,7 @@ class DesignReport:
             "families": {
                 f.name: {
                     "template": f.template.name,
-                    "system": f.template.system,
+                    "system": f.template.kind,
                     "setting": f.setting,
                     "unit": f.unit,
                     "bounds": [f.lower, f.upper],
@@ -244,6 +222,29 @@ class DesignReport:
         return designed_experiments(self.chosen, durations=self.durations())
 
 
+def _starting_point(spec: ExperimentFile, names: tuple, source: str) -> dict:
+    """The value of each of `names` in the file's experiments (their
+    `[initial]` start); `DataError` starting with `source` where a name is
+    not a field of every experiment, or is given twice."""
+    from ..fields import resolve
+
+    point = {}
+    for name in names:
+        if list(names).count(name) > 1:
+            raise DataError(f"{source}: {name!r} is listed twice")
+        for experiment in spec.experiments:
+            try:
+                found = resolve(experiment.system, name)
+            except ValueError as error:
+                raise DataError(
+                    f"{source}: experiment {experiment.name!r}: {error}"
+                ) from None
+            point.setdefault(name, found[0].path.value(experiment.system))
+    if not names:
+        raise DataError(f"{source}: give at least one parameter to fit")
+    return point
+
+
 def check_budget(families: list, n: int, budget: float | None) -> None:
     """`DataError` naming `--budget` where `n` records of `families` cannot
     fit in `budget` s even at their shortest (nothing to check for None)."""
@@ -317,8 +318,8 @@ def plan_design(
         raise DataError(f"--n must be an integer >= 1, got {n!r}")
     chosen_families = select_families(design_families(spec), families)
     source = "--params" if params else f"{spec.path}: [fit] params"
-    names = check_fit_params(params or spec.fit_params, spec.experiments, source)
-    point = dict(spec.initial)
+    names = tuple(params or spec.fit_params)
+    point = _starting_point(spec, names, source)
     point_source = "[initial]"
     prior_information = None
     if prior is not None:

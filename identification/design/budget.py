@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .design import _numpy_criterion
+from .criteria import numpy_criterion
 
 
 def cumulative_information(jacobian: np.ndarray) -> np.ndarray:
@@ -167,7 +167,7 @@ def allocate_durations(
         total = prior + sum(c.information(d) for c, d in zip(curves, durations))
         if regularised:
             total = total + ridge
-        return _numpy_criterion(total, criterion, targets)
+        return numpy_criterion(total, criterion, targets)
 
     def room(i, durations):
         return durations[i] + quantum <= curves[i].upper * (1 + 1e-12)

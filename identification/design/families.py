@@ -3,7 +3,9 @@ the `[design]` table, the Jacobian of an experiment at a setting, and the
 TOML of a chosen design.
 
 A family is a template experiment of the file with one continuous setting
-free within bounds: a linkage's `release_time` (s) or a drag's `u` (m/s).
+free within bounds: a linkage's `release_time` (s), a drag's `u` (m/s), or
+any float of a system named by `setting` (a user's own mechanism's input
+amplitude, say; `identification.fields`).
 Everything else (friction model, release profile, sample interval, noise,
 known parameters) is the template's; so is the record length, unless a
 rig-time budget makes it a design variable too (`frictionjax design
@@ -18,10 +20,15 @@ after it), its template the file's first experiment of that system, with
     template = "release_0.1s"   # an experiment of this file
     release_time = [0.05, 2.0]  # bounds of its setting (u = [...] for drag)
     duration = [0.5, 3.0]       # bounds of its record length, s (--budget)
+
+    [[design.family]]
+    name = "amplitude"
+    template = "slow_sine"
+    setting = "amplitude"       # any float of the template's system, by name
+    bounds = [0.2, 2.0]         # and its bounds, in its unit
 """
 
 import math
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -34,16 +41,21 @@ import numpy as np
 from frictionjax import SolverConfig
 from frictionjax.models import make_forcing
 
-from .design import Family
-from .experiments import MODEL_PARAMETERS, DataError, Experiment, ExperimentFile
-from .model import build_system, solve_at, with_friction
-from .synth import sample_grid
+from ..errors import DataError
+from ..experiment import Experiment
+from ..fields import UnknownField, resolve, set_values
+from ..formats.toml import ExperimentFile
+from ..kinds import with_values
+from ..observables import Observable
+from ..problems.open_loop import solve_record
+from ..synth import sample_grid
+from .criteria import Family
 
-#: The setting of each system: TOML key, unit, default bounds.
+#: The setting of each chapter system: TOML key, unit.
 SETTINGS = {"linkage": ("release_time", "s"), "drag": ("u", "m/s")}
 
-#: Default bounds of each system's setting where `[design]` gives none:
-#: release times 0.05-2 s (the chapter sweeps 0.1-2 s), drag speeds
+#: Default bounds of each chapter system's setting where `[design]` gives
+#: none: release times 0.05-2 s (the chapter sweeps 0.1-2 s), drag speeds
 #: 2 mm/s to 0.2 m/s (the joint example drags at 5 mm/s to 0.1 m/s).
 DEFAULT_BOUNDS = {"linkage": (0.05, 2.0), "drag": (0.002, 0.2)}
 
@@ -55,8 +67,10 @@ class FamilySpec:
     Attributes:
         name: the name `--families` selects.
         template: the experiment whose every key but the setting is copied.
-        lower, upper: bounds of the setting (s or m/s).
+        lower, upper: bounds of the setting (in its unit).
         duration_bounds: bounds of the record length, s (`None`: default).
+        field: the setting's field name for a setting named by `setting`
+            (`None`: the chapter system's own key).
     """
 
     name: str
@@ -64,6 +78,7 @@ class FamilySpec:
     lower: float
     upper: float
     duration_bounds: tuple[float, float] | None = None
+    field: str | None = None
 
     @property
     def durations(self) -> tuple[float, float]:
@@ -77,13 +92,26 @@ class FamilySpec:
 
     @property
     def setting(self) -> str:
-        """The TOML key of the setting (`release_time` or `u`)."""
-        return SETTINGS[self.template.system][0]
+        """The setting's name (`release_time`, `u`, or the field's)."""
+        if self.field is not None:
+            return self.field
+        return SETTINGS[self.template.kind][0]
 
     @property
     def unit(self) -> str:
         """Unit of the setting."""
-        return SETTINGS[self.template.system][1]
+        if self.field is not None:
+            leaf = resolve(self.template.system, self.field)[0]
+            return leaf.unit or ""
+        return SETTINGS[self.template.kind][1]
+
+    @property
+    def log_scale(self) -> bool:
+        """Search the setting in log scale (drag speeds; a field with a
+        positive lower bound)."""
+        return self.template.kind == "drag" or (
+            self.field is not None and self.lower > 0
+        )
 
 
 def _bounds(value, where, key) -> tuple[float, float]:
@@ -113,25 +141,43 @@ def shortest_record(experiment: Experiment) -> float:
     return 9.0 * experiment.sample_interval
 
 
+def _check_designable(experiment: Experiment, where: str) -> None:
+    kind = experiment.options["kind"]
+    if kind.family != "open loop":
+        raise DataError(
+            f"{where}: design chooses open-loop experiments to record; a "
+            f"{kind.name} experiment's input is its recorded reference, which no "
+            "setting of the file moves"
+        )
+
+
 def design_families(spec: ExperimentFile) -> list[FamilySpec]:
     """The families of `spec`: its `[[design.family]]` tables, or one per
-    system of the file (see the module docstring).
+    chapter system of the file (see the module docstring).
 
     Raises:
-        DataError: a bad `[design]` table, naming the family and key.
+        DataError: a bad `[design]` table, naming the family and key; a
+            file without families (a user's system needs its own).
     """
-    raw = tomllib.loads(Path(spec.path).read_text()).get("design")
+    raw = spec.raw.get("design")
     by_name = {e.name: e for e in spec.experiments}
+    where = f"{spec.path}: [design]"
     if raw is None:
         families, seen = [], set()
         for experiment in spec.experiments:
-            if experiment.system in seen:
+            _check_designable(experiment, where)
+            if experiment.kind in seen:
                 continue
-            seen.add(experiment.system)
-            lower, upper = DEFAULT_BOUNDS[experiment.system]
-            families.append(FamilySpec(experiment.system, experiment, lower, upper))
+            seen.add(experiment.kind)
+            if experiment.kind not in DEFAULT_BOUNDS:
+                raise DataError(
+                    f"{where}: experiment {experiment.name!r} ({experiment.kind}) "
+                    "has no default design setting: give [[design.family]] "
+                    "tables with setting = ... and bounds = [lower, upper]"
+                )
+            lower, upper = DEFAULT_BOUNDS[experiment.kind]
+            families.append(FamilySpec(experiment.kind, experiment, lower, upper))
         return families
-    where = f"{spec.path}: [design]"
     if not isinstance(raw, dict):
         raise DataError(f"{where} must be a table")
     for key in raw:
@@ -156,17 +202,40 @@ def design_families(spec: ExperimentFile) -> list[FamilySpec]:
                 f"({', '.join(by_name)}), got {template!r}"
             )
         experiment = by_name[template]
-        key = SETTINGS[experiment.system][0]
-        allowed = {"name", "template", key, "duration"}
+        _check_designable(experiment, here)
+        field = table.get("setting")
+        if field is not None:
+            if not isinstance(field, str):
+                raise DataError(f"{here}: setting must be a field name")
+            try:
+                found = resolve(experiment.system, field)
+            except ValueError as error:
+                raise DataError(f"{here}: setting: {error}") from None
+            if len(found) != 1:
+                raise DataError(f"{here}: setting: {field} names a whole array")
+            key = "bounds"
+        elif experiment.kind in SETTINGS:
+            key = SETTINGS[experiment.kind][0]
+        else:
+            raise DataError(
+                f"{here}: setting is missing (the field of {experiment.kind} "
+                "that the design moves)"
+            )
+        allowed = {"name", "template", key, "duration"} | (
+            {"setting"} if field is not None else set()
+        )
         for other in table:
             if other not in allowed:
                 raise DataError(
                     f"{here}: unknown key {other!r} (allowed: "
                     f"{', '.join(sorted(allowed))})"
                 )
-        lower, upper = DEFAULT_BOUNDS[experiment.system]
         if key in table:
             lower, upper = _bounds(table[key], here, key)
+        elif field is None:
+            lower, upper = DEFAULT_BOUNDS[experiment.kind]
+        else:
+            raise DataError(f"{here}: bounds = [lower, upper] of {field} is missing")
         durations = None
         if "duration" in table:
             durations = _bounds(table["duration"], here, "duration")
@@ -176,7 +245,7 @@ def design_families(spec: ExperimentFile) -> list[FamilySpec]:
                     f"{here}: duration lower bound must allow the 10 samples "
                     f"a record needs, at least {shortest!r} s, got {durations[0]!r}"
                 )
-        families.append(FamilySpec(name, experiment, lower, upper, durations))
+        families.append(FamilySpec(name, experiment, lower, upper, durations, field))
     names = [f.name for f in families]
     for name in names:
         if names.count(name) > 1:
@@ -202,42 +271,74 @@ def select_families(families: list[FamilySpec], names) -> list[FamilySpec]:
     return chosen
 
 
-def setting_of(experiment: Experiment) -> float:
-    """The experiment's own setting (release time, s, or drag speed, m/s)."""
-    return (
-        experiment.release_time if experiment.system == "linkage" else experiment.speed
+def setting_of(experiment: Experiment, field: str | None = None) -> float:
+    """The experiment's own setting (release time, s, drag speed, m/s, or
+    the value of `field`)."""
+    if field is not None:
+        return resolve(experiment.system, field)[0].path.value(experiment.system)
+    if experiment.kind == "linkage":
+        return experiment.options["release_time"]
+    return experiment.options["u"]
+
+
+def _with_setting(system, experiment: Experiment, setting, field=None):
+    """`system` with its setting `setting` (traceable)."""
+    if field is not None:
+        path = resolve(system, field)[0].path
+        return set_values(system, [path], [setting])
+    if experiment.kind == "linkage":
+        forcing = make_forcing(experiment.options["profile"], setting)
+        return eqx.tree_at(lambda s: s.forcing, system, forcing)
+    if experiment.kind == "drag":
+        return eqx.tree_at(lambda s: s.speed, system, setting)
+    return system  # a user's system without a setting: as it is
+
+
+def _at_point(experiment: Experiment, point: dict):
+    """The experiment's system with the values of `point` it has set."""
+    return with_values(
+        experiment.system, point, f"experiment {experiment.name!r}", set(point)
     )
 
 
-def _with_setting(system, experiment: Experiment, setting):
-    if experiment.system == "linkage":
-        forcing = make_forcing(experiment.profile, setting)
-        return eqx.tree_at(lambda s: s.forcing, system, forcing)
-    return eqx.tree_at(lambda s: s.speed, system, setting)
-
-
 def experiment_jacobian(
-    experiment: Experiment, names: tuple, point: dict, solver: SolverConfig
+    experiment: Experiment,
+    names: tuple,
+    point: dict,
+    solver: SolverConfig,
+    field: str | None = None,
 ):
     """`setting -> J`: the Jacobian (samples, parameters) of `experiment`'s
-    weighted residuals with respect to `log(params)` of `names` at `point`
-    (every friction parameter, SI), with its setting replaced; forward mode
-    through the solver on the `synth` sample grid (`duration`,
-    `sample_interval`)."""
+    weighted residuals with respect to the coordinates of `names`
+    (`identification.transforms`: log of a positive parameter) at `point`
+    (values by name; the system's own elsewhere), with its setting replaced;
+    forward mode through the solver on the `synth` sample grid (`duration`,
+    `sample_interval`), the first measured signal."""
     ts = jnp.asarray(sample_grid(experiment))
-    system = build_system(experiment, point)
-    theta = jnp.log(jnp.asarray([point[n] for n in names], dtype=float))
-    weight = 1.0 / experiment.noise_sd
+    system = _at_point(experiment, point)
+    leaves = []
+    for name in names:
+        try:
+            leaves.append(resolve(system, name)[0])
+        except UnknownField as error:
+            raise DataError(f"experiment {experiment.name!r}: {error}") from None
+    paths = [leaf.path for leaf in leaves]
+    theta = jnp.asarray(
+        [leaf.transform.to_theta(leaf.path.value(system)) for leaf in leaves]
+    )
+    weight = 1.0 / experiment.noise_sd[0]
+    observables = (Observable(experiment.measured[0]),)
 
-    def positions(theta, setting):
-        replaced = with_friction(
-            _with_setting(system, experiment, setting), names, jnp.exp(theta)
+    def signal(theta, setting):
+        values = [leaf.transform.to_value(theta[i]) for i, leaf in enumerate(leaves)]
+        replaced = set_values(
+            _with_setting(system, experiment, setting, field), paths, values
         )
-        x, _ = solve_at(replaced, ts, solver, diffrax.ForwardMode())
-        return x
+        out, _ = solve_record(replaced, ts, observables, solver, diffrax.ForwardMode())
+        return out[:, 0]
 
     def jacobian(setting):
-        return jax.jacfwd(positions)(theta, setting) * weight
+        return jax.jacfwd(signal)(theta, setting) * weight
 
     return jacobian
 
@@ -249,29 +350,30 @@ def family_of(
     solver: SolverConfig,
     derivative: str = "central",
 ) -> Family:
-    """The `identification.design.Family` of a `FamilySpec`; drag speeds are
-    searched in log scale, release times linearly. `derivative`: how its
-    information is differentiated in the setting (`Family`; the default
-    central difference, since every identifiable law but the sigmoid
-    Coulomb has a `|v|` kink)."""
+    """The `identification.design.Family` of a `FamilySpec`; drag speeds (and
+    fields with a positive lower bound) are searched in log scale, release
+    times linearly. `derivative`: how its information is differentiated in
+    the setting (`Family`; the default central difference, since every
+    identifiable law but the sigmoid Coulomb has a `|v|` kink)."""
     return Family(
         name=spec.name,
         setting=spec.setting,
         unit=spec.unit,
         lower=spec.lower,
         upper=spec.upper,
-        jacobian=experiment_jacobian(spec.template, names, point, solver),
-        log_scale=spec.template.system == "drag",
+        jacobian=experiment_jacobian(spec.template, names, point, solver, spec.field),
+        log_scale=spec.log_scale,
         derivative=derivative,
     )
 
 
 def _shape_key(experiment: Experiment) -> tuple:
+    skip = ("kind", "release_time", "u")
+    options = {k: v for k, v in experiment.options.items() if k not in skip}
     return (
-        experiment.system,
+        experiment.kind,
         experiment.model,
-        experiment.profile,
-        tuple(sorted(experiment.known.items())),
+        tuple(sorted((k, repr(v)) for k, v in options.items())),
         experiment.duration,
         experiment.sample_interval,
         experiment.noise_sd,
@@ -281,15 +383,24 @@ def _shape_key(experiment: Experiment) -> tuple:
 def experiments_information(
     experiments: list, names: tuple, point: dict, solver: SolverConfig
 ) -> np.ndarray:
-    """Fisher information (log params) of the given experiments at their own
-    settings; experiments that differ only in their setting share one
-    vmapped, compiled Jacobian."""
+    """Fisher information (the fit's coordinates) of the given experiments
+    at their own settings; chapter experiments that differ only in their
+    setting share one vmapped, compiled Jacobian."""
     groups: dict = {}
     for experiment in experiments:
-        groups.setdefault(_shape_key(experiment), []).append(experiment)
+        if experiment.kind in SETTINGS:
+            key = _shape_key(experiment)
+        else:
+            key = ("own", experiment.name)
+        groups.setdefault(key, []).append(experiment)
     total = 0.0
     for members in groups.values():
         jacobian = experiment_jacobian(members[0], names, point, solver)
+        if members[0].kind not in SETTINGS:
+            # a user's system at its own values: no setting to vary
+            j = np.asarray(eqx.filter_jit(jacobian)(jnp.asarray(0.0)))
+            total = total + j.T @ j
+            continue
         settings = jnp.asarray([setting_of(e) for e in members], dtype=float)
         grams = eqx.filter_jit(jax.vmap(lambda s: (lambda j: j.T @ j)(jacobian(s))))(
             settings
@@ -314,7 +425,7 @@ def record_jacobians(
         by_family.setdefault(family.name, (family, []))[1].append((index, value))
     for family, members in by_family.values():
         longest = replace(family.template, duration=family.durations[1])
-        jacobian = experiment_jacobian(longest, names, point, solver)
+        jacobian = experiment_jacobian(longest, names, point, solver, family.field)
         settings = jnp.asarray([value for _, value in members], dtype=float)
         jacobians = np.asarray(eqx.filter_jit(jax.vmap(jacobian))(settings))
         for (index, _), j in zip(members, jacobians):
@@ -333,67 +444,21 @@ def designed_experiments(
     experiments = []
     for index, (family, value) in enumerate(chosen):
         name = f"{family.name}_{index + 1}"
-        template = family.template
-        if template.system == "linkage":
-            experiment = replace(template, name=name, release_time=float(value))
-        else:
-            experiment = replace(template, name=name, speed=float(value))
+        experiment = with_setting(family, float(value), name)
         if durations is not None:
             experiment = replace(experiment, duration=float(durations[index]))
         experiments.append(replace(experiment, data=Path(data_folder) / f"{name}.csv"))
     return experiments
 
 
-def _toml_value(value) -> str:
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(float(value))
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} to TOML")
-
-
-def design_toml(spec: ExperimentFile, experiments: list[Experiment], title: str) -> str:
-    """An `EXPERIMENTS.toml` of `experiments` that `synth` and `fit` read:
-    `[initial]`, `[truth]`, `[synth]`, `[fit]` and `[solver]` of `spec`, with
-    the parameters of the experiments' friction models."""
-    models = sorted({e.model for e in experiments})
-    parameters = [n for m in models for n in MODEL_PARAMETERS[m]]
-    parameters = list(dict.fromkeys(parameters))
-    lines = [f"# {line}" for line in title.splitlines()] + [""]
-    lines.append("[initial]")
-    lines += [f"{n} = {_toml_value(float(spec.initial[n]))}" for n in parameters]
-    if spec.truth is not None:
-        lines += ["", "[truth]"]
-        lines += [f"{n} = {_toml_value(float(spec.truth[n]))}" for n in parameters]
-    lines += ["", "[synth]", f"seed = {spec.seed}", "", "[fit]"]
-    lines.append(f"params = {_toml_value(list(spec.fit_params))}")
-    lines.append(f"optimizer = {_toml_value(spec.optimizer)}")
-    lines.append(f"strategy = {_toml_value(spec.strategy)}")
-    lines.append(f"window_samples = {spec.window_samples}")
-    if spec.solver:
-        lines += ["", "[solver]"]
-        lines += [f"{k} = {_toml_value(v)}" for k, v in spec.solver.items()]
-    for e in experiments:
-        lines += ["", "[[experiment]]", f"name = {_toml_value(e.name)}"]
-        lines.append(f"system = {_toml_value(e.system)}")
-        lines.append(f"model = {_toml_value(e.model)}")
-        lines.append(f"data = {_toml_value(Path(e.data).as_posix())}")
-        if e.system == "linkage":
-            lines.append(f"release_time = {_toml_value(float(e.release_time))}")
-            lines.append(f"profile = {_toml_value(e.profile)}")
-        else:
-            lines.append(f"u = {_toml_value(float(e.speed))}")
-        if e.noise_sd_given:
-            lines.append(f"noise_sd = {_toml_value(float(e.noise_sd))}")
-        lines.append(f"duration = {_toml_value(float(e.duration))}")
-        lines.append(f"sample_interval = {_toml_value(float(e.sample_interval))}")
-        if e.known:
-            lines.append("[experiment.known]")
-            lines += [f"{k} = {_toml_value(float(v))}" for k, v in e.known.items()]
-    return "\n".join(lines) + "\n"
+def with_setting(family: FamilySpec, value: float, name: str) -> Experiment:
+    """The family's template as an experiment of its own at the setting
+    `value`, called `name`."""
+    template = family.template
+    system = _with_setting(template.system, template, value, family.field)
+    options = dict(template.options)
+    if family.field is not None:
+        options["known"] = {**options.get("known", {}), family.field: value}
+    else:
+        options[family.setting] = value
+    return replace(template, name=name, system=system, options=options)

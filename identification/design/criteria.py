@@ -33,10 +33,10 @@ import jax
 import jax.numpy as jnp
 import lineax as lx
 import numpy as np
-import optax
 from jaxtyping import Array, Float
 
-from .uncertainty import gauss_newton_uncertainty
+from ..uncertainty import gauss_newton_uncertainty
+from .projected_adam import projected_adam
 
 #: Design criteria, each minimised (see the module docstring).
 CRITERIA = ("D", "A", "max-rse")
@@ -255,7 +255,11 @@ def _grid_information(family: Family, points: int) -> tuple[np.ndarray, np.ndarr
     return settings, np.asarray(values)
 
 
-def _numpy_criterion(information, criterion, targets):
+def numpy_criterion(information, criterion: str, targets) -> float:
+    """A design criterion (`CRITERIA`) of the information matrix
+    `information` (NumPy, log params), infinite where it is singular;
+    `targets` (one flag per parameter, or `None`) restricts `"max-rse"` to
+    the flagged parameters."""
     information = 0.5 * (information + information.T)
     eigenvalues = np.linalg.eigvalsh(information)
     if eigenvalues[0] <= 1e-14 * max(eigenvalues[-1], 1e-300):
@@ -276,15 +280,13 @@ def _exchange(candidates, chosen, prior, criterion, targets):
     the criterion most, until none does (Fedorov's exchange); returns the
     multiset (sorted tuple of candidate indices) and its criterion."""
     chosen = list(chosen)
-    value = _numpy_criterion(prior + candidates[chosen].sum(0), criterion, targets)
+    value = numpy_criterion(prior + candidates[chosen].sum(0), criterion, targets)
     improved = True
     while improved:
         improved = False
         for position in range(len(chosen)):
             rest = prior + candidates[chosen].sum(0) - candidates[chosen[position]]
-            trials = [
-                _numpy_criterion(rest + c, criterion, targets) for c in candidates
-            ]
+            trials = [numpy_criterion(rest + c, criterion, targets) for c in candidates]
             best = int(np.argmin(trials))
             if trials[best] < value - 1e-12 * max(abs(value), 1.0):
                 chosen[position], value, improved = best, trials[best], True
@@ -324,7 +326,7 @@ def exchange_designs(
     for _ in range(n):
         base = prior + (candidates[greedy].sum(0) if greedy else 0.0)
         trials = [
-            _numpy_criterion(base + c + 1e-9 * np.eye(p), criterion, targets)
+            numpy_criterion(base + c + 1e-9 * np.eye(p), criterion, targets)
             for c in candidates
         ]
         greedy.append(int(np.argmin(trials)))
@@ -395,7 +397,7 @@ def optimise_design(
                 design[position] = neighbour
                 design = tuple(sorted(design))
                 if design not in found:
-                    found[design] = _numpy_criterion(
+                    found[design] = numpy_criterion(
                         prior + candidates[list(design)].sum(0), criterion, targets
                     )
     ranked = sorted(found.items(), key=lambda item: item[1])[:starts]
@@ -421,7 +423,6 @@ def optimise_design(
         groups.setdefault(allocation, []).append((units, value))
     prior_j = jnp.asarray(prior)
     targets_j = None if targets is None else jnp.asarray(targets, dtype=float)
-    optimizer = optax.adam(learning_rate)
     best = None
     start_log = []
     for allocation, members in groups.items():
@@ -430,39 +431,16 @@ def optimise_design(
             settings = tuple(f.to_setting(u) for f, u in zip(families, units))
             return design_criterion(families, settings, criterion, prior_j, targets_j)
 
-        @eqx.filter_jit
-        def step(units, state):
-            values, grads = jax.vmap(jax.value_and_grad(objective))(units)
-            # optax's Adam counter meets float decays, which strict dtype
-            # promotion refuses.
-            with jax.numpy_dtype_promotion("standard"):
-                updates, state = jax.vmap(optimizer.update)(grads, state)
-            units = optax.apply_updates(units, updates)
-            units = jax.tree.map(lambda u: jnp.clip(u, 0.0, 1.0), units)
-            return units, state, values
-
         units = tuple(
             jnp.asarray(np.stack([m[0][i] for m in members]))
             for i in range(len(families))
         )
-        state = jax.vmap(optimizer.init)(units)
-        kept = [np.inf] * len(members)
-        kept_units = [
-            tuple(np.asarray(u[k]) for u in units) for k in range(len(members))
-        ]
-        history = []
-        for _ in range(iterations + 1):
-            new_units, state, values = step(units, state)
-            values = np.asarray(values)
-            # `values` are the criteria at `units` (before this step).
-            for k, value in enumerate(values):
-                if np.isfinite(value) and value < kept[k]:
-                    kept[k] = float(value)
-                    kept_units[k] = tuple(np.asarray(u[k]) for u in units)
-            history.append(float(np.min(kept)))
-            units = new_units
-            if progress is not None:
-                progress(1)
+        kept, best_units, values = projected_adam(
+            objective, units, iterations, learning_rate, progress
+        )
+        finite = np.where(np.isfinite(values), values, np.inf)
+        history = np.minimum.accumulate(np.min(finite, axis=1)).tolist()
+        kept_units = [tuple(u[k] for u in best_units) for k in range(len(members))]
         for k, (start_units, grid_value) in enumerate(members):
             refined = kept[k] if kept[k] < grid_value else grid_value
             chosen_units = kept_units[k] if kept[k] < grid_value else start_units

@@ -1,0 +1,31 @@
+"""Options the identification commands share, parsed with one message each."""
+
+from frictionjax.cli.common import UserError
+
+
+def parse_stages(text: str | None) -> tuple[float, ...] | None:
+    """`--stages`: a comma list of fractions increasing in (0, 1] and ending
+    in 1, or `None` where not given."""
+    if text is None:
+        return None
+    try:
+        stages = tuple(float(part) for part in text.split(",") if part.strip())
+    except ValueError:
+        raise UserError(f"--stages: expected a comma list of numbers, got {text!r}")
+    if (
+        not stages
+        or any(not 0 < s <= 1 for s in stages)
+        or list(stages) != sorted(stages)
+        or stages[-1] != 1.0
+    ):
+        raise UserError(
+            f"--stages: fractions must increase in (0, 1] and end in 1, got {text!r}"
+        )
+    return stages
+
+
+def parse_names(text: str | None) -> tuple[str, ...] | None:
+    """A comma list of names (`--params`, `--families`), or `None`."""
+    if text is None:
+        return None
+    return tuple(part.strip() for part in text.split(",") if part.strip())
