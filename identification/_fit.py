@@ -367,7 +367,11 @@ def _solution(
         names=problem.names,
         theta=np.asarray(theta),
         params=params,
-        initial=problem.parameters.values_dict(start),
+        initial=(
+            problem.parameters.initial_dict()
+            if np.array_equal(start, problem.start())
+            else problem.parameters.values_dict(start)
+        ),
         result=result,
         message=message,
         loss=final_loss,

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from frictionjax.parameters import BLOCK, ParameterInfo, parameter_info
+from frictionjax.parameters import BLOCK, KEEP_NUMBER, ParameterInfo, parameter_info
 
 from .transforms import AbstractTransform, transform_for
 
@@ -78,12 +78,16 @@ class Leaf:
         info: its field's declaration (`None` where the field was not made by
             `frictionjax.parameter`).
         transform: its fitting transform (from `info`'s bounds).
+        static: a Python number the field keeps as one (a Stribeck exponent
+            of 2, `frictionjax.parameters.KEEP_NUMBER`): it is named alone,
+            not with its Module's other floats.
     """
 
     path: FieldPath
     aliases: tuple
     info: ParameterInfo | None
     transform: AbstractTransform
+    static: bool = False
 
     @property
     def name(self) -> str:
@@ -153,6 +157,7 @@ def leaves(tree) -> list[Leaf]:
                 continue
             transform = transform_for(info, node)
             symbol = None if info is None else info.symbol
+            static = isinstance(value, float) and bool(field.metadata.get(KEEP_NUMBER))
             for entry in entries:
                 out.append(
                     Leaf(
@@ -160,6 +165,7 @@ def leaves(tree) -> list[Leaf]:
                         _names(field.name, symbol, entry),
                         info,
                         transform,
+                        static,
                     )
                 )
 
@@ -187,17 +193,27 @@ def resolve(tree, name: str) -> list[Leaf]:
     if len(short) > 1:
         paths = ", ".join(str(leaf.path) for leaf in short)
         raise ValueError(f"{name}: names several fields ({paths}); give the full path")
-    whole = [
-        leaf
-        for leaf in found
-        if leaf.path.entry is not None
-        and name in (".".join(map(str, leaf.path.keys)), leaf.path.keys[-1])
-    ]
-    fields = {leaf.path.keys for leaf in whole}
-    if len(fields) == 1:
-        return whole
-    if len(fields) > 1:
-        paths = ", ".join(".".join(map(str, k)) for k in sorted(fields, key=str))
+    # a field named as a whole: an array's or a network's entries, or every
+    # float of a Module, list or tuple field (the laws side by side of a
+    # composite law)
+    groups: dict[tuple, list] = {}
+    wanted = tuple(name.split("."))
+    for leaf in found:
+        if leaf.static:
+            continue
+        keys = leaf.path.keys
+        for end in range(1, len(keys) + 1):
+            prefix = keys[:end]
+            whole_field = end < len(keys) or leaf.path.entry is not None
+            if not whole_field:
+                continue
+            spelled = tuple(map(str, prefix))
+            if spelled == wanted or (len(wanted) == 1 and spelled[-1] == name):
+                groups.setdefault(prefix, []).append(leaf)
+    if len(groups) == 1:
+        return next(iter(groups.values()))
+    if len(groups) > 1:
+        paths = ", ".join(".".join(map(str, k)) for k in sorted(groups, key=str))
         raise ValueError(f"{name}: names several fields ({paths}); give the full path")
     known = sorted(
         {leaf.name if leaf.path.entry is None else leaf.path.keys[-1] for leaf in found}
@@ -220,7 +236,13 @@ def set_values(tree, paths, values):
     for keys, members in groups.items():
         current = paths[members[0]].field_value(tree)
         if paths[members[0]].entry is None:
-            replaced.append(jnp.asarray(values[members[-1]], dtype=float))
+            value = values[members[-1]]
+            if isinstance(current, float) and _same_number(value, current):
+                # a static number (a Stribeck exponent of 2) set to itself
+                # stays static
+                replaced.append(current)
+            else:
+                replaced.append(jnp.asarray(value, dtype=float))
             continue
         flat, rebuild = _flat(current)
         if [paths[i].entry for i in members] == list(range(flat.size)):
@@ -236,6 +258,12 @@ def set_values(tree, paths, values):
         tree,
         replace=tuple(replaced),
     )
+
+
+def _same_number(value, current: float) -> bool:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+        return False
+    return float(value) == current
 
 
 def get_values(tree, paths) -> np.ndarray:

@@ -126,6 +126,24 @@ class SystemKind:
     #: known (`identification.compare`).
     main_signal: str = "x"
 
+    #: The error this kind's file problems raise (a `DataError`).
+    error: type = DataError
+
+    #: How messages name the file's `[fit] params`.
+    params_label: str = "[fit] params"
+
+    def check_params(self, experiments: Sequence, names: Sequence[str], where: str):
+        """Raise `error` naming the first of `names` that some experiment's
+        system has not (checked when the file is read)."""
+        for name in names:
+            for experiment in experiments:
+                try:
+                    resolve(experiment.system, name)
+                except ValueError as reason:
+                    raise self.error(
+                        f"{where}: experiment {experiment.name!r}: {reason}"
+                    ) from None
+
     def models(self) -> tuple[str, ...]:
         """The friction laws (registry names) `model` may name."""
         return tuple(name for name, law in FRICTION_MODELS.items() if law.continuous)

@@ -91,6 +91,8 @@ class LearnedObjective(eqx.Module):
         law_paths: where the fitted coordinates lie within the law.
         law_index: their `theta` indices.
         regularization: weight of `roughness` in the objective.
+        adjoint: how the solve is differentiated (`None`: the problem's own,
+            reverse mode; `diffrax.ForwardMode()` for `jax.jacfwd`).
     """
 
     problem: AbstractResidualProblem
@@ -100,6 +102,7 @@ class LearnedObjective(eqx.Module):
     law_paths: tuple = eqx.field(static=True)
     law_index: tuple = eqx.field(static=True)
     regularization: float | Float[Array, ""] = 0.0
+    adjoint: object = None
 
     def law_at(self, theta) -> AbstractFriction:
         """The friction law at `theta`."""
@@ -110,7 +113,7 @@ class LearnedObjective(eqx.Module):
         """The objective over the fitted residuals up to `t_end` (s, traced)
         plus the penalty; infinite where a simulation failed (a line search
         backs off)."""
-        r, ok = self.problem.residuals(theta, t_end)
+        r, ok = self.problem.residuals(theta, t_end, self.adjoint)
         mask = (self.times <= t_end) & ~self.held
         value = 0.5 * jnp.sum(jnp.where(mask, jnp.square(r), 0.0))
         value = value / self.problem.objective_scale(mask)

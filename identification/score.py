@@ -126,12 +126,18 @@ def scored_experiments(spec: ExperimentFile, fit: FitFile) -> list[Experiment]:
         out.append(scored)
         used |= took
     for name in fit.params:
-        if name not in used:
-            models = sorted({e.model or e.kind for e in spec.experiments})
+        if name in used:
+            continue
+        if name.partition("[")[0] not in INITIAL_VALUES:
             raise DataError(
-                f"{fit.path}: params.{name}: not a parameter of the experiments' "
-                f"models ({', '.join(models)})"
+                f"{fit.path}: params.{name}: not a friction parameter nor a field "
+                "of the experiments' systems"
             )
+        models = sorted({e.model or e.kind for e in spec.experiments})
+        raise DataError(
+            f"{fit.path}: params.{name}: not a parameter of the experiments' "
+            f"models ({', '.join(models)})"
+        )
     return out
 
 

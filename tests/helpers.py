@@ -288,6 +288,28 @@ def write_records(spec, records) -> None:
         experiment.data.write_text(record_csv(record.t, record.x))
 
 
+def problem_of(spec, names, records=None, values=None, experiments=None):
+    """The residual problem of `spec`'s experiments (or of `experiments`, a
+    subset) fitting `names`: their records read from their files unless
+    `records` (same order) are given, every system started at `values` (by
+    name, Table 26.2's namespace) where given."""
+    from identification import file_problem, solver_from, with_records
+    from identification.kinds import with_values
+
+    experiments = spec.experiments if experiments is None else list(experiments)
+    if values is not None:
+        experiments = [
+            e.with_system(with_values(e.system, values, "start", set(values)))
+            for e in experiments
+        ]
+    chosen = spec.with_experiments(experiments)
+    if records is None:
+        chosen = with_records(chosen)
+    else:
+        chosen = with_records(chosen, records)
+    return file_problem(chosen, tuple(names), solver_from(spec))
+
+
 # --- Friction laws side by side ----------------------------------------------
 
 

@@ -9,7 +9,7 @@ import pytest
 from helpers import cached, linkage_reference
 
 from frictionjax.cli.main import main
-from identification.experiments import TABLE_26_2
+from identification import TABLE_26_2
 
 NOISE = 1e-5  # m
 RELEASE_TIME, DURATION, DT = 0.3, 0.5, 5e-3

@@ -18,7 +18,7 @@ import pytest
 from helpers import design_candidates_toml, finite_difference_grad
 
 from frictionjax.cli.main import main
-from identification import load_experiments
+from identification import experiments_toml, load_experiments
 from identification.design import (
     Family,
     criterion_value,
@@ -26,11 +26,7 @@ from identification.design import (
     optimise_design,
     relative_standard_errors,
 )
-from identification.design_families import (
-    design_families,
-    design_toml,
-    designed_experiments,
-)
+from identification.design.families import design_families, designed_experiments
 
 A, B, SD = 2.0, 1.5, 0.01
 T_LO, T_HI = 0.1, 4.0
@@ -178,11 +174,12 @@ def test_default_families_and_design_toml_roundtrip(tmp_path):
     experiments = designed_experiments(chosen)
     out = tmp_path / "designed"
     out.mkdir()
-    (out / "DESIGN.toml").write_text(design_toml(spec, experiments, "test"))
+    (out / "DESIGN.toml").write_text(experiments_toml(spec, experiments, "test"))
     again = load_experiments(out / "DESIGN.toml")  # what synth and fit read
-    assert [e.release_time for e in again.experiments] == [0.35, None, 1.5]
-    assert again.experiments[1].speed == 0.012
-    assert again.experiments[1].known == {"stiffness": 50.0}
+    settings = [e.options.get("release_time") for e in again.experiments]
+    assert settings == [0.35, None, 1.5]
+    assert again.experiments[1].options["u"] == 0.012
+    assert float(again.experiments[1].system.stiffness) == 50.0
     assert again.experiments[0].data == (out / "data/linkage_1.csv").resolve()
     assert again.truth["Fs"] == 1.3
     assert again.experiments[2].duration == 0.2
@@ -190,7 +187,7 @@ def test_default_families_and_design_toml_roundtrip(tmp_path):
 
 def test_read_fit_json_rejects_a_file_without_covariance(tmp_path):
     from identification import DataError
-    from identification.design_plan import read_fit_json
+    from identification.design import read_fit_json
 
     path = tmp_path / "fit.json"
     path.write_text(json.dumps({"params": {"Fs": 1.0}}))
@@ -238,7 +235,7 @@ def test_linkage_criterion_gradient_matches_central_differences(
     # Through the simulator: forward mode where the law is smooth (the
     # sigmoid Coulomb), the central difference of forward-mode Jacobians
     # where it has LuGre's |v| kink (docs/design.md).
-    from identification.design_families import family_of
+    from identification.design.families import family_of
     from identification.pipeline import solver_from
 
     path = tmp_path / "EXPERIMENTS.toml"

@@ -17,7 +17,7 @@ from helpers import design_candidates_toml
 
 from frictionjax.cli.main import main
 from identification import load_experiments
-from identification.design_budget import (
+from identification.design.budget import (
     RecordCurve,
     allocate_durations,
     cumulative_information,

@@ -14,13 +14,14 @@ from scipy.integrate import solve_ivp
 
 import frictionjax as fj
 from frictionjax.models import default_parameters
+from identification import load_experiments
 from identification.emps import (
     PUBLISHED,
     EMPSDataError,
+    closed_loop_errors,
     find_emps_data,
     fit_closed_loop,
     idim_ls,
-    load_carriage_experiment,
     load_emps,
     simulate_record,
     simulation_errors,
@@ -365,18 +366,18 @@ def test_carriage_toml_errors_name_the_field(tmp_path):
         'model = "{model}"\n'
     )
     good = _write(tmp_path, base.format(data=data.name, model="lugre"), "good.toml")
-    experiment = load_carriage_experiment(good)
-    assert experiment.model == "lugre" and "latency" in experiment.params
+    spec = load_experiments(good)
+    assert spec.experiments[0].model == "lugre" and "latency" in spec.fit_params
     bad = _write(tmp_path, base.format(data=data.name, model="stick"), "bad.toml")
     with pytest.raises(EMPSDataError, match="model"):
-        load_carriage_experiment(bad)
+        load_experiments(bad)
     text = base.format(data=data.name, model="coulomb_viscous")
     bad_gain = _write(tmp_path, text + "[experiment.controller]\nkv = -1\n", "g.toml")
     with pytest.raises(EMPSDataError, match="controller.kv"):
-        load_carriage_experiment(bad_gain)
+        load_experiments(bad_gain)
     bad_param = _write(tmp_path, text + '[fit]\nparams = ["sigma0"]\n', "p.toml")
     with pytest.raises(EMPSDataError, match="fit.params"):
-        load_carriage_experiment(bad_param)
+        load_experiments(bad_param)
 
 
 # --- IDIM-LS ------------------------------------------------------------------
@@ -473,10 +474,11 @@ def test_fit_improves_closed_loop_errors(record):
         max_iterations=8,
     )
     published = PUBLISHED["coulomb_viscous"]["closed_loop_errors"]
-    assert result.errors["force"] < errors_before["force"] - 1.0
-    assert result.errors["force"] < published["force"]
-    assert result.errors["velocity"] < published["velocity"]
-    assert result.errors["position"] < published["position"]
+    errors = closed_loop_errors(record, result.systems["emps"])
+    assert errors["force"] < errors_before["force"] - 1.0
+    assert errors["force"] < published["force"]
+    assert errors["velocity"] < published["velocity"]
+    assert errors["position"] < published["position"]
     assert all(np.isfinite(v) and v > 0 for v in result.stderr.values())
     assert 0 < result.params["latency"] < record.dt
     assert result.params["M"] == pytest.approx(95.1, rel=0.02)

@@ -16,7 +16,7 @@ from frictionjax.models import parameter_values, replace_parameters
 from identification.emps import find_emps_data, load_emps
 from identification.emps.closed_loop import (
     EMPS_CONSTANTS,
-    LoopStart,
+    loop_start,
     simulate_from,
 )
 from identification.emps.data import EMPSRecord
@@ -58,7 +58,7 @@ def _record(values, rows=400) -> EMPSRecord:
     qg = 0.01 * (1.0 - np.cos(2 * np.pi * t / (rows * dt)))
     values = {**EMPS_CONSTANTS, **values}
     zero = EMPSRecord(t=t, qm=np.zeros(rows), qg=qg, vir=np.zeros(rows), dt=dt)
-    start = LoopStart.from_record(zero, values, delay=0)
+    start = loop_start(zero, values, delay=0)
     simulated = simulate_from("lugre", values, start, delay=0)
     return EMPSRecord(
         t=t,
@@ -74,10 +74,10 @@ def _start_voltages(model, values, record):
     objective, u = carriage_objective(
         record, law, values, LAW_FIELDS[model], CARRIAGE_FIELDS[model]
     )
-    lugre = simulate_from(
-        "lugre", {**EMPS_CONSTANTS, **values}, objective.start, delay=0
-    )
-    return np.asarray(objective.simulate(u).voltage), np.asarray(lugre.voltage), how
+    start = objective.problem.records[0].start
+    lugre = simulate_from("lugre", {**EMPS_CONSTANTS, **values}, start, delay=0)
+    simulated = objective.problem.simulate(u)[0]
+    return np.asarray(simulated.voltage), np.asarray(lugre.voltage), how
 
 
 def test_the_greybox_start_is_the_lugre_closed_loop():
@@ -210,8 +210,8 @@ def test_on_the_record_the_start_is_lugre_and_a_few_steps_improve_the_fit():
     fit = fit_learned_carriage(
         record, "greybox_lugre", values, max_iterations=2, check_every=1, stages=(1.0,)
     )
-    assert fit.run.iterations >= 1
-    assert fit.scores[0] < fit.start_scores[0]
+    assert fit.fit.iterations >= 1
+    assert fit.fit.train_rms < fit.fit.start_scores[0]
     assert np.isfinite(fit.errors["force"])
 
 

@@ -15,23 +15,25 @@ from helpers import (
     drag_reference,
     finite_difference_grad,
     linkage_reference,
+    problem_of,
     write_records,
 )
 
 import frictionjax as fj
 from identification import (
     TABLE_26_2,
+    fit,
     gauss_newton_uncertainty,
     load_experiments,
     load_problem,
     loss_function,
-    make_batches,
     read_record,
     record_csv,
     synthesize,
+    truth_systems,
 )
-from identification.fit import Problem, fit, loss, normal_equations
-from identification.pipeline import fit_experiments, solver_from
+from identification.evaluate import loss, normal_equations
+from identification.pipeline import fit_experiments
 
 TRUTH = {"sigma0": 1.4e5, "sigma1": 250.0, "Fs": 1.3, "Vs": 0.014}
 FITTED = ("sigma0", "sigma1", "Fs", "Vs")
@@ -78,7 +80,7 @@ def synthetic(tmp_path_factory):
     path = folder / "EXPERIMENTS.toml"
     path.write_text(short_example_toml())
     spec = load_experiments(path)
-    write_records(spec, synthesize(spec.experiments, spec.truth, seed=spec.seed))
+    write_records(spec, synthesize(truth_systems(spec), seed=spec.seed))
     return spec
 
 
@@ -102,11 +104,9 @@ def test_recovers_truth_from_table_defaults(synthetic_fit):
     assert set(content["known"]) == {"sigma2", "Fc", "delta"}
 
 
-def full_problem(spec) -> Problem:
+def full_problem(spec):
     """Every experiment of `spec` with its whole record, fitting `FITTED`."""
-    records = [read_record(e.data) for e in spec.experiments]
-    batches = make_batches(spec.experiments, records, spec.initial)
-    return Problem(batches, FITTED, solver_from(spec))
+    return problem_of(spec, FITTED)
 
 
 WINDOW_END = 0.5  # s, a sample time of every record
@@ -124,7 +124,7 @@ def test_window_loss_is_the_loss_of_the_samples_up_to_its_end(synthetic):
         x = radau_positions(experiment, TABLE_26_2, duration=WINDOW_END)
         inside = record.t <= WINDOW_END + 1e-12
         assert inside.sum() == x.size
-        residual = (x - record.x[inside]) / experiment.noise_sd
+        residual = (x - record.x[inside]) / experiment.noise_sd[0]
         expected += 0.5 * float(np.sum(residual**2))
     # The solver (rtol 1e-8) and Radau agree to 1e-6 of this loss; the
     # samples at t_end alone carry 4 % of it.
@@ -167,12 +167,14 @@ def radau_positions(experiment, p, duration=None):
         Fs=p["Fs"],
         Vs=p["Vs"],
     )
-    if experiment.system == "linkage":
+    if experiment.kind == "linkage":
         _, ys = cached(
-            linkage_reference, release_time=experiment.release_time, **common
+            linkage_reference, release_time=experiment.options["release_time"], **common
         )
     else:
-        _, ys = cached(drag_reference, k=DRAG_STIFFNESS, u=experiment.speed, **common)
+        _, ys = cached(
+            drag_reference, k=DRAG_STIFFNESS, u=experiment.options["u"], **common
+        )
     return ys[:, 0]
 
 
@@ -190,7 +192,7 @@ def radau_data(tmp_path_factory):
             1 + round(experiment.duration / experiment.sample_interval),
         )
         x = radau_positions(experiment, TRUTH)
-        noisy = x + rng.normal(0.0, experiment.noise_sd, size=x.shape)
+        noisy = x + rng.normal(0.0, experiment.noise_sd[0], size=x.shape)
         experiment.data.parent.mkdir(parents=True, exist_ok=True)
         experiment.data.write_text(record_csv(ts, noisy))
     return spec
@@ -221,16 +223,14 @@ def short_drag_problem(spec, held=None):
     keep = record.t <= 1.0
     short = Record(t=record.t[keep], x=record.x[keep])
     start = dict(TABLE_26_2, **(held or {}))
-    batches = make_batches([experiment], [short], start)
-    return Problem(batches, ("Fs", "Vs"), solver_from(spec)), start
+    problem = problem_of(spec, ("Fs", "Vs"), [short], start, [experiment])
+    return problem, start
 
 
 def test_a_shared_float_leaf_turned_into_an_array_is_still_shared(synthetic):
     # A static Stribeck exponent is one Python float shared by the batch;
     # transformations that turn leaves into arrays (optimistix's custom_jvp
     # arguments) hand it over as a 0-d array, which must not be mapped.
-    from identification.model import batch_positions
-
     problem, start = short_drag_problem(synthetic)
     (batch,) = problem.batches
     leaves = jax.tree.leaves(batch.systems)
@@ -244,8 +244,8 @@ def test_a_shared_float_leaf_turned_into_an_array_is_still_shared(synthetic):
     )
     values = jnp.asarray([start["Fs"], start["Vs"]])
     adjoint = diffrax.RecursiveCheckpointAdjoint()
-    expected, _ = batch_positions(batch, problem.names, values, problem.solver, adjoint)
-    got, ok = batch_positions(as_arrays, problem.names, values, problem.solver, adjoint)
+    expected, _ = batch.simulate(values, problem.solver, adjoint)
+    got, ok = as_arrays.simulate(values, problem.solver, adjoint)
     assert bool(jnp.all(ok))
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-15)
 
@@ -257,7 +257,7 @@ def test_fixed_parameters_keep_their_held_values_in_the_fit(synthetic):
     defaults."""
     held = {"sigma0": TRUTH["sigma0"], "sigma1": TRUTH["sigma1"]}
     problem, start = short_drag_problem(synthetic, held)
-    result = fit(problem, start, stages=(1.0,), progress=False)
+    result = fit(problem, stages=(1.0,), progress=False)
     assert set(result.params) == {"Fs", "Vs"}
     assert result.params["Fs"] != start["Fs"]
     assert result.hessian.shape == (2, 2)
@@ -270,10 +270,10 @@ def test_fixed_parameters_keep_their_held_values_in_the_fit(synthetic):
         system = fj.DragSystem(
             friction=fj.LuGre(**{n: jnp.asarray(values[n]) for n in TABLE_26_2}),
             stiffness=jnp.asarray(DRAG_STIFFNESS),
-            speed=jnp.asarray(experiment.speed),
+            speed=jnp.asarray(experiment.options["u"]),
         )
         traj = fj.simulate(system, float(ts[-1]), float(ts[1] - ts[0]), problem.solver)
-        return (np.asarray(traj.x) - data) / experiment.noise_sd
+        return (np.asarray(traj.x) - data) / experiment.noise_sd[0]
 
     fitted = np.asarray(result.residuals)
     with_held = residuals(**held, **result.params)
@@ -306,12 +306,10 @@ def test_uncertainty_of_a_known_information_matrix():
 def test_trial_step_with_non_finite_jacobian_is_rejected(synthetic, monkeypatch):
     """A step whose loss is lower but whose sensitivities are not finite is
     rejected like a failed simulation; the fit goes on to the same minimum."""
-    import importlib
+    import identification.evaluate as fit_module
 
-    # `identification.fit` the attribute is the function; this is the module
-    fit_module = importlib.import_module("identification.fit")
     problem, start = short_drag_problem(synthetic)
-    clean = fit(problem, start, stages=(1.0,), progress=False)
+    clean = fit(problem, stages=(1.0,), progress=False)
 
     real = fit_module.normal_equations
     seen = []
@@ -326,7 +324,7 @@ def test_trial_step_with_non_finite_jacobian_is_rejected(synthetic, monkeypatch)
         return value, gradient, hessian, ok, r
 
     monkeypatch.setattr(fit_module, "normal_equations", poisoned)
-    result = fit(problem, start, stages=(1.0,), progress=False)
+    result = fit(problem, stages=(1.0,), progress=False)
     assert len(seen) >= 3, "the poisoned point was not left"
     assert np.all(np.isfinite(result.hessian))
     assert result.loss <= clean.loss * (1 + 1e-6)

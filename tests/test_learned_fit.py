@@ -2,8 +2,6 @@
 gradients for every array parameter, and a record that the exponential
 Stribeck form cannot fit, fitted by the spline law to the noise level."""
 
-from pathlib import Path
-
 import diffrax
 import equinox as eqx
 import jax
@@ -13,36 +11,38 @@ import pytest
 from helpers import Parallel
 
 import frictionjax as fj
-from identification.experiments import INITIAL_VALUES, Experiment, Record
-from identification.fit import Problem, fit
-from identification.learned import (
-    LearnedObjective,
-    constrained,
+from identification import (
+    INITIAL_VALUES,
+    Experiment,
+    Record,
+    fit,
     fit_learned,
+    learned_problem,
+    open_loop_problem,
     roughness,
-    unconstrained,
 )
-from identification.model import make_batches
+from identification.kinds import law_of, with_values
+from identification.learned import learned_objective
 
 
-def _experiment(name, **fields):
-    base = dict(
-        system="linkage",
-        model="lugre",
-        data=Path("unused.csv"),
-        release_time=0.1,
-        profile="linear",
-        speed=None,
-        noise_sd=1e-6,
+def _linkage_experiment(name, record, friction=None):
+    system = fj.Linkage(
+        friction=fj.LuGre() if friction is None else friction,
+        forcing=fj.LinearRelease(0.1),
     )
-    return Experiment(name=name, **(base | fields))
+    return Experiment(name=name, system=system, record=record, noise_sd=1e-6)
 
 
 def test_coordinates_round_trip_and_the_penalties():
     law = fj.GreyBoxLuGre()
-    u = unconstrained(law, ("Fc", "correction"))
-    assert float(u["Fc"]) == pytest.approx(np.log(float(law.Fc)))
-    back = constrained(law, u)
+    record = Record(t=np.linspace(0.0, 0.1, 11), x=np.zeros(11))
+    problem = learned_problem(
+        [_linkage_experiment("one", record)], law, ("Fc", "correction")
+    )
+    theta = problem.start()
+    assert float(theta[0]) == pytest.approx(np.log(float(law.Fc)))
+    assert theta.size == 1 + 33
+    back = problem.systems_at(theta)["one"].friction
     assert eqx.tree_equal(
         eqx.filter(back, eqx.is_inexact_array), eqx.filter(law, eqx.is_inexact_array)
     )
@@ -54,47 +54,40 @@ def test_coordinates_round_trip_and_the_penalties():
     assert float(roughness(fj.SplineLuGre())) > 0
 
 
-def _release_batches():
+def _release_experiments():
     truth = fj.simulate(
         fj.Linkage(friction=fj.LuGre(Fs=2.0), forcing=fj.LinearRelease(0.1)),
         duration=0.3,
         dt=0.02,
     )
-    return make_batches(
-        [_experiment("release")],
-        [Record(t=np.asarray(truth.ts), x=np.asarray(truth.x))],
-        INITIAL_VALUES,
-    )
+    record = Record(t=np.asarray(truth.ts), x=np.asarray(truth.x))
+    return [_linkage_experiment("release", record)]
 
 
 def _reverse_and_forward(law, fields):
     """Gradients of the fit's objective (0.3 s of the linkage: the release
     and the first swing) with respect to `fields` of `law`, reverse mode (the
     fit's) and forward mode, flattened."""
-    reverse = LearnedObjective(
-        batches=_release_batches(),
-        law=law,
-        solver=fj.default_solver(1e-8),
-        regularization=1e-3,
-        holdout=0.25,
+    problem = learned_problem(
+        _release_experiments(), law, fields, fj.default_solver(1e-8)
     )
-    forward = eqx.tree_at(lambda o: o.adjoint, reverse, diffrax.ForwardMode())
-    u = unconstrained(law, fields)
+    reverse, _ = learned_objective(problem, holdout=0.25, regularization=1e-3)
+    forward = eqx.tree_at(
+        lambda o: o.adjoint, reverse, diffrax.ForwardMode(), is_leaf=lambda x: x is None
+    )
+    u = jnp.asarray(problem.start())
     # Off the start, so that every weight of a network has a gradient.
-    u = jax.tree.map(
-        lambda a: a + 0.1 * jnp.cos(jnp.arange(a.size, dtype=float)).reshape(a.shape),
-        u,
-    )
+    u = u + 0.1 * jnp.cos(jnp.arange(u.size, dtype=float))
     t_end = jnp.asarray(0.3)
 
     @eqx.filter_jit
     def gradient(objective, u, derivative):
         return derivative(lambda params: objective.loss(params, t_end))(u)
 
-    def flat(tree):
-        return np.concatenate([np.ravel(leaf) for leaf in jax.tree.leaves(tree)])
-
-    return flat(gradient(reverse, u, jax.grad)), flat(gradient(forward, u, jax.jacfwd))
+    return (
+        np.asarray(gradient(reverse, u, jax.grad)),
+        np.asarray(gradient(forward, u, jax.jacfwd)),
+    )
 
 
 def _assert_equal_modes(a, b):
@@ -169,19 +162,16 @@ def _drag_records(duration, seed=0):
     return out
 
 
-def _drag_experiments(model):
-    return [
-        _experiment(
-            f"u{i}",
-            system="drag",
-            model=model,
-            release_time=None,
-            speed=u,
-            noise_sd=NOISE,
-            known={"stiffness": STIFFNESS},
+def _drag_experiments(model, records, init):
+    law = law_of(model, init)
+    out = []
+    for i, (u, record) in enumerate(zip(SPEEDS, records)):
+        system = fj.DragSystem(friction=law, stiffness=STIFFNESS, speed=u)
+        system = with_values(system, init, "start", set(init))
+        out.append(
+            Experiment(name=f"u{i}", system=system, record=record, noise_sd=NOISE)
         )
-        for i, u in enumerate(SPEEDS)
-    ]
+    return out
 
 
 @pytest.mark.slow
@@ -195,12 +185,9 @@ def test_spline_law_fits_a_two_level_dip_to_the_noise_where_lugre_cannot():
     keep = int(np.sum(records[0].t <= records[0].t[-1] * 2 / 3))
     short = [Record(t=r.t[:keep], x=r.x[:keep]) for r in records]
     result = fit(
-        Problem(
-            batches=make_batches(_drag_experiments("lugre"), short, init),
-            names=("Fc", "Fs", "Vs"),
-            solver=solver,
+        open_loop_problem(
+            _drag_experiments("lugre", short, init), ("Fc", "Fs", "Vs"), solver=solver
         ),
-        init,
         progress=False,
         strategy="continuation",
     )
@@ -214,10 +201,12 @@ def test_spline_law_fits_a_two_level_dip_to_the_noise_where_lugre_cannot():
         fj.LuGre(**KNOWN, Fc=1.0, Fs=1.7, Vs=0.02, delta=jnp.asarray(1.0)), knots
     )
     learned = fit_learned(
-        make_batches(_drag_experiments("spline_lugre"), records, init),
-        start,
-        ("Fc", "increments"),
-        solver,
+        learned_problem(
+            _drag_experiments("spline_lugre", records, init),
+            start,
+            ("Fc", "increments"),
+            solver,
+        ),
         stages=(0.5, 1.0),
         max_iterations=100,
         regularization=1e-4,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import frictionjax as fj
-from identification.linkage_design import friction_draws, soft_settling_time
+from identification.design.linkage import friction_draws, soft_settling_time
 
 
 def test_blended_release_spans_the_linear_ramp_and_the_smooth_step():

@@ -6,7 +6,11 @@ import jax.numpy as jnp
 import optax
 import pytest
 
-from identification.optax_stage import OPTAX_OPTIMIZERS, init_state, strongly_typed
+from identification.fitters import FITTERS
+from identification.fitters.gradient import init_state, strongly_typed
+
+#: The optax fitters by name.
+OPTAX_OPTIMIZERS = {name: FITTERS[name] for name in ("lbfgs", "adam")}
 
 
 def _types(tree):
@@ -19,7 +23,7 @@ def _quadratic(u):
 
 @pytest.mark.parametrize("name", sorted(OPTAX_OPTIMIZERS))
 def test_init_state_has_the_types_an_update_returns(name):
-    optimizer = OPTAX_OPTIMIZERS[name]()
+    optimizer = OPTAX_OPTIMIZERS[name]().transformation
     # Parameters computed from Python scalars alone are weakly typed.
     u = jnp.zeros(4) + jnp.log(1.0)
 

@@ -15,7 +15,7 @@ from frictionjax.models import (
     default_parameters,
     friction_parameters,
 )
-from identification import TABLE_26_2, build_system, load_experiments
+from identification import load_experiments
 from identification.emps.closed_loop import MODEL_PARAMETERS, build_friction
 
 TIMES = jnp.linspace(0.0, 2.0, 41)
@@ -27,7 +27,7 @@ def _from_toml(tmp_path, table: str):
     path = tmp_path / "EXPERIMENTS.toml"
     path.write_text(f'[[experiment]]\nname = "one"\ndata = "record.csv"\n{table}\n')
     (experiment,) = load_experiments(path).experiments
-    return build_system(experiment, TABLE_26_2)
+    return experiment.system  # built with Table 26.2's friction
 
 
 def _same_system(a, b):

@@ -11,24 +11,31 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import assert_recovered, cached, drag_reference, write_records
+from helpers import (
+    assert_recovered,
+    cached,
+    drag_reference,
+    problem_of,
+    write_records,
+)
 
-from frictionjax import SolverConfig
 from identification import (
+    DataError,
     Record,
+    decorrelation,
+    fit,
     load_experiments,
-    make_batches,
     read_record,
     synthesize,
+    truth_systems,
 )
-from identification.experiments import DataError
-from identification.fit import Problem, decorrelation
-from identification.multiple_shooting import (
+from identification.pipeline import fit_experiments, solver_from
+from identification.problems import ResidualLayout
+from identification.problems.shooting import (
     ShootingProblem,
     shooting_batch,
     shooting_normal_equations,
 )
-from identification.pipeline import fit_experiments, solver_from
 
 TRUTH = {"sigma0": 1.4e5, "sigma1": 250.0, "Fs": 1.3, "Vs": 0.014}
 FITTED = ("sigma0", "sigma1", "Fs", "Vs")
@@ -62,7 +69,7 @@ def synthetic(tmp_path_factory):
     path = tmp_path_factory.mktemp("stick_slip") / "EXPERIMENTS.toml"
     path.write_text(stick_slip_toml())
     spec = load_experiments(path)
-    write_records(spec, synthesize(spec.experiments, spec.truth, seed=spec.seed))
+    write_records(spec, synthesize(truth_systems(spec), seed=spec.seed))
     return spec
 
 
@@ -79,7 +86,7 @@ def radau(tmp_path_factory):
             model="lugre",
             duration=DURATION,
             dt=INTERVAL,
-            u=e.speed,
+            u=e.options["u"],
             **TRUTH,
         )
         records[e.name] = Record(t=ts, x=ys[:, 0] + rng.normal(0, NOISE, ts.size))
@@ -133,15 +140,9 @@ def test_plain_output_error_decorrelates_on_these_records(synthetic):
     # output error ends far above the noise, with smooth residuals, and the
     # decorrelation test that makes `auto` switch says so.
     spec = synthetic
-    records = [read_record(e.data) for e in spec.experiments]
-    problem = Problem(
-        make_batches(spec.experiments, records, spec.initial), FITTED, solver_from(spec)
-    )
-    from identification.fit import fit
-
+    problem = problem_of(spec, FITTED)
     result = fit(
         problem,
-        spec.initial,
         stages=(1.0,),
         progress=False,
         strategy="continuation",
@@ -156,8 +157,12 @@ def test_decorrelation_of_white_and_of_shifted_residuals():
     # against the same staircase shifted: large and smooth.
     rng = np.random.default_rng(0)
     ts = jnp.asarray(np.tile(np.linspace(0.0, 10.0, 1001), (2, 1)))
-    batch = type("B", (), {"ts": ts, "x": ts, "size": ts.size})()
-    problem = Problem(batches=[batch], names=("a", "b"), solver=SolverConfig())
+    layout = ResidualLayout(
+        times=np.asarray(ts).ravel(),
+        series=np.repeat([0, 1], 1001),
+        experiments=("a", "b"),
+    )
+    problem = type("P", (), {"names": ("a", "b"), "layout": lambda self: layout})()
     white = rng.normal(size=ts.size)
     chi2, rho = decorrelation(problem, white, 10.0)
     assert abs(chi2 - 1.0) < 0.1 and abs(rho) < 0.1
@@ -178,13 +183,13 @@ def test_window_gauss_newton_matrix_equals_dense_jacobian(synthetic):
     for e in spec.experiments:
         r = read_record(e.data)
         records.append(Record(t=r.t[:151], x=r.x[:151]))
-    batches = make_batches(spec.experiments, records, spec.initial)
+    problem = problem_of(spec, FITTED, records)
     shooting = ShootingProblem(
-        batches=[shooting_batch(b, 50) for b in batches],
-        names=FITTED,
+        batches=[shooting_batch(b, 50) for b in problem.batches],
+        parameters=problem.parameters,
         solver=solver_from(spec),
     )
-    theta = np.log([spec.initial[n] for n in FITTED])
+    theta = problem.start()
     u = jnp.asarray(shooting.start(theta)) * 1.01  # off the start's structure
     value, gradient, hessian, ok, r = shooting_normal_equations(shooting, u)
     assert bool(ok)
@@ -205,10 +210,9 @@ def test_window_starts_come_from_the_record(synthetic):
     # Position and velocity at each window start from a local quadratic fit
     # of the record: within a few noise levels of the noise-free truth.
     spec = synthetic
-    quiet = [dataclasses.replace(e, noise_sd=1e-300) for e in spec.experiments]
-    clean = synthesize(quiet, spec.truth, seed=0)
-    records = [read_record(e.data) for e in spec.experiments]
-    (batch,) = make_batches(spec.experiments, records, spec.initial)
+    quiet = [dataclasses.replace(e, noise_sd=1e-300) for e in truth_systems(spec)]
+    clean = synthesize(quiet, seed=0)
+    (batch,) = problem_of(spec, FITTED).batches
     windows = shooting_batch(batch, 100)
     start = np.asarray(windows.start * windows.state_unit)
     firsts = np.asarray(windows.ts[:, 0])

@@ -1,7 +1,6 @@
 """The interface every mechanical system implements."""
 
 import abc
-from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -23,7 +22,7 @@ class AbstractSystem(eqx.Module):
 
     #: The unit of the position `x` (`"m"`; `"rad"` for a rotary joint, whose
     #: velocity is then rad/s and its "forces" torques in N m).
-    position_unit: ClassVar[str] = "m"
+    position_unit = "m"
 
     def __check_init__(self):
         # every system's declared bounds (`frictionjax.parameter`)

@@ -167,6 +167,8 @@ def carriage_experiment(
     `model` (or the friction law `law` itself) at `values` (the carriage's
     names, `EMPS_CONSTANTS` completing them)."""
     values = {**EMPS_CONSTANTS, **values}
+    if law is None and model is None:
+        raise ValueError("model: give a carriage model or the law itself")
     if law is None:
         law = build_friction(model, values)
         substeps = default_substeps(model) if substeps is None else substeps

@@ -30,7 +30,11 @@ open-loop stick-slip records.
 
 from pathlib import Path
 
-from ..kinds import SystemKind, number
+import numpy as np
+
+from frictionjax import Carriage
+
+from ..kinds import SystemKind, number, with_values
 from ..problems.closed_loop import LOSSES, closed_loop_problem
 from .closed_loop import EMPS_CONSTANTS, MODEL_PARAMETERS
 from .data import (
@@ -64,6 +68,12 @@ class CarriageKind(SystemKind):
     default_model = "coulomb_viscous"
     family = "closed loop"
     main_signal = "force"
+    error = EMPSDataError
+    params_label = "fit.params"
+
+    def check_params(self, experiments, names, where):
+        # a latency the file does not fix is the loop's to fit
+        super().check_params(experiments, [n for n in names if n != "latency"], where)
 
     def models(self) -> tuple[str, ...]:
         return tuple(MODEL_PARAMETERS)
@@ -131,11 +141,9 @@ class CarriageKind(SystemKind):
             if not 0 <= latency <= record.dt:
                 raise EMPSDataError(f"{where}.controller.latency: must be in [0, dt]")
             values["latency"] = latency
-        known = raw.get("known", {})
-        gain = (
-            float(known.get("gtau", values["gtau"])) if isinstance(known, dict) else 0
-        )
-        values |= initial_guess(record, model, gain)
+        # the carriage's class default mass until the inverse-model start
+        # (`started`) replaces it
+        values.setdefault("M", float(Carriage().mass))
         experiment = carriage_experiment(record, model, values, delay)
         options = {
             "loss": loss,
@@ -162,10 +170,28 @@ class CarriageKind(SystemKind):
     def read_record(self, experiment):
         return experiment.options["record"]
 
+    def started(self, experiment):
+        """The loop at the record's inverse-model estimate (`initial_guess`)
+        where neither `[initial]` nor `[experiment.known]` gives a value:
+        the fit's start, computed when a fit needs it."""
+        loop = experiment.system
+        given = set(experiment.options.get("given", ()))
+        try:
+            guess = initial_guess(
+                experiment.record, experiment.model, float(loop.carriage.gain)
+            )
+        except (np.linalg.LinAlgError, ValueError) as error:
+            raise EMPSDataError(
+                f"experiment {experiment.name!r}: data: the inverse-model start "
+                f"(IDIM-LS) cannot be computed from this record ({error})"
+            ) from None
+        start = {k: v for k, v in guess.items() if k not in given}
+        return with_values(loop, start, f"experiment {experiment.name!r}")
+
     def with_model(self, experiment, model, initial):
-        """The carriage with the law `model`, started from the record's
-        inverse-model estimate for it (`initial_guess`) and `initial`; the
-        rig constants, delay and any fixed latency stay."""
+        """The carriage with the law `model` (its start the record's
+        inverse-model estimate for it, `started`, and `initial`); the rig
+        constants, delay and any fixed latency stay."""
         from dataclasses import replace
 
         loop = experiment.system
@@ -173,7 +199,6 @@ class CarriageKind(SystemKind):
         values = {**EMPS_CONSTANTS, **{k: held[k] for k in RIG_NAMES}}
         if "latency" in held:
             values["latency"] = held["latency"]
-        values |= initial_guess(experiment.record, model, values["gtau"])
         values |= dict(initial)
         rebuilt = carriage_experiment(
             experiment.record, model, values, loop.controller.delay
@@ -198,7 +223,7 @@ class CarriageKind(SystemKind):
         del solver  # fixed steps between the controller's samples
         ready = []
         for experiment in experiments:
-            loop = experiment.system
+            loop = self.started(experiment)
             names = set(params) | set(per_experiment)
             if "latency" in names and loop.controller.latency is None:
                 # a latency to fit starts at half a period

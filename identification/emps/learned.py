@@ -46,7 +46,7 @@ from frictionjax.friction.greybox import DEFAULT_WIDTH, zero_correction
 from frictionjax.friction.spline import inverse_softplus
 
 from ..learned import LEARNED_MODELS as LEARNED_MODELS
-from ..learned import LearnedFit, fit_learned, structure
+from ..learned import LearnedFit, fit_learned, learned_objective, structure
 from ..learned import template_law as _template_law
 from ..problems.closed_loop import closed_loop_problem
 from .closed_loop import EMPS_CONSTANTS
@@ -272,12 +272,16 @@ def fit_learned_carriage(
     if regularization is None:
         regularization = REGULARIZATION[model]
     law, how = start_law(model, lugre_values, knots, width)
-    values = {**EMPS_CONSTANTS, **lugre_values}
-    experiment = carriage_experiment(
-        record, model, values, delay, substeps, law=law, integrator=integrator
-    )
-    problem = closed_loop_problem(
-        [experiment], LAW_FIELDS[model] + CARRIAGE_FIELDS[model]
+    problem = carriage_problem(
+        record,
+        law,
+        lugre_values,
+        LAW_FIELDS[model],
+        CARRIAGE_FIELDS[model],
+        delay,
+        substeps,
+        integrator,
+        validation,
     )
     fit = fit_learned(
         problem,
@@ -306,6 +310,70 @@ def fit_learned_carriage(
             "stages": list(stages),
         },
     )
+
+
+def carriage_problem(
+    record: EMPSRecord,
+    law: AbstractFriction,
+    values: dict,
+    fields,
+    carriage_fields=("M", "offset", "latency"),
+    delay: int = 0,
+    substeps: int = 8,
+    integrator: str = "rk4",
+    validation: float = 0.0,
+):
+    """The closed-loop problem of `record` with the law `law` at the carriage
+    `values` (`EMPS_CONSTANTS` completing them), fitting the law's `fields`
+    and the carriage's `carriage_fields` (what `fit_learned_carriage`
+    fits); its residuals are scaled by the record's norm over the rows
+    before the last `validation` fraction (which the fit holds out)."""
+    experiment = carriage_experiment(
+        record,
+        None,
+        {**EMPS_CONSTANTS, **values},
+        delay,
+        substeps,
+        law=law,
+        integrator=integrator,
+    )
+    return closed_loop_problem(
+        [experiment],
+        tuple(fields) + tuple(carriage_fields),
+        norm_fraction=1.0 - validation,
+    )
+
+
+def carriage_objective(
+    record: EMPSRecord,
+    law: AbstractFriction,
+    values: dict,
+    fields,
+    carriage_fields=("M", "offset", "latency"),
+    validation: float = 0.25,
+    regularization: float = 0.0,
+    delay: int = 0,
+    substeps: int = 8,
+    integrator: str = "rk4",
+):
+    """The learned fit's objective over `record` (`identification.learned.
+    LearnedObjective` of `carriage_problem`, its last `validation` fraction
+    held out) and its starting coordinates."""
+    if not 0.0 <= validation < 1.0:
+        raise ValueError(f"validation must be in [0, 1), got {validation!r}")
+    problem = carriage_problem(
+        record,
+        law,
+        values,
+        fields,
+        carriage_fields,
+        delay,
+        substeps,
+        integrator,
+        validation,
+    )
+    objective, _ = learned_objective(problem, validation, regularization)
+    return objective, jnp.asarray(problem.start())
 
 
 def template_law(model: str, shape: dict) -> AbstractFriction:

@@ -186,7 +186,7 @@ def _experiment(raw, index, base: Path, path: Path, initial: dict) -> Experiment
     _check_keys(raw, COMMON_KEYS | kind.keys, where)
     model = raw.get("model", kind.default_model)
     if model is not None and model not in kind.models():
-        raise DataError(
+        raise kind.error(
             f"{where}: model must be one of {sorted(kind.models())}, got {model!r}"
         )
     if "data" in raw or kind.name != "carriage":
@@ -237,7 +237,12 @@ def _experiment(raw, index, base: Path, path: Path, initial: dict) -> Experiment
         data=None if raw.get("data") is None else (base / raw["data"]).resolve(),
         duration=duration,
         sample_interval=sample_interval,
-        options={"kind": kind, "known": dict(known), **options},
+        options={
+            "kind": kind,
+            "known": dict(known),
+            "given": tuple(set(known) | set(initial)),
+            **options,
+        },
         truth=truth,
     )
     return kind.prepared(experiment, raw, where)
@@ -350,6 +355,11 @@ def load_experiments(path: str | Path) -> ExperimentFile:
     if fit_params is None:
         fit_params = kind.default_params(experiments)
     per_experiment = _names(fit.get("per_experiment"), f"{path}: [fit]: per_experiment")
+    kind.check_params(
+        experiments,
+        list(fit_params) + list(per_experiment or ()),
+        f"{path}: {kind.params_label}",
+    )
     return ExperimentFile(
         path=path,
         experiments=experiments,

@@ -43,10 +43,16 @@ class ParameterSet(eqx.Module):
     Attributes:
         parameters: one `FittedParameter` per entry of `theta`.
         start: `theta` at the start (the systems' values).
+        initial: the systems' values themselves, in `theta` order.
     """
 
     parameters: tuple = eqx.field(static=True)
     start: tuple = eqx.field(static=True)
+    initial: tuple = eqx.field(static=True, default=())
+
+    def initial_dict(self) -> dict[str, float]:
+        """The starting values by name (as the systems hold them)."""
+        return dict(zip(self.names, self.initial))
 
     @property
     def names(self) -> tuple[str, ...]:

@@ -43,6 +43,7 @@ def resolve_parameters(
             raise ValueError(f"params: {name!r} is listed twice")
     parameters: list[FittedParameter] = []
     start: list[float] = []
+    initial: list[float] = []
     placement: dict = {e.name: [] for e in experiments}
 
     def found_in(experiment, name):
@@ -62,9 +63,9 @@ def resolve_parameters(
                     parameters.append(
                         FittedParameter(reported, leaf.transform, None, leaf.unit)
                     )
-                    start.append(
-                        leaf.transform.to_theta(leaf.path.value(experiment.system))
-                    )
+                    value = leaf.path.value(experiment.system)
+                    start.append(_theta(leaf, value, reported, experiment))
+                    initial.append(value)
             elif [r for r, _ in expanded] != [r for r, _ in first] or [
                 leaf.transform for _, leaf in expanded
             ] != [leaf.transform for _, leaf in first]:
@@ -90,4 +91,17 @@ def resolve_parameters(
                 start.append(
                     leaf.transform.to_theta(leaf.path.value(experiment.system))
                 )
-    return ParameterSet(parameters=tuple(parameters), start=tuple(start)), placement
+    parameters = ParameterSet(
+        parameters=tuple(parameters), start=tuple(start), initial=tuple(initial)
+    )
+    return parameters, placement
+
+
+def _theta(leaf, value: float, name: str, experiment) -> float:
+    """The coordinate of a starting value, or a `ValueError` naming it."""
+    try:
+        return leaf.transform.to_theta(value)
+    except ValueError as error:
+        raise ValueError(
+            f"experiment {experiment.name!r}: {name} starts at {value!r}: {error}"
+        ) from None

@@ -286,6 +286,7 @@ def closed_loop_problem(
     params: Sequence[str],
     per_experiment: Sequence[str] = (),
     loss: str = "input",
+    norm_fraction: float = 1.0,
 ) -> ClosedLoopProblem:
     """The least-squares problem of closed-loop `experiments`.
 
@@ -298,6 +299,9 @@ def closed_loop_problem(
             `"offset"`, `"latency"`, a full path).
         per_experiment: names fitted once per experiment.
         loss: `"input"`, `"output"` or `"both"` (module docstring).
+        norm_fraction: the leading fraction of each record whose norm scales
+            its residuals (all of it by default; a learned fit's fitted
+            rows, so that what it holds out weighs nothing in its objective).
 
     Raises:
         ValueError: an unknown `loss`, a name no loop has (naming the
@@ -310,6 +314,7 @@ def closed_loop_problem(
     records = []
     for experiment in experiments:
         record, loop = experiment.record, experiment.system
+        rows = max(1, int(round(norm_fraction * len(record.t))))
         start = LoopStart.from_record(
             record, loop.controller, float(loop.carriage.gain)
         )
@@ -323,8 +328,8 @@ def closed_loop_problem(
                 t=jnp.asarray(record.t),
                 qm=jnp.asarray(record.qm),
                 vir=jnp.asarray(record.vir),
-                qm_norm=float(np.linalg.norm(record.qm)),
-                vir_norm=float(np.linalg.norm(record.vir)),
+                qm_norm=float(np.linalg.norm(record.qm[:rows])),
+                vir_norm=float(np.linalg.norm(record.vir[:rows])),
                 paths=tuple(path for _, path in placed),
                 index=tuple(i for i, _ in placed),
             )
