@@ -45,7 +45,7 @@ import numpy as np
 
 import frictionjax as fj
 from frictionjax.models import FRICTION_MODELS, friction_parameters
-from identification.model import batch_axis
+from identification.problems.open_loop import batch_axis
 
 #: The chapter's values (Table 26.2) at the centre of every level parameter's
 #: range; the direction-dependent levels take the symmetric ones.

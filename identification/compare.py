@@ -309,7 +309,7 @@ def _score(model, names, report, spec, splits, solver) -> ModelScore:
         e.with_system(r.systems[e.name]) for e in spec.experiments
     )
     kind = spec.experiments[0].options["kind"]
-    problem = kind.problem(fitted.experiments, (), (), solver)
+    problem = kind.problem(fitted.experiments, (), (), solver, fitting=False)
     by_name = {e.name: e for e in spec.experiments}
     curves, per_experiment, held_m, held_sd = {}, {}, [], []
     held_signals: dict = {}

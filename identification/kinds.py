@@ -72,9 +72,12 @@ def checked(tree, where: str):
     return tree
 
 
-def with_values(system, values: Mapping, where: str, skip_unknown=()):
+def with_values(
+    system, values: Mapping, where: str, skip_unknown=(), table: str | None = None
+):
     """`system` with the floats named in `values` set (names as
-    `identification.fields` resolves them), checked (`checked`).
+    `identification.fields` resolves them), each checked as it is set
+    (`checked`).
 
     Args:
         system: any system Module.
@@ -82,26 +85,28 @@ def with_values(system, values: Mapping, where: str, skip_unknown=()):
         where: the start of an error message.
         skip_unknown: names that may be absent from `system` (the friction
             parameters of other laws in a table shared by every experiment).
+        table: the TOML table's name, where messages name each field
+            `table.name` (`known.k`).
 
     Raises:
         DataError: a name `system` has not (and not in `skip_unknown`), or a
             value its declaration refuses.
     """
-    paths, numbers = [], []
     for name, value in values.items():
+        here = where if table is None else f"{where}: {table}.{name}"
         try:
             found = resolve(system, name)
         except UnknownField as error:
             if name in skip_unknown:
                 continue
-            raise DataError(f"{where}: {error}") from None
+            raise DataError(f"{here}: {error}") from None
         except ValueError as error:
-            raise DataError(f"{where}: {error}") from None
+            raise DataError(f"{here}: {error}") from None
         if len(found) != 1:
-            raise DataError(f"{where}: {name} names a whole array; give its entries")
-        paths.append(found[0].path)
-        numbers.append(number(value, where, name))
-    return checked(set_values(system, paths, numbers), where) if paths else system
+            raise DataError(f"{here}: {name} names a whole array; give its entries")
+        number(value, where, name if table is None else f"{table}.{name}")
+        system = checked(set_values(system, [found[0].path], [float(value)]), here)
+    return system
 
 
 class SystemKind:
@@ -151,7 +156,7 @@ class SystemKind:
     def apply_known(self, system, known: Mapping, where: str):
         """`system` with the values of `[experiment.known]` set (any float
         of the system by name, `identification.fields`)."""
-        return with_values(system, known, f"{where}: known")
+        return with_values(system, known, where, table="known")
 
     def with_model(self, experiment, model: str, initial: Mapping):
         """`experiment` with its friction law replaced by `model`'s, at the
@@ -196,8 +201,11 @@ class SystemKind:
         params: Sequence[str],
         per_experiment: Sequence[str],
         solver: SolverConfig,
+        fitting: bool = True,
     ):
-        """The residual problem of `experiments` (open-loop records)."""
+        """The residual problem of `experiments` (open-loop records); where
+        not `fitting` (a score, a simulation at given values), the systems
+        are taken as they are."""
         return open_loop_problem(experiments, params, per_experiment, solver)
 
     def fit_options(self) -> dict:
@@ -259,6 +267,15 @@ class LinkageKind(SystemKind):
             )
         system = Linkage(friction=friction, forcing=make_forcing(profile, release_time))
         return system, {"release_time": release_time, "profile": profile}
+
+    def apply_known(self, system, known, where):
+        l2 = known.get("l2", known.get("cable_arm", float(system.cable_arm)))
+        x0 = known.get("x0", float(system.x0))
+        if all(isinstance(v, int | float) for v in (l2, x0)) and not abs(x0) < l2:
+            raise DataError(
+                f"{where}: known.x0 must satisfy |x0| < l2 = {l2} m, got {x0}"
+            )
+        return super().apply_known(system, known, where)
 
 
 class DragKind(SystemKind):

@@ -186,7 +186,7 @@ def score_experiments(
     spec = with_records(spec)
     experiments = scored_experiments(spec, fit)
     kind = experiments[0].options["kind"]
-    problem = kind.problem(experiments, (), (), solver)
+    problem = kind.problem(experiments, (), (), solver, fitting=False)
     by_name = {e.name: e for e in experiments}
     scores = []
     for signals in problem.signals(np.zeros((0,))):

@@ -13,7 +13,13 @@ import pytest
 
 import identification.compare as compare
 from frictionjax.cli.main import main
-from identification import FitFailed, load_experiments, record_csv, synthesize
+from identification import (
+    FitFailed,
+    load_experiments,
+    record_csv,
+    synthesize,
+    truth_systems,
+)
 
 TOML = """
 [truth]
@@ -68,7 +74,7 @@ def problem(tmp_path_factory):
     path = folder / "EXPERIMENTS.toml"
     path.write_text(TOML)
     spec = load_experiments(path)
-    records = synthesize(spec.experiments, spec.truth, seed=spec.seed)
+    records = synthesize(truth_systems(spec), seed=spec.seed)
     for experiment in spec.experiments:
         record = records[experiment.name]
         experiment.data.write_text(record_csv(record.t, record.x))

@@ -11,7 +11,7 @@ import pytest
 from helpers import write_records
 
 from frictionjax.cli.main import main
-from identification import load_experiments, synthesize
+from identification import load_experiments, synthesize, truth_systems
 
 TOML = """
 [truth]
@@ -65,7 +65,7 @@ def compared(tmp_path_factory):
     path = folder / "EXPERIMENTS.toml"
     path.write_text(TOML)
     spec = load_experiments(path)
-    write_records(spec, synthesize(spec.experiments, spec.truth, seed=spec.seed))
+    write_records(spec, synthesize(truth_systems(spec), seed=spec.seed))
     argv = ["compare", str(path), "--models", "lugre,elastoplastic"]
     argv += ["--params", f"lugre={FITTED}", "--params", f"elastoplastic={FITTED}"]
     argv += ["--stages", "1", "--out", str(folder / "out"), "--no-progress"]

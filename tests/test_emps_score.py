@@ -19,6 +19,7 @@ from frictionjax.models import parameter_values
 from identification.emps.closed_loop import (
     EMPS_CONSTANTS,
     LoopStart,
+    loop_start,
     simulate_from,
     simulate_law,
 )
@@ -82,7 +83,7 @@ def _write(
     qg = 0.01 * (1.0 - np.cos(2 * np.pi * t / (ROWS * DT)))
     values = {**EMPS_CONSTANTS, **values}
     rest = EMPSRecord(t=t, qm=np.zeros(ROWS), qg=qg, vir=np.zeros(ROWS), dt=DT)
-    start = LoopStart.from_record(rest, values, delay=1)
+    start = loop_start(rest, values, delay=1)
     column = _pulses(t) if pulses else np.zeros(ROWS)
     added = column if unit == "V" else column / values["gtau"]
     simulated = simulate_from(model, values, start, 1, pulses=added)

@@ -8,7 +8,7 @@ import dataclasses
 import pytest
 from helpers import assert_recovered, write_records
 
-from identification import fit_experiments, load_experiments, synthesize
+from identification import fit_experiments, load_experiments, synthesize, truth_systems
 from identification.compare import compared_parameters
 
 TOML = """
@@ -75,7 +75,7 @@ def test_a_static_law_is_fitted_by_name(model, experiment, tmp_path):
     chosen = [e for e in spec.experiments if e.name == experiment]
     spec = dataclasses.replace(spec, experiments=chosen)
     assert all(e.model == model for e in spec.experiments)
-    write_records(spec, synthesize(spec.experiments, spec.truth, seed=spec.seed))
+    write_records(spec, synthesize(truth_systems(spec), seed=spec.seed))
     names = compared_parameters(model)
     report = fit_experiments(spec, params=names, stages=(1.0,), progress=False)
     assert report.result.converged, report.result.message

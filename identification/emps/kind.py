@@ -219,11 +219,13 @@ class CarriageKind(SystemKind):
             params += ("latency",)
         return params
 
-    def problem(self, experiments, params, per_experiment, solver):
+    def problem(self, experiments, params, per_experiment, solver, fitting=True):
         del solver  # fixed steps between the controller's samples
         ready = []
         for experiment in experiments:
-            loop = self.started(experiment)
+            # a fit starts from the record's inverse-model estimate; a score
+            # simulates the loop as it is
+            loop = self.started(experiment) if fitting else experiment.system
             names = set(params) | set(per_experiment)
             if "latency" in names and loop.controller.latency is None:
                 # a latency to fit starts at half a period

@@ -355,11 +355,10 @@ def load_experiments(path: str | Path) -> ExperimentFile:
     if fit_params is None:
         fit_params = kind.default_params(experiments)
     per_experiment = _names(fit.get("per_experiment"), f"{path}: [fit]: per_experiment")
-    kind.check_params(
-        experiments,
-        list(fit_params) + list(per_experiment or ()),
-        f"{path}: {kind.params_label}",
-    )
+    # names the file gives are checked now; the kind's defaults where the
+    # file gives none when a fit takes them (a command may name others)
+    given_names = (list(fit_params) if given else []) + list(per_experiment or ())
+    kind.check_params(experiments, given_names, f"{path}: {kind.params_label}")
     return ExperimentFile(
         path=path,
         experiments=experiments,

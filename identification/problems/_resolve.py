@@ -3,7 +3,7 @@ every experiment's system."""
 
 from collections.abc import Sequence
 
-from ..fields import resolve
+from ..fields import UnknownField, resolve
 from ._base import FittedParameter, ParameterSet
 
 
@@ -49,6 +49,11 @@ def resolve_parameters(
     def found_in(experiment, name):
         try:
             return resolve(experiment.system, name)
+        except UnknownField as error:
+            raise ValueError(
+                f"{name!r} is not a parameter of experiment {experiment.name!r} "
+                f"({error})"
+            ) from None
         except ValueError as error:
             raise ValueError(f"experiment {experiment.name!r}: {error}") from None
 
