@@ -36,17 +36,17 @@ def main() -> None:
         cumulative_information,
         design_families,
         load_experiments,
-        read_fit_json,
+        read_prior,
         relative_standard_errors,
     )
-    from identification.design_budget import equal_split
-    from identification.design_families import record_jacobians
+    from identification.design.budget import equal_split
+    from identification.design.families import record_jacobians
     from identification.pipeline import solver_from
 
     spec = load_experiments(ROOT / "EXPERIMENTS.toml")
     design = json.loads((ROOT / "design/design.json").read_text())
     names = tuple(design["params"])
-    point = dict(spec.initial) | read_fit_json(ROOT / "design/joint_fit.json").params
+    point = dict(spec.initial) | read_prior(ROOT / "design/joint_fit.json").params
     families = {f.name: f for f in design_families(spec)}
     chosen = [
         (families[e["family"]], e[families[e["family"]].setting])

@@ -36,13 +36,13 @@ def main() -> None:
     import jax
     import jax.numpy as jnp
 
-    from identification import design_families, load_experiments, read_fit_json
-    from identification.design import gram
-    from identification.design_families import experiments_information, family_of
+    from identification import design_families, load_experiments, read_prior
+    from identification.design.criteria import gram
+    from identification.design.families import experiments_information, family_of
     from identification.pipeline import solver_from
 
     spec = load_experiments(ROOT / "EXPERIMENTS.toml")
-    prior = read_fit_json(ROOT / "design/joint_fit.json")
+    prior = read_prior(ROOT / "design/joint_fit.json")
     point = dict(spec.initial) | prior.params
     names = spec.fit_params
     solver = solver_from(spec)

@@ -46,7 +46,7 @@ def main() -> None:
 
     from identification import design_families, load_experiments
     from identification.design import design_criterion
-    from identification.design_families import family_of
+    from identification.design.families import family_of
     from identification.pipeline import solver_from
 
     folder = Path(tempfile.mkdtemp())

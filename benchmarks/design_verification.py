@@ -140,10 +140,10 @@ def main() -> None:
 
     configure_runtime()
     from frictionjax.cli.main import main as cli
-    from identification import load_experiments
+    from identification import experiments_toml, load_experiments
     from identification.design import relative_standard_errors
-    from identification.design_families import design_toml, experiments_information
-    from identification.design_plan import read_fit_json
+    from identification.design.families import experiments_information
+    from identification.design.plan import read_prior
     from identification.pipeline import solver_from
 
     work = args.work
@@ -215,11 +215,11 @@ def main() -> None:
     own_dir = work / "own"
     own_dir.mkdir()
     (own_dir / "EXPERIMENTS.toml").write_text(
-        design_toml(
+        experiments_toml(
             spec, own, "The joint example's own design, every second experiment"
         )
     )
-    point = dict(spec.initial) | read_fit_json(prior_out / "fit.json").params
+    point = dict(spec.initial) | read_prior(prior_out / "fit.json").params
     own_information = experiments_information(
         own, tuple(names), point, solver_from(spec)
     )

@@ -47,14 +47,14 @@ def _spec(example: str):
         return load_experiments(EXAMPLES / "stick_slip/EXPERIMENTS.toml")
     spec = load_experiments(EXAMPLES / "EXPERIMENTS.toml")
     if example == "linkage":
-        releases = [e for e in spec.experiments if e.system == "linkage"]
+        releases = [e for e in spec.experiments if e.kind == "linkage"]
         spec = dataclasses.replace(spec, experiments=releases)
     return spec
 
 
 def run_row(name: str) -> dict:
     """Fit one row in this process; returns its measurements."""
-    from identification.fit import DEFAULT_STAGES
+    from identification import DEFAULT_STAGES
     from identification.pipeline import fit_experiments
 
     example, strategy, stages, window = ROWS[name]

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
 
-from identification import TABLE_26_2, load_experiments, read_record
+from identification import INITIAL_VALUES, TABLE_26_2, load_experiments, read_record
 from identification.pipeline import fit_experiments, solver_from
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -35,7 +35,7 @@ NAMES = ("sigma0", "sigma1", "Fs", "Vs")
 def simulate_np(experiment, ts, p, method, rtol):
     """Position at `ts` of one experiment (docs/systems.md) by solve_ivp."""
     known = experiment.known
-    if experiment.system == "linkage":
+    if experiment.kind == "linkage":
         q = dict(
             p,
             m=known.get("mass", 1.0),
@@ -43,7 +43,7 @@ def simulate_np(experiment, ts, p, method, rtol):
             l1=known.get("pedal_arm", 0.25),
             l2=known.get("cable_arm", 0.06),
             k=known.get("stiffness", 6600.0),
-            tr=experiment.release_time,
+            tr=experiment.options["release_time"],
         )
         x0 = known.get("x0", -0.04)
         q["F0"] = q["k"] * abs(x0) * q["l2"] / q["l1"]
@@ -54,7 +54,7 @@ def simulate_np(experiment, ts, p, method, rtol):
             p,
             m=known.get("mass", 1.0),
             k=known.get("stiffness", 5.0),
-            u=experiment.speed,
+            u=experiment.options["u"],
         )
         rhs = C.drag_lugre_rhs(q)
         y0, kinks, scale = [known.get("x0", 0.0), 0.0, 0.0], [], 0.1
@@ -87,10 +87,10 @@ def scipy_fit(spec, method, rtol):
 
     def residuals(theta):
         calls["n"] += 1
-        p = dict(spec.initial)
+        p = dict(INITIAL_VALUES) | dict(spec.initial)
         p.update(zip(NAMES, np.exp(theta)))
         parts = [
-            (simulate_np(e, r.t, p, method, rtol) - r.x) / e.noise_sd
+            (simulate_np(e, r.t, p, method, rtol) - r.x) / e.noise_sd[0]
             for e, r in zip(spec.experiments, records)
         ]
         out = np.concatenate(parts)
@@ -119,7 +119,7 @@ def main():
     spec = load_experiments(EXAMPLE / "EXPERIMENTS.toml")
     if args.systems == "linkage":
         spec = dataclasses.replace(
-            spec, experiments=[e for e in spec.experiments if e.system == "linkage"]
+            spec, experiments=[e for e in spec.experiments if e.kind == "linkage"]
         )
     print(f"{len(spec.experiments)} experiments, rtol {args.rtol}, start Table 26.2")
     report = fit_experiments(spec, solver=solver_from(spec, args.rtol), progress=False)

@@ -53,10 +53,10 @@ def main() -> None:
     enable_compilation_cache()
     import frictionjax as fj
     from frictionjax.sweep import CHAPTER_RELEASE_TIMES
-    from identification import linkage_design as ld
-    from identification.design_plan import read_fit_json
+    from identification.design import linkage as ld
+    from identification.design.plan import read_prior
 
-    prior = read_fit_json(args.fit)
+    prior = read_prior(args.fit)
     index = [prior.names.index(n) for n in ld.DRAWN]
     covariance = prior.covariance[np.ix_(index, index)]
     nominal = fj.LuGre(**{n: prior.params[n] for n in ld.DRAWN})

@@ -73,7 +73,7 @@ _EXPORTS = {
     "chapter_sweep": ".sweep",
     "grid": ".sweep",
     "sweep": ".sweep",
-    "clear_caches": "._exported",
+    "clear_caches": ".programs",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -74,7 +74,9 @@ class ParameterInfo:
         return None if value is None else float(value)
 
 
-def _to_float_array(value):
+def to_float_array(value):
+    """`value` as a float64 array (`None` and traced values as they are): the
+    converter of every `parameter` field."""
     if value is None or isinstance(value, jax.core.Tracer):
         return value
     return jnp.asarray(value, dtype=float)
@@ -121,7 +123,7 @@ def parameter(
     if default_factory is None:
         options["default"] = default
     return eqx.field(
-        converter=_to_float_array, metadata={SHAPE: shape, INFO: info}, **options
+        converter=to_float_array, metadata={SHAPE: shape, INFO: info}, **options
     )
 
 

@@ -37,7 +37,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from ._exported import ProgramCache, compile_flat
+from .programs import ProgramCache, compile_flat
 from .forcing import LinearRelease
 from .metrics import METRIC_NAMES, trajectory_metrics
 from .models import FRICTION_MODELS, friction_parameters, make_friction
@@ -215,7 +215,7 @@ _COMPILED = ProgramCache(16)
 def _compiled(run_chunk, system, solver, values):
     """Ahead-of-time compile the chunk function (timed apart from running),
     reusing the executable for the same function, shapes and static fields;
-    the traced program is kept on disk for later processes (`_exported`)."""
+    the traced program is kept on disk for later processes (`frictionjax.programs`)."""
     dynamic, static = eqx.partition((system, solver), eqx.is_array)
     leaves, treedef = jax.tree.flatten(dynamic)
     static_leaves, static_def = jax.tree.flatten(static)
@@ -273,7 +273,7 @@ def _replicate(tree, sharding: NamedSharding):
     (every process passes the same values).
 
     Left on each process's own default device, they would give each process
-    a different `_exported` key (it names the argument shardings), so
+    a different `frictionjax.programs` key (it names the argument shardings), so
     processes sharing a cache folder would each trace and store the program."""
     dynamic, static = eqx.partition(tree, eqx.is_array)
     dynamic = jax.tree.map(

@@ -50,7 +50,7 @@ from .design import friction_draws as friction_draws
 from .design import optimise_design as optimise_design
 from .design import optimise_linkage as optimise_linkage
 from .design import plan_design as plan_design
-from .design import read_fit_json as read_fit_json
+from .design import read_prior as read_prior
 from .design import relative_standard_errors as relative_standard_errors
 from .design import settling_times as settling_times
 from .design import soft_settling_time as soft_settling_time
@@ -72,6 +72,7 @@ from .formats.csv import read_record as read_record
 from .formats.csv import record_csv as record_csv
 from .formats.fit_json import FitFile as FitFile
 from .formats.fit_json import fit_json as fit_json
+from .formats.fit_json import read_fit_json as read_fit_json
 from .formats.toml import INITIAL_VALUES as INITIAL_VALUES
 from .formats.toml import TABLE_26_2 as TABLE_26_2
 from .formats.toml import ExperimentFile as ExperimentFile

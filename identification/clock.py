@@ -10,7 +10,7 @@ from pathlib import Path
 import equinox as eqx
 import jax
 
-from frictionjax._exported import ProgramCache, compile_tree, source_digest
+from frictionjax.programs import ProgramCache, compile_tree, source_digest
 
 from .evaluate import STORED
 

@@ -185,14 +185,14 @@ def test_default_families_and_design_toml_roundtrip(tmp_path):
     assert again.experiments[2].duration == 0.2
 
 
-def test_read_fit_json_rejects_a_file_without_covariance(tmp_path):
+def test_read_prior_rejects_a_file_without_covariance(tmp_path):
     from identification import DataError
-    from identification.design import read_fit_json
+    from identification.design import read_prior
 
     path = tmp_path / "fit.json"
     path.write_text(json.dumps({"params": {"Fs": 1.0}}))
     with pytest.raises(DataError, match="relative_stderr"):
-        read_fit_json(path)
+        read_prior(path)
     path.write_text(
         json.dumps(
             {
@@ -205,7 +205,7 @@ def test_read_fit_json_rejects_a_file_without_covariance(tmp_path):
             }
         )
     )
-    prior = read_fit_json(path)
+    prior = read_prior(path)
     np.testing.assert_allclose(
         prior.covariance, [[1e-4, 0.5 * 0.01 * 0.02], [0.5 * 0.01 * 0.02, 4e-4]]
     )

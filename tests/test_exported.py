@@ -1,4 +1,4 @@
-"""Stored traced programs (`frictionjax._exported`): written where the
+"""Stored traced programs (`frictionjax.programs`): written where the
 persistent cache is on, loaded instead of tracing, and ignored when damaged;
 the programs kept in memory, and their release."""
 
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import frictionjax as fj
-from frictionjax import _exported
-from frictionjax._exported import ProgramCache
+from frictionjax import programs as _exported
+from frictionjax.programs import ProgramCache
 
 
 @pytest.fixture

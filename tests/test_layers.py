@@ -1,6 +1,8 @@
 """The layers point one way: the simulator (`frictionjax`) imports nothing of
 the identification package built on it, and the command line finds the
-identification commands through entry points."""
+identification commands through entry points; library modules never import
+the command line, nor a private name of another module, nor a private module
+of the other package."""
 
 import ast
 import subprocess
@@ -29,6 +31,59 @@ def test_simulator_package_imports_nothing_of_identification():
         for path in sorted((ROOT / "frictionjax").rglob("*.py"))
     }
     assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def _imports(path: Path):
+    """`(module, names)` of every import of `path`, relative ones resolved."""
+    relative = path.relative_to(ROOT).with_suffix("")
+    tree = ast.parse(path.read_text(), filename=str(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, ()
+        elif isinstance(node, ast.ImportFrom):
+            module = node.module or ""
+            if node.level:
+                parts = list(relative.parts)
+                if relative.name == "__init__":
+                    parts = parts[:-1] + ["__init__"]
+                base = parts[: len(parts) - node.level]
+                module = ".".join(base + ([module] if module else []))
+            yield module, tuple(alias.name for alias in node.names)
+
+
+def _library_modules():
+    for package in ("frictionjax", "identification"):
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = path.relative_to(ROOT).parts
+            if "cli" in parts or path.name == "__main__.py" or "examples" in parts:
+                continue
+            yield package, path
+
+
+def test_library_modules_never_import_the_command_line():
+    offenders = {
+        str(path.relative_to(ROOT)): module
+        for _, path in _library_modules()
+        for module, _ in _imports(path)
+        if ".cli" in f".{module}"
+        and module.split(".")[0] in ("frictionjax", "identification")
+    }
+    assert offenders == {}
+
+
+def test_no_module_imports_a_private_name_of_another():
+    offenders = []
+    for package, path in _library_modules():
+        for module, names in _imports(path):
+            private = [n for n in names if n.startswith("_") and not n.startswith("__")]
+            if private:
+                offenders.append((str(path.relative_to(ROOT)), module, private))
+            other = module.split(".")[0] in ("frictionjax", "identification")
+            if other and module.split(".")[0] != package:
+                if any(part.startswith("_") for part in module.split(".")[1:]):
+                    offenders.append((str(path.relative_to(ROOT)), module, "module"))
+    assert offenders == []
 
 
 def test_every_command_module_is_short():

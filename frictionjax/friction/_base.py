@@ -11,7 +11,7 @@ from ..parameters import (
     SHAPE as SHAPE,
 )
 from ..parameters import (
-    _to_float_array as _to_float_array,
+    to_float_array as to_float_array,
 )
 from ..parameters import (
     check_bounds,

@@ -9,7 +9,7 @@ from ..parameters import (
     KEEP_NUMBER,
     SHAPE,
     ParameterInfo,
-    _to_float_array,
+    to_float_array,
 )
 from ._base import (
     AbstractFriction,
@@ -31,7 +31,7 @@ def _to_exponent(value):
     # that `jax.grad` and the fits reach.
     if type(value) in (int, float) and value == GAUSSIAN_EXPONENT:
         return GAUSSIAN_EXPONENT
-    return _to_float_array(value)
+    return to_float_array(value)
 
 
 def stribeck_exponent():

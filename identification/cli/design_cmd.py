@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         CRITERIA,
         design_families,
         plan_design,
-        read_fit_json,
+        read_prior,
     )
     from identification.design.families import select_families
     from identification.design.plan import check_budget
@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--add-prior-information needs --prior FIT.json")
     try:
         spec = load_experiments(args.experiments)
-        prior = None if args.prior is None else read_fit_json(args.prior)
+        prior = None if args.prior is None else read_prior(args.prior)
         families = parse_names(args.families)
         # Every family and bound is checked before anything is written.
         check_budget(

@@ -31,5 +31,5 @@ from .linkage import soft_settling_time as soft_settling_time
 from .plan import DesignReport as DesignReport
 from .plan import PriorFit as PriorFit
 from .plan import plan_design as plan_design
-from .plan import read_fit_json as read_fit_json
+from .plan import read_prior as read_prior
 from .projected_adam import projected_adam as projected_adam

@@ -50,7 +50,7 @@ class PriorFit:
     names: tuple
 
 
-def read_fit_json(path: str | Path) -> PriorFit:
+def read_prior(path: str | Path) -> PriorFit:
     """Read the `params`, `relative_stderr` and `correlation` of a
     `fit.json` (`identification.formats.fit_json.read_fit_json`);
     `DataError` naming the file and key on a bad one."""
@@ -285,7 +285,7 @@ def plan_design(
         criterion: one of `CRITERIA`.
         families: names of the families to search (default all).
         params: the parameters the design is for (default `[fit] params`).
-        prior: an earlier fit (`read_fit_json`): the design is linearised at
+        prior: an earlier fit (`read_prior`): the design is linearised at
             its parameters (default: the file's `[initial]` values).
         add_prior_information: also add the prior fit's information (its
             inverse covariance) to the designed and to the file's

@@ -90,7 +90,7 @@ def scored_loop(experiment, fit: FitFile):
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise EMPSDataError(f"{path}: known.{name}: must be a finite number")
         held[name] = float(value)
-    delay = content.get("delay_samples", experiment.options["delay"])
+    delay = content.get("delay_samples", experiment.options.get("delay", 0))
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
         raise EMPSDataError(f"{path}: delay_samples: an integer >= 0, got {delay!r}")
     loop = experiment.system
@@ -120,6 +120,23 @@ def scored_loop(experiment, fit: FitFile):
         law, values, delay, experiment.record.dt, substeps, integrator
     )
     return replace(experiment, system=scored, model=model)
+
+
+def fit_json_loop(path, record: EMPSRecord, rig: dict | None = None):
+    """The closed loop the carriage fit.json at `path` describes (its model,
+    parameters, delay and integrator) with the rig constants `rig` (`gtau`,
+    `kp`, `kv`, `vmax`; `EMPS_CONSTANTS` by default), sampled as `record`.
+
+    Raises:
+        EMPSDataError: a bad fit.json (as `scored_loop`).
+    """
+    from ..formats.fit_json import read_fit_json
+    from .fit import carriage_experiment
+
+    values = {**EMPS_CONSTANTS, **(rig or {})}
+    template = carriage_experiment(record, "coulomb_viscous", values, 0)
+    fit = read_fit_json(path, EMPSDataError)
+    return scored_loop(template, fit).system
 
 
 def pulse_reading(record: EMPSRecord) -> str:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from identification import load_experiments, record_csv, synthesize
+from identification import load_experiments, record_csv, synthesize, truth_systems
 from identification.pipeline import fit_experiments
 
 HERE = Path(__file__).resolve().parent
@@ -28,9 +28,9 @@ def main():
     parser.add_argument("--toml", type=Path, default=HERE / "EXPERIMENTS.toml")
     args = parser.parse_args()
     spec = load_experiments(args.toml)
-    quiet = [dataclasses.replace(e, noise_sd=1e-300) for e in spec.experiments]
+    quiet = [dataclasses.replace(e, noise_sd=1e-300) for e in truth_systems(spec)]
     start = time.perf_counter()
-    clean = synthesize(quiet, spec.truth, seed=0)
+    clean = synthesize(quiet, seed=0)
     print(f"noise-free records: {time.perf_counter() - start:.1f} s")
     rows = []
     with tempfile.TemporaryDirectory() as folder:
@@ -39,7 +39,7 @@ def main():
             experiments = []
             for e in spec.experiments:
                 record = clean[e.name]
-                noisy = record.x + rng.normal(0.0, e.noise_sd, size=record.x.shape)
+                noisy = record.x + rng.normal(0.0, e.noise_sd[0], size=record.x.shape)
                 path = Path(folder) / f"{e.name}_{seed}.csv"
                 path.write_text(record_csv(record.t, noisy))
                 experiments.append(dataclasses.replace(e, data=path))

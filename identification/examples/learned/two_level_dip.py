@@ -35,10 +35,16 @@ import numpy as np
 import frictionjax as fj
 from frictionjax.friction import AbstractFriction
 from frictionjax.models import parameter_values
-from identification.experiments import INITIAL_VALUES, Experiment, Record
-from identification.fit import Problem, fit
-from identification.learned import LearnedObjective, fit_learned
-from identification.model import make_batches
+from identification import (
+    INITIAL_VALUES,
+    Experiment,
+    Record,
+    fit,
+    fit_learned,
+    learned_problem,
+    open_loop_problem,
+)
+from identification.kinds import law_of, with_values
 
 HERE = Path(__file__).resolve().parent
 SPEEDS = (0.002, 0.005, 0.01, 0.02, 0.04)  # m/s
@@ -74,21 +80,20 @@ class TwoLevelLuGre(AbstractFriction):
         return jnp.array([1.7 / self.sigma0])
 
 
-def experiments(model):
-    return [
-        Experiment(
-            name=f"u{1e3 * u:g}mm/s",
-            system="drag",
-            model=model,
-            data=Path("synthetic.csv"),
-            release_time=None,
-            profile="linear",
-            speed=u,
-            noise_sd=NOISE,
-            known={"stiffness": STIFFNESS},
+def experiments(model, data, init):
+    """The drag experiments with the law `model` at `init` and the records
+    `data`."""
+    law = law_of(model, init)
+    out = []
+    for u, record in zip(SPEEDS, data):
+        system = fj.DragSystem(friction=law, stiffness=STIFFNESS, speed=u)
+        system = with_values(system, init, "start", set(init))
+        out.append(
+            Experiment(
+                name=f"u{1e3 * u:g}mm/s", system=system, record=record, noise_sd=NOISE
+            )
         )
-        for u in SPEEDS
-    ]
+    return out
 
 
 def records(seed=0):
@@ -105,24 +110,21 @@ def records(seed=0):
     return out
 
 
-def summary(objective, law, u, n_params, timing):
+def summary(experiments, law, n_params, timing):
     """Scores of one fitted law: RMS residuals (noise sd) on the fitted and
     held-out parts, hold-out relative error of x (%), lag-1 autocorrelation
     of the fitted part's residuals, residuals per experiment (um)."""
-    objective = LearnedObjective(
-        batches=objective.batches, law=law, solver=SOLVER, holdout=HOLDOUT
-    )
-    (parts, _), (train, held) = objective.residuals({}), objective.scores({})
-    r = np.asarray(parts[0])
-    batch = objective.batches[0]
+    problem = learned_problem(experiments, law, (), SOLVER)
+    r = np.asarray(problem.residuals(np.zeros(0))[0]).reshape(len(experiments), -1)
+    batch = problem.batches[0]
     ts, x = np.asarray(batch.ts), np.asarray(batch.x)
     fitted = ts <= ts[:, -1:] * (1 - HOLDOUT)
     lagged = np.sum(np.where(fitted[:, 1:] & fitted[:, :-1], r[:, 1:] * r[:, :-1], 0))
     error = r * NOISE
     return {
         "parameters": n_params,
-        "train_rms": float(train),
-        "holdout_rms": float(held),
+        "train_rms": float(np.sqrt(np.mean(r[fitted] ** 2))),
+        "holdout_rms": float(np.sqrt(np.mean(r[~fitted] ** 2))),
         "holdout_error_percent": float(
             100 * np.linalg.norm(error[~fitted]) / np.linalg.norm(x[~fitted])
         ),
@@ -139,21 +141,18 @@ def main():
     # LuGre by Levenberg-Marquardt on the first two thirds.
     n_fit = int(np.sum(data[0].t <= data[0].t[-1] * (1 - HOLDOUT)))
     short = [Record(t=r.t[:n_fit], x=r.x[:n_fit]) for r in data]
-    lugre_batches = make_batches(experiments("lugre"), short, init)
     start = time.perf_counter()
     result = fit(
-        Problem(batches=lugre_batches, names=("Fc", "Fs", "Vs"), solver=SOLVER),
-        init,
+        open_loop_problem(
+            experiments("lugre", short, init), ("Fc", "Fs", "Vs"), solver=SOLVER
+        ),
         progress=False,
         strategy="continuation",
     )
     lugre = fj.LuGre(**KNOWN, **result.params)
-    full = make_batches(experiments("lugre"), data, init)
-    objective = LearnedObjective(batches=full, law=lugre, solver=SOLVER)
     out["lugre"] = summary(
-        objective,
+        experiments("lugre", data, init),
         lugre,
-        {},
         3,
         {
             "wall_s": result.wall_s,
@@ -183,13 +182,10 @@ def main():
         ),
     }
     for name, (law, fields) in fits.items():
-        batches = make_batches(experiments(name), data, init)
+        chosen = experiments(name, data, init)
         start = time.perf_counter()
         learned = fit_learned(
-            batches,
-            law,
-            fields,
-            SOLVER,
+            learned_problem(chosen, law, fields, SOLVER),
             stages=(0.5, 1.0),
             max_iterations=100,
             regularization=1e-4,
@@ -202,9 +198,8 @@ def main():
             )
         )
         out[name] = summary(
-            LearnedObjective(batches=batches, law=law, solver=SOLVER),
+            chosen,
             learned.law,
-            {},
             n_params,
             {
                 "wall_s": learned.wall_s,
