@@ -36,7 +36,7 @@ from frictionjax.models import friction_parameters
 
 from .errors import DataError
 from .formats.csv import MIN_SAMPLES
-from .formats.toml import IDENTIFIABLE_MODELS, ExperimentFile
+from .formats.toml import IDENTIFIABLE_MODELS, INITIAL_VALUES, ExperimentFile
 from .pipeline import fit_experiments, solver_from, with_records
 from .score import relative_error
 from .solution import FitFailed
@@ -61,6 +61,14 @@ def compared_parameters(model: str) -> tuple[str, ...]:
     `stick_ratio`, GMS's `alpha_i`) and the sigmoid sharpness `n`."""
     levels = friction_parameters(model, shape=False)
     return tuple(n for n in levels if n not in VISCOUS_PARAMETERS) or levels
+
+
+def mechanism_parameters(spec: ExperimentFile) -> tuple[str, ...]:
+    """The file's `[fit] params` that are no friction law's (a mechanism's
+    inertia, a stiffness): every law of a comparison fits them too."""
+    if not spec.fit_params_given:
+        return ()
+    return tuple(n for n in spec.fit_params if n not in INITIAL_VALUES)
 
 
 def parse_models(text: str | None) -> tuple[str, ...]:
@@ -383,7 +391,8 @@ def compare_models(
             (its last samples: `split_index`).
         params: fitted parameters by law (default `compared_parameters`, or
             the kind's own defaults: the carriage's model parameters, `n`
-            and the latency).
+            and the latency; with the file's mechanism parameters,
+            `mechanism_parameters`, and its `[fit] per_experiment`).
         solver: integrator (default `solver_from(spec)`).
         stages, max_iterations, optimizer: as `pipeline.fit_experiments`.
         progress: show each fit's progress bar.
@@ -416,7 +425,7 @@ def compare_models(
         )
         names = (params or {}).get(model) or kind.compared_params(
             model, model_spec.experiments
-        )
+        ) + mechanism_parameters(spec)
         chosen[model] = (tuple(names), model_spec)
     splits, heads = {}, []
     for experiment in spec.experiments:
