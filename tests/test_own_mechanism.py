@@ -231,22 +231,37 @@ def test_from_python_without_a_toml(rotary):
 
 @pytest.mark.slow
 def test_the_standard_errors_hold_over_five_noise_seeds(tmp_path):
-    """Five records of noise, each fitted from the same start: the spread of
-    the estimates over the seeds against the mean of their standard errors
-    (about 5 min on a 2-core CPU)."""
-    estimates, errors = [], []
+    """Five records of noise, each fitted from the same start, against the
+    standard errors the fits report (about 5 min on a 2-core CPU).
+
+    Over five seeds, the spread of one parameter's estimates divided by its
+    standard error is a draw of sqrt(chi2_5/5) (the truth is known, so five
+    degrees of freedom): its 99.8 % range is [0.21, 2.0], and a range as
+    narrow as [0.7, 1.4] holds for one parameter only 68 % of the time. So
+    each parameter is held to the 99.8 % range, and the eight together (40
+    standardized errors, correlated within a seed) to an RMS within
+    [0.6, 1.5]; standard errors off by a factor 2 fail both."""
+    z = []
     for seed in range(1, 6):
         toml = _folder(tmp_path / f"seed{seed}", rotary_toml(seed=seed))
         assert main(["synth", str(toml)]) == 0
         out = toml.parent / "out"
         assert main(["fit", str(toml), "--out", str(out), "--no-progress"]) == 0
         content = json.loads((out / "fit.json").read_text())
-        estimates.append(content["params"])
-        errors.append(content["stderr"])
-    for name in estimates[0]:
-        values = np.asarray([e[name] for e in estimates])
-        spread = np.std(values, ddof=1) / np.mean([e[name] for e in errors])
-        assert 0.7 <= spread <= 1.4, f"{name}: spread {spread:.2f} standard errors"
+        truth = TRUTH | {f"offset[{n}]": value for n, value in OFFSETS.items()}
+        z.append(
+            {
+                name: (content["params"][name] - value) / content["stderr"][name]
+                for name, value in truth.items()
+            }
+        )
+    for name in z[0]:
+        spread = float(np.sqrt(np.mean([entry[name] ** 2 for entry in z])))
+        print(f"{name}: spread {spread:.2f} standard errors")
+        assert 0.21 <= spread <= 2.0, f"{name}: spread {spread:.2f} standard errors"
+    pooled = float(np.sqrt(np.mean([v**2 for entry in z for v in entry.values()])))
+    print(f"pooled: {pooled:.2f}")
+    assert 0.6 <= pooled <= 1.5, f"pooled spread {pooled:.2f} standard errors"
 
 
 @pytest.mark.slow

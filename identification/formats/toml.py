@@ -6,6 +6,7 @@ table or experiment, and the field, so the command line can print it and
 exit with status 2, having written nothing.
 """
 
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -347,7 +348,7 @@ def load_experiments(path: str | Path) -> ExperimentFile:
         if not found and name not in INITIAL_VALUES:
             raise DataError(
                 f"{path}: [initial]: unknown parameter {name!r} (no experiment's "
-                f"system has it; known: {', '.join(INITIAL_VALUES)})"
+                f"system has it{_did_you_mean(name, experiments)})"
             )
     kind = experiments[0].options["kind"]
     given = "params" in fit
@@ -374,6 +375,19 @@ def load_experiments(path: str | Path) -> ExperimentFile:
         fit_params_given=given,
         raw=raw,
     )
+
+
+def _did_you_mean(name: str, experiments) -> str:
+    """`; did you mean 'sigma0'?` from the names of the experiments' fields
+    and of every law's parameters, or nothing where none is close."""
+    from ..fields import leaves
+
+    known = set(INITIAL_VALUES)
+    for experiment in experiments:
+        for leaf in leaves(experiment.system):
+            known |= set(leaf.aliases)
+    close = difflib.get_close_matches(name, sorted(known), n=3)
+    return f"; did you mean {' or '.join(map(repr, close))}?" if close else ""
 
 
 def _names(value, where) -> tuple | None:
