@@ -253,7 +253,7 @@ def main() -> None:
                     "samples": content.get("samples"),
                     "reduced_chi2": content.get("reduced_chi2"),
                     "rms_residual_m": {
-                        name: e.get("rms_residual_m")
+                        name: e.get("rms_residual")
                         for name, e in content.get("experiments", {}).items()
                     },
                     "wall_s": time.perf_counter() - start,

@@ -28,7 +28,7 @@ from .friction import (
     Stribeck,
     Viscous,
 )
-from .friction._base import is_shape_parameter
+from .parameters import is_shape_parameter
 from .systems import AbstractSystem, DragSystem, Linkage
 
 #: Friction laws by name; their parameters are the class's float fields, in

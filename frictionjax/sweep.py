@@ -37,10 +37,10 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from .programs import ProgramCache, compile_flat
 from .forcing import LinearRelease
 from .metrics import METRIC_NAMES, trajectory_metrics
 from .models import FRICTION_MODELS, friction_parameters, make_friction
+from .programs import ProgramCache, compile_flat
 from .simulate import simulate_runs
 from .solver import SolverConfig
 from .systems import AbstractSystem, Linkage

@@ -51,3 +51,18 @@ def check_observable(system, column: str) -> None:
 def observe(observables: tuple, system, ts, ys) -> Float[Array, "n signals"]:
     """Every observable at `ts`, shape (samples, signals)."""
     return jnp.stack([o(system, ts, ys) for o in observables], axis=-1)
+
+
+def signal_unit(experiment) -> str:
+    """The unit of an experiment's first measured signal: the system's
+    position unit for `x` (and per second for `v`), V for a carriage's
+    controller output, none for a sensor method of the user's."""
+    column = experiment.measured[0]
+    unit = getattr(type(experiment.system), "position_unit", "")
+    if column == "x":
+        return unit
+    if column == "v":
+        return f"{unit}/s"
+    if column == "vir":
+        return "V"
+    return ""

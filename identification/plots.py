@@ -9,6 +9,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .observables import signal_unit  # noqa: E402
+
 #: How a signal's unit is plotted: `(label, factor)` of the signal and of a
 #: residual (a thousandth and a millionth of a metre or radian).
 SCALES = {
@@ -16,21 +18,6 @@ SCALES = {
     "rad": (("mrad", 1e3), ("urad", 1e6)),
     "V": (("V", 1.0), ("mV", 1e3)),
 }
-
-
-def signal_unit(experiment) -> str:
-    """The unit of an experiment's first measured signal: the system's
-    position unit for `x` (and per second for `v`), V for a carriage's
-    controller output, none for a sensor method of the user's."""
-    column = experiment.measured[0]
-    unit = getattr(type(experiment.system), "position_unit", "")
-    if column == "x":
-        return unit
-    if column == "v":
-        return f"{unit}/s"
-    if column == "vir":
-        return "V"
-    return ""
 
 
 def _scales(unit: str):

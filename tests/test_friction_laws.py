@@ -13,7 +13,7 @@ from jaxtyping import Array, Float
 from scipy.integrate import solve_ivp
 
 import frictionjax as fj
-from frictionjax.friction._base import parameter
+from frictionjax import parameter
 
 FC = 0.981
 FS = 1.5 * FC

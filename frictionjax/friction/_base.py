@@ -7,33 +7,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ..parameters import (
-    SHAPE as SHAPE,
-)
-from ..parameters import (
-    to_float_array as to_float_array,
-)
-from ..parameters import (
-    check_bounds,
-)
-from ..parameters import (
-    check_finite as check_finite,
-)
-from ..parameters import (
-    check_positive as check_positive,
-)
-from ..parameters import (
-    check_positive_or_zero as check_positive_or_zero,
-)
-from ..parameters import (
-    is_concrete as is_concrete,
-)
-from ..parameters import (
-    is_shape_parameter as is_shape_parameter,
-)
-from ..parameters import (
-    parameter as parameter,
-)
+from ..parameters import check_bounds, parameter
 
 
 class AbstractFriction(eqx.Module):

@@ -3,12 +3,12 @@
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from ..parameters import parameter
 from ._base import (
     AbstractFriction,
     bristle_damping,
     bristle_stiffness,
     force_level,
-    parameter,
     stribeck_velocity,
     viscous_coefficient,
 )

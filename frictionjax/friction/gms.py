@@ -5,11 +5,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from ..parameters import parameter
 from ._base import (
     AbstractFriction,
     bristle_damping,
     force_level,
-    parameter,
     stribeck_velocity,
     viscous_coefficient,
 )

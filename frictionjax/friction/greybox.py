@@ -7,12 +7,12 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ..parameters import (
     BLOCK,
+    check_positive,
 )
 from ._base import (
     AbstractFriction,
     bristle_damping,
     bristle_stiffness,
-    check_positive,
     force_level,
     stribeck_velocity,
     viscous_coefficient,

@@ -8,12 +8,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from ..parameters import parameter
 from ._base import (
     AbstractFriction,
     bristle_damping,
     bristle_stiffness,
     force_level,
-    parameter,
     viscous_coefficient,
 )
 from .coulomb import STANDARD_GRAVITY

@@ -86,8 +86,9 @@ def run(args: argparse.Namespace) -> int:
         parse_models,
         parse_params,
     )
+    from identification.observables import signal_unit
     from identification.pipeline import solver_from
-    from identification.plots import residuals_figure, signal_unit
+    from identification.plots import residuals_figure
 
     if args.max_iterations is not None and args.max_iterations < 1:
         raise UserError(f"--max-iterations must be >= 1, got {args.max_iterations}")

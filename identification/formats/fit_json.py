@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
+from ..observables import signal_unit
 from .csv import read_json_object
 
 
@@ -36,9 +37,12 @@ def fit_json(report) -> dict:
     by_name = {e.name: e for e in report.spec.experiments}
     for name, (_, data, model) in report.curves.items():
         rms = float(np.sqrt(np.mean(np.square(model - data))))
+        experiment = by_name[name]
         per_experiment[name] = {
-            "rms_residual_m": rms,
-            "noise_sd_m": by_name[name].noise_sd[0],
+            "signal": experiment.measured[0],
+            "unit": signal_unit(experiment),
+            "rms_residual": rms,
+            "noise_sd": experiment.noise_sd[0],
             "samples": int(np.size(data)),
         }
     content["experiments"] = per_experiment
