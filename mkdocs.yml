@@ -91,6 +91,7 @@ nav:
   - Guide:
       - Friction models: friction.md
       - Systems and parameters: systems.md
+      - Your own mechanism: own-mechanism.md
       - Metrics: metrics.md
       - Identification: identification.md
       - Learned friction: learned-friction.md
@@ -117,6 +118,7 @@ nav:
       - EMPS real data: notebooks/04_emps_real_data.ipynb
       - Learned friction: notebooks/05_learned_friction.ipynb
       - Design with gradients: notebooks/06_design.ipynb
+      - Your own mechanism: notebooks/07_own_mechanism.ipynb
   - A reproduced run: report.md
   - API reference:
       - Friction models: api/friction.md

@@ -143,24 +143,32 @@ def is_concrete(value) -> bool:
     return not isinstance(value, jax.core.Tracer)
 
 
+def value_text(value) -> str:
+    """A value as a message prints it: `-0.01`, not `Array(-0.01, ...)`."""
+    array = np.asarray(value)
+    if array.ndim == 0:
+        return repr(array.item())
+    return np.array2string(array, precision=6, threshold=8)
+
+
 def check_finite(name: str, value) -> None:
     """Raise `ValueError` if a concrete `value` is not finite."""
     if is_concrete(value) and not np.all(np.isfinite(np.asarray(value))):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise ValueError(f"{name} must be finite, got {value_text(value)}")
 
 
 def check_positive(name: str, value) -> None:
     """Raise `ValueError` if a concrete `value` is not finite and > 0."""
     check_finite(name, value)
     if is_concrete(value) and not np.all(np.asarray(value) > 0):
-        raise ValueError(f"{name} must be > 0, got {value!r}")
+        raise ValueError(f"{name} must be > 0, got {value_text(value)}")
 
 
 def check_positive_or_zero(name: str, value) -> None:
     """Raise `ValueError` if a concrete `value` is not finite and >= 0."""
     check_finite(name, value)
     if is_concrete(value) and not np.all(np.asarray(value) >= 0):
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
+        raise ValueError(f"{name} must be >= 0, got {value_text(value)}")
 
 
 def _bound_text(bound: float) -> str:
@@ -192,7 +200,7 @@ def check_bounds(module: eqx.Module) -> None:
         else:
             left, right = ("[", "]") if info.closed else ("(", ")")
             rule = f"in {left}{_bound_text(lower)}, {_bound_text(upper)}{right}"
-        raise ValueError(f"{field.name} must be {rule}, got {value!r}")
+        raise ValueError(f"{field.name} must be {rule}, got {value_text(value)}")
 
 
 def _canonical_leaf(leaf):

@@ -96,12 +96,13 @@ def with_values(
         here = where if table is None else f"{where}: {table}.{name}"
         try:
             found = resolve(system, name)
-        except UnknownField as error:
-            if name in skip_unknown:
-                continue
-            raise DataError(f"{here}: {error}") from None
         except ValueError as error:
-            raise DataError(f"{here}: {error}") from None
+            if isinstance(error, UnknownField) and name in skip_unknown:
+                continue
+            text = str(error)
+            if table is not None:  # `here` names the entry already
+                text = text.removeprefix(f"{name}: ")
+            raise DataError(f"{here}: {text}") from None
         if len(found) != 1:
             raise DataError(f"{here}: {name} names a whole array; give its entries")
         number(value, where, name if table is None else f"{table}.{name}")
@@ -138,16 +139,16 @@ class SystemKind:
     params_label: str = "[fit] params"
 
     def check_params(self, experiments: Sequence, names: Sequence[str], where: str):
-        """Raise `error` naming the first of `names` that some experiment's
-        system has not (checked when the file is read)."""
+        """Raise `error` naming the first of `names` that no experiment's
+        system has, or that names fields ambiguously (checked when the file
+        is read; `problems.resolve_parameters` says why)."""
+        from .problems import resolve_parameters
+
         for name in names:
-            for experiment in experiments:
-                try:
-                    resolve(experiment.system, name)
-                except ValueError as reason:
-                    raise self.error(
-                        f"{where}: experiment {experiment.name!r}: {reason}"
-                    ) from None
+            try:
+                resolve_parameters(experiments, (name,))
+            except ValueError as reason:
+                raise self.error(f"{where}: {reason}") from None
 
     def models(self) -> tuple[str, ...]:
         """The friction laws (registry names) `model` may name."""

@@ -358,8 +358,11 @@ def load_experiments(path: str | Path) -> ExperimentFile:
     per_experiment = _names(fit.get("per_experiment"), f"{path}: [fit]: per_experiment")
     # names the file gives are checked now; the kind's defaults where the
     # file gives none when a fit takes them (a command may name others)
-    given_names = (list(fit_params) if given else []) + list(per_experiment or ())
-    kind.check_params(experiments, given_names, f"{path}: {kind.params_label}")
+    if given:
+        kind.check_params(experiments, fit_params, f"{path}: {kind.params_label}")
+    kind.check_params(
+        experiments, per_experiment or (), f"{path}: [fit] per_experiment"
+    )
     return ExperimentFile(
         path=path,
         experiments=experiments,

@@ -24,18 +24,19 @@ def resolve_parameters(
 
     Args:
         experiments: `Experiment`s (their systems are searched).
-        params: names every experiment shares (`identification.fields`).
-        per_experiment: names fitted once per experiment, reported as
-            `name[experiment]`.
+        params: names shared by every experiment that has them
+            (`identification.fields`).
+        per_experiment: names fitted once per experiment that has them,
+            reported as `name[experiment]`.
 
     Returns:
         `(parameters, placement)`: `placement[experiment name]` is a list of
         `(theta index, FieldPath)`.
 
     Raises:
-        ValueError: a name that does not resolve in some experiment's system,
-            resolves to leaves of different kinds in two experiments, or is
-            given twice; the message names the experiment and the field.
+        ValueError: a name that resolves in no experiment's system, or to
+            leaves of different kinds in two experiments, or is given twice;
+            the message names the experiment and the field.
     """
     names = list(params) + list(per_experiment)
     for name in names:
@@ -46,21 +47,31 @@ def resolve_parameters(
     initial: list[float] = []
     placement: dict = {e.name: [] for e in experiments}
 
-    def found_in(experiment, name):
-        try:
-            return resolve(experiment.system, name)
-        except UnknownField as error:
+    def having(name):
+        """`(experiment, leaves)` of every experiment whose system has
+        `name`: a shared parameter ties the experiments that have it (the
+        linkage's `release_time` in a file of linkages and drags). A name no
+        experiment has is refused, with the first experiment's fields."""
+        found, missing = [], None
+        for experiment in experiments:
+            try:
+                found.append((experiment, resolve(experiment.system, name)))
+            except UnknownField as error:
+                missing = missing or (experiment, error)
+            except ValueError as error:
+                raise ValueError(f"experiment {experiment.name!r}: {error}") from None
+        if not found:
+            experiment, error = missing
             raise ValueError(
-                f"{name!r} is not a parameter of experiment {experiment.name!r} "
-                f"({error})"
-            ) from None
-        except ValueError as error:
-            raise ValueError(f"experiment {experiment.name!r}: {error}") from None
+                f"{name!r} is not a parameter of any experiment (experiment "
+                f"{experiment.name!r}: {error})"
+            )
+        return found
 
     for name in params:
         first = None
-        for experiment in experiments:
-            expanded = _expand(name, found_in(experiment, name))
+        for experiment, leaves_found in having(name):
+            expanded = _expand(name, leaves_found)
             if first is None:
                 first = expanded
                 offset = len(parameters)
@@ -82,8 +93,8 @@ def resolve_parameters(
             for i, (_, leaf) in enumerate(expanded):
                 placement[experiment.name].append((offset + i, leaf.path))
     for name in per_experiment:
-        for experiment in experiments:
-            for reported, leaf in _expand(name, found_in(experiment, name)):
+        for experiment, leaves_found in having(name):
+            for reported, leaf in _expand(name, leaves_found):
                 placement[experiment.name].append((len(parameters), leaf.path))
                 parameters.append(
                     FittedParameter(
