@@ -318,3 +318,22 @@ def test_a_record_without_vir_is_one_line_and_exit_2(tmp_path, capsys):
     assert status == 2
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and "vir" in lines[0], captured.err
+
+
+def test_a_fit_json_gives_the_loop_it_describes(tmp_path):
+    """`fit_json_loop` (the notebooks' reader of stored carriage fits): the
+    file's model and values in the carriage, the rig's gains in the loop."""
+    from identification.emps.score import fit_json_loop
+
+    t = DT * np.arange(ROWS)
+    record = EMPSRecord(t=t, qm=np.zeros(ROWS), qg=np.zeros(ROWS), vir=t, dt=DT)
+    path = _fit(tmp_path, {"model": "lugre", "params": LUGRE, "delay_samples": 1})
+    loop = fit_json_loop(path, record, rig={"kp": 150.0})
+    assert float(loop.carriage.mass) == LUGRE["M"]
+    assert float(loop.carriage.offset) == LUGRE["offset"]
+    assert type(loop.carriage.friction).__name__ == "LuGre"
+    for name in ("sigma0", "sigma1", "sigma2", "Fc", "Fs", "Vs"):
+        assert float(getattr(loop.carriage.friction, name)) == LUGRE[name], name
+    assert float(loop.controller.kp) == 150.0
+    assert float(loop.controller.kv) == EMPS_CONSTANTS["kv"]
+    assert loop.controller.delay == 1

@@ -38,5 +38,5 @@ def test_everything_that_reads_the_emps_record_skips_where_it_is_missing(tmp_pat
     assert done.returncode == 0, report
     assert "failed" not in report and "error" not in report.lower(), report
     assert "04_emps_real_data.ipynb" in report and "EMPS data not available" in report
-    summary = report.strip().splitlines()[-1]
+    summary = done.stdout.strip().splitlines()[-1]  # stderr may end in warnings
     assert "skipped" in summary and "passed" not in summary, summary

@@ -133,7 +133,10 @@ def fit_json_loop(path, record: EMPSRecord, rig: dict | None = None):
     from ..formats.fit_json import read_fit_json
     from .fit import carriage_experiment
 
-    values = {**EMPS_CONSTANTS, **(rig or {})}
+    # a placeholder carriage holding the record and the rig: scored_loop
+    # replaces its model and every parameter by the file's
+    placeholder = {"M": 1.0, "Fv": 0.0, "Fc": 1.0, "offset": 0.0}
+    values = {**EMPS_CONSTANTS, **placeholder, **(rig or {})}
     template = carriage_experiment(record, "coulomb_viscous", values, 0)
     fit = read_fit_json(path, EMPSDataError)
     return scored_loop(template, fit).system
