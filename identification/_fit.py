@@ -169,7 +169,7 @@ def fit(
     totals = [0, 0]
     bar = tqdm(total=None, desc="fit", unit="it", disable=not progress, leave=False)
     outcome = None
-    reason = f"{strategy} (requested)"
+    reason = "requested"
     runaway = _runaway(problem, start)
     shootable = supports_shooting(problem)
     if strategy == "multiple-shooting" and not shootable:

@@ -46,6 +46,9 @@ def rotary_toml(seed: int = 1, module: str = "rotary_joint") -> str:
     lines += ["", "[synth]", f"seed = {seed}", "", "[fit]"]
     lines += [f"params = {list(FITTED)!r}".replace("'", '"')]
     lines += ['per_experiment = ["offset"]']
+    # the continuation's first windows stick throughout: auto would find
+    # that and restart by multiple shooting (docs/own-mechanism.md)
+    lines += ['strategy = "multiple-shooting"']
     for name, (amplitude, frequency, duration) in RECORDS.items():
         lines += [
             "",
@@ -211,7 +214,7 @@ def test_from_python_without_a_toml(rotary):
         experiments,
         FITTED,
         per_experiment=("offset",),
-        solver=fj.SolverConfig(rtol=1e-8, atol=1e-10),
+        solver=fj.SolverConfig(rtol=1e-8, atol=1e-10, max_steps=1_000_000),
     )
     from identification import file_problem, with_records
 
@@ -222,11 +225,13 @@ def test_from_python_without_a_toml(rotary):
     r_toml = from_toml.residuals(jnp.asarray(from_toml.start()))[0]
     np.testing.assert_allclose(r_python, r_toml, rtol=1e-12, atol=1e-12)
     fitted = json.loads((out / "fit.json").read_text())["params"]
-    theta = problem.parameters.theta(fitted)
-    solution = fit(problem, theta0=theta, stages=(1.0,), progress=False)
+    solution = fit(problem, strategy="multiple-shooting", progress=False)
     assert solution.converged
     for name, value in fitted.items():
         assert solution.params[name] == pytest.approx(value, rel=1e-6), name
+    # the same shapes and solver as the command line's fit: nothing compiles
+    # again in this process
+    assert solution.compile_s < 1.0, solution.compile_s
 
 
 @pytest.mark.slow
