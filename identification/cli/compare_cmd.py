@@ -15,7 +15,7 @@ from frictionjax.cli.common import (
     write_text_atomic,
 )
 
-from .options import parse_stages
+from .options import add_output_options, parse_stages
 
 
 def add_parser(subparsers) -> None:
@@ -68,12 +68,7 @@ def add_parser(subparsers) -> None:
         default=None,
         help="most iterations per stage (default 50; the carriage's 40 steps)",
     )
-    parser.add_argument(
-        "--out", default="results", help="output directory (default results/)"
-    )
-    parser.add_argument(
-        "--no-progress", action="store_true", help="hide the progress bar"
-    )
+    add_output_options(parser)
     parser.set_defaults(run=run)
 
 

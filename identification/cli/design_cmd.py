@@ -15,7 +15,7 @@ from frictionjax.cli.common import (
     write_text_atomic,
 )
 
-from .options import parse_names
+from .options import add_output_options, parse_names
 
 #: The TOML of the chosen experiments, written beside design.json.
 DESIGN_TOML = "DESIGN.toml"
@@ -102,12 +102,7 @@ def add_parser(subparsers) -> None:
         "experiment runs, within its family's duration bounds (default: each "
         "keeps its template's length)",
     )
-    parser.add_argument(
-        "--out", default="results", help="output directory (default results/)"
-    )
-    parser.add_argument(
-        "--no-progress", action="store_true", help="hide the progress bar"
-    )
+    add_output_options(parser)
     parser.set_defaults(run=run)
 
 

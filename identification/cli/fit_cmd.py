@@ -15,7 +15,7 @@ from frictionjax.cli.common import (
     write_text_atomic,
 )
 
-from .options import parse_names, parse_stages
+from .options import add_output_options, parse_names, parse_stages
 
 
 def add_parser(subparsers) -> None:
@@ -94,18 +94,12 @@ def add_parser(subparsers) -> None:
         help="samples per multiple-shooting window (default: [fit] "
         "window_samples, else 200)",
     )
-    parser.add_argument(
-        "--out", default="results", help="output directory (default results/)"
-    )
-    parser.add_argument(
-        "--no-progress", action="store_true", help="hide the progress bar"
-    )
+    add_output_options(parser)
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from identification import DataError, FitFailed, load_experiments
-    from identification._fit import STRATEGIES
+    from identification import STRATEGIES, DataError, FitFailed, load_experiments
     from identification.fitters import OPTIMIZER_NAMES
     from identification.pipeline import fit_experiments, solver_from
     from identification.plots import report_figure

@@ -1,6 +1,18 @@
 """Options the identification commands share, parsed with one message each."""
 
+import argparse
+
 from frictionjax.cli.common import UserError
+
+
+def add_output_options(parser: argparse.ArgumentParser) -> None:
+    """`--out DIR` (default `results/`) and `--no-progress`."""
+    parser.add_argument(
+        "--out", default="results", help="output directory (default results/)"
+    )
+    parser.add_argument(
+        "--no-progress", action="store_true", help="hide the progress bar"
+    )
 
 
 def parse_stages(text: str | None) -> tuple[float, ...] | None:
