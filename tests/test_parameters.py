@@ -8,42 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from jax import monitoring
-from jaxtyping import Array, Float
+from rotary_joint import RotaryJoint as Rotor  # a user's system, tests/
 
 import frictionjax as fj
 from frictionjax.parameters import parameter_info
-
-
-class Rotor(fj.AbstractSystem):
-    """A user's rotary joint `J*theta'' = tau(t) - k*theta - Ff - offset`."""
-
-    friction: fj.AbstractFriction = eqx.field(default_factory=fj.LuGre)
-    inertia: float | Float[Array, ""] = fj.parameter(
-        0.02, lower=0.0, unit="kg m^2", symbol="J"
-    )
-    stiffness: float | Float[Array, ""] = fj.parameter(
-        5.0, lower=0.0, closed=True, unit="N m/rad"
-    )
-    offset: float | Float[Array, ""] = fj.parameter(0.0, unit="N m")
-    amplitude: float | Float[Array, ""] = fj.parameter(0.5, unit="N m")
-
-    def input_force(self, t, x=None):
-        return self.amplitude * jnp.sin(2.0 * t)
-
-    def acceleration(self, t, x, v, friction_force):
-        torque = self.input_force(t) - self.stiffness * x - friction_force
-        return (torque - self.offset) / self.inertia
-
-    def initial_position(self):
-        return jnp.zeros(())
-
-    @property
-    def default_duration(self):
-        return 2.0
-
-    @property
-    def position_scale(self):
-        return 0.1
 
 
 def test_a_user_system_refuses_values_outside_its_declared_bounds():
