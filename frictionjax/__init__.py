@@ -20,6 +20,7 @@ __version__ = "0.1.0"
 
 # Public name -> the module that defines it.
 _EXPORTS = {
+    "ClosedLoop": ".controllers",
     "EMPSController": ".controllers",
     "SampledRecord": ".controllers",
     "simulate_closed_loop": ".controllers",
@@ -72,7 +73,7 @@ _EXPORTS = {
     "chapter_sweep": ".sweep",
     "grid": ".sweep",
     "sweep": ".sweep",
-    "clear_caches": "._exported",
+    "clear_caches": ".programs",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -108,6 +109,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
+    from .controllers import ClosedLoop as ClosedLoop
     from .controllers import EMPSController as EMPSController
     from .controllers import SampledRecord as SampledRecord
     from .controllers import simulate_closed_loop as simulate_closed_loop

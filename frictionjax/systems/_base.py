@@ -20,6 +20,10 @@ class AbstractSystem(eqx.Module):
 
     friction: eqx.AbstractVar[AbstractFriction]
 
+    #: The unit of the position `x` (`"m"`; `"rad"` for a rotary joint, whose
+    #: velocity is then rad/s and its "forces" torques in N m).
+    position_unit = "m"
+
     def __check_init__(self):
         # every system's declared bounds (`frictionjax.parameter`)
         check_bounds(self)
