@@ -21,11 +21,21 @@ fits by multiple shooting instead (`identification.problems.shooting`),
 joining the windows by a last output-error stage on the full records.
 """
 
+from pathlib import Path
+
 import numpy as np
 
+from .checkpoint import Journal, fingerprint
 from .clock import Clock
+from .convergence import Distance, noise_scale
 from .evaluate import checked_loss, checked_normal_equations
-from .fitters import AbstractFitter, LevenbergMarquardt, StageContext, StartFailed
+from .fitters import (
+    AbstractFitter,
+    LevenbergMarquardt,
+    StageContext,
+    StageOutcome,
+    StartFailed,
+)
 from .problems.shooting import multiple_shooting, supports_shooting
 from .solution import RESULTS, FitFailed, FitSolution, StageLog, result_of
 from .uncertainty import gauss_newton_uncertainty
@@ -108,6 +118,8 @@ def fit(
     throw: bool = False,
     theta0: np.ndarray | None = None,
     optimizer_name: str | None = None,
+    checkpoint: str | Path | None = None,
+    resume: bool = False,
 ) -> FitSolution:
     """Fit `problem`'s parameters by `fitter`, with a continuation in record
     length, or by multiple shooting where that fails.
@@ -140,6 +152,15 @@ def fit(
             solution says so in `result`).
         theta0: start coordinates (default `problem.start()`).
         optimizer_name: the fitter's name for reports (default its class).
+        checkpoint: a file to keep the fit's progress in, written atomically
+            after every accepted iterate (`identification.checkpoint`) and
+            removed when the fit returns; `None` keeps none.
+        resume: continue from `checkpoint` where it exists: finished stages
+            are not run again and the running one goes on from its last
+            accepted iterate (Levenberg-Marquardt, multiple shooting and the
+            optax fitters; an optimistix stage runs again from its start).
+            The result is the uninterrupted fit's; `wall_s` and `compile_s`
+            count this run only.
 
     Returns:
         A `FitSolution`; its `result` says how the final stage ended, its
@@ -150,6 +171,7 @@ def fit(
         FitFailed: the simulation fails at the start (or, with `throw`, the
             fit did not converge).
         ValueError: an unknown `strategy`.
+        ResumeRefused: `checkpoint` holds the progress of another fit.
     """
     from tqdm.auto import tqdm
 
@@ -164,7 +186,19 @@ def fit(
     theta = start
     longest = problem.duration
     clock = Clock()
-    history: list = []
+    journal = None
+    if checkpoint is not None:
+        key = fingerprint(
+            problem,
+            fitter,
+            start=start.tolist(),
+            stages=list(stages),
+            max_iterations=max_iterations,
+            strategy=strategy,
+            window_samples=window_samples,
+        )
+        journal = Journal(Path(checkpoint), key, resume)
+    history: list = [] if journal is None else list(journal.history)
     logs: list[StageLog] = []
     totals = [0, 0]
     bar = tqdm(total=None, desc="fit", unit="it", disable=not progress, leave=False)
@@ -178,10 +212,8 @@ def fit(
             "measured signal is the position"
         )
 
-    def output_error(theta, fraction, kind, stop=None):
-        final = fraction >= 1.0
-        t_end = longest if final else fraction * longest
-        context = StageContext(
+    def _context(stage, t_end, final, samples, stop):
+        return StageContext(
             problem=problem,
             t_end=t_end,
             final=final,
@@ -192,8 +224,31 @@ def fit(
             progress=bar,
             history=history,
             stop=stop,
+            noise_scale=lambda loss: noise_scale(
+                loss, samples, len(problem.names), problem.noise_known
+            ),
+            saved=None if journal is None else journal.state(stage),
+            save=None
+            if journal is None
+            else lambda state: journal.save_state(stage, state, history),
         )
-        outcome = fitter.run_stage(theta, context)
+
+    def output_error(theta, fraction, kind, stop=None):
+        final = fraction >= 1.0
+        t_end = longest if final else fraction * longest
+        samples = int(np.sum(problem.layout().times <= t_end))
+        # stages are named by their place and window: the fit's course is
+        # the same on every run, so a resumed fit meets them in this order
+        stage = f"{kind} {len(logs)} to {t_end!r} s"
+        stored = None if journal is None else journal.finished(stage)
+        if stored is not None:
+            outcome = _outcome_from(stored)
+        else:
+            outcome = fitter.run_stage(
+                theta, _context(stage, t_end, final, samples, stop)
+            )
+            if journal is not None:
+                journal.save_finished(stage, _outcome_to(outcome), history)
         totals[0] += outcome.iterations
         totals[1] += outcome.evaluations
         logs.append(
@@ -281,6 +336,7 @@ def fit(
                 window_samples=window_samples,
                 max_iterations=max_iterations,
                 noise_known=problem.noise_known,
+                journal=journal,
             )
             for phase in phases:
                 totals[0] += phase["iterations"]
@@ -304,6 +360,8 @@ def fit(
         raise FitFailed(str(error)) from None
     finally:
         bar.close()
+    if journal is not None:
+        journal.discard()
     final_loss = logs[-1].loss
     if logs[-1].t_end < longest:  # a continuation that stopped short
         final_loss = checked_loss(problem, theta, longest, clock)[0]
@@ -390,4 +448,37 @@ def _solution(
         samples=n,
         optimizer=optimizer_name or type(fitter).__name__,
         systems=problem.systems_at(theta),
+        convergence=outcome.distance,
+    )
+
+
+def _outcome_to(outcome: StageOutcome) -> dict:
+    """A `StageOutcome` as the progress file keeps it."""
+    where = outcome.distance
+    return dict(
+        theta=np.asarray(outcome.theta),
+        loss=float(outcome.loss),
+        iterations=int(outcome.iterations),
+        evaluations=int(outcome.evaluations),
+        hessian=np.asarray(outcome.hessian),
+        residuals=np.asarray(outcome.residuals),
+        converged=bool(outcome.converged),
+        message=outcome.message,
+        distance=None if where is None else [where.step_se, where.decrease_chi2],
+    )
+
+
+def _outcome_from(stored: dict) -> StageOutcome:
+    """The inverse of `_outcome_to`."""
+    where = stored["distance"]
+    return StageOutcome(
+        theta=np.asarray(stored["theta"]),
+        loss=float(stored["loss"]),
+        iterations=int(stored["iterations"]),
+        evaluations=int(stored["evaluations"]),
+        hessian=np.asarray(stored["hessian"]),
+        residuals=np.asarray(stored["residuals"]),
+        converged=bool(stored["converged"]),
+        message=stored["message"],
+        distance=None if where is None else Distance(*where),
     )

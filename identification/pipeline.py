@@ -155,6 +155,8 @@ def fit_experiments(
     records: list | None = None,
     per_experiment: tuple | None = None,
     follow_up: bool = True,
+    checkpoint=None,
+    resume: bool = False,
 ) -> FitReport:
     """Read the records of `spec`, fit `params` jointly, and summarise.
 
@@ -182,6 +184,8 @@ def fit_experiments(
             per_experiment`).
         follow_up: run what the kind adds after the fit (the carriage's
             hold-out refit where its experiment asks for one).
+        checkpoint, resume: the fit's progress file and whether to continue
+            from it (`identification.fit`).
 
     Raises:
         DataError: a bad record or parameter name.
@@ -209,6 +213,8 @@ def fit_experiments(
         ),
         progress=progress,
         optimizer_name=name,
+        checkpoint=checkpoint,
+        resume=resume,
     )
     report = FitReport(
         spec=spec,

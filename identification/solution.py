@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .convergence import Distance
 from .uncertainty import Uncertainty
 
 
@@ -106,6 +107,9 @@ class FitSolution:
         optimizer: the fitter's name.
         systems: every experiment's system with the fitted values, by
             experiment name (the fitted mechanism as a Module).
+        convergence: how far from converged the last stage ended: its last
+            step in standard errors and the predicted decrease of chi-square
+            (`identification.convergence.Distance`).
     """
 
     names: tuple
@@ -130,6 +134,7 @@ class FitSolution:
     samples: int = 0
     optimizer: str = "lm"
     systems: dict = field(default_factory=dict)
+    convergence: Distance | None = None
 
     @property
     def converged(self) -> bool:
@@ -161,6 +166,11 @@ class FitSolution:
             "compile_s": self.compile_s,
             "message": self.message,
         }
+        if self.convergence is not None:
+            content["convergence"] = {
+                "last_step_stderr": _finite(self.convergence.step_se),
+                "predicted_decrease_chi2": _finite(self.convergence.decrease_chi2),
+            }
         if u is not None:
             content |= {
                 "relative_stderr": u.relative_stderr,
@@ -185,3 +195,8 @@ class FitSolution:
             "stages": [s.to_json() for s in self.stages],
         }
         return content
+
+
+def _finite(value: float) -> float | None:
+    """`value`, or `None` (JSON null) where it is not finite."""
+    return float(value) if np.isfinite(value) else None

@@ -4,6 +4,7 @@ Registered in the `frictionjax.commands` entry-point group."""
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -16,6 +17,9 @@ from frictionjax.cli.common import (
 )
 
 from .options import add_output_options, parse_names, parse_stages
+
+#: The fit's progress file in the output folder (`identification.checkpoint`).
+PROGRESS_NAME = "fit.progress.npz"
 
 
 def add_parser(subparsers) -> None:
@@ -94,12 +98,24 @@ def add_parser(subparsers) -> None:
         help="samples per multiple-shooting window (default: [fit] "
         "window_samples, else 200)",
     )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted fit from its progress file "
+        f"(OUT/{PROGRESS_NAME}, written after every accepted iterate): the "
+        "same command with --resume ends where an uninterrupted fit ends",
+    )
     add_output_options(parser)
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from identification import STRATEGIES, DataError, FitFailed, load_experiments
+    from identification.checkpoint import (
+        ResumeRefused,
+        clear_stop_request,
+        stop_at_next_iterate,
+    )
     from identification.fitters import OPTIMIZER_NAMES
     from identification.pipeline import fit_experiments, solver_from
     from identification.plots import report_figure
@@ -120,11 +136,15 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--max-iterations must be >= 1, got {args.max_iterations}")
     if args.rtol is not None and not 0 < args.rtol < 1:
         raise UserError(f"--rtol must be in (0, 1), got {args.rtol}")
+    previous = out = None
     try:
         spec = load_experiments(args.experiments)
         solver = solver_from(spec, args.rtol)
         out = prepare_out_dir(args.out)
         enable_compilation_cache()
+        # Ctrl-C stops the fit once its next accepted iterate is kept (a
+        # second Ctrl-C stops it at once).
+        previous = signal.signal(signal.SIGINT, stop_at_next_iterate)
         report = fit_experiments(
             spec,
             params=parse_names(args.params),
@@ -136,13 +156,31 @@ def run(args: argparse.Namespace) -> int:
             optimizer=args.optimizer,
             strategy=args.strategy,
             window_samples=args.window_samples,
+            checkpoint=out / PROGRESS_NAME,
+            resume=args.resume,
         )
+    except KeyboardInterrupt:
+        if out is None:
+            raise
+        print(
+            f"\nfrictionjax fit: interrupted; the progress is in "
+            f"{out / PROGRESS_NAME}: the same command with --resume "
+            "continues from its last accepted iterate",
+            file=sys.stderr,
+        )
+        return 130
+    except ResumeRefused as error:
+        raise UserError(str(error))
     except DataError as error:
         raise UserError(str(error))
     except FitFailed as error:
         raise UserError(f"{args.experiments}: {error}")
     except ValueError as error:  # a strategy the file's kind cannot run
         raise UserError(str(error).splitlines()[0])
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+        clear_stop_request()
     content = report.to_json()
     converged = content["converged"]
     name = "fit.json" if converged else "fit.unconverged.json"

@@ -38,6 +38,7 @@ from frictionjax.models import (
 )
 
 from .._fit import fit
+from ..convergence import ConvergenceTest
 from ..experiment import Experiment
 from ..fitters import LevenbergMarquardt
 from ..problems.closed_loop import LOSSES as LOSSES
@@ -142,14 +143,17 @@ def nested_start(model: str, values: dict) -> dict:
     return start
 
 
-#: The carriage fit's Levenberg-Marquardt: converged when an accepted step
-#: lowers the loss by less than `tol` (relative) or no step lowers it; no
-#: test in standard errors (the residuals are percent, not weighted by a
-#: noise level) and no bound on a step.
 def carriage_fitter(tol: float = 1e-6) -> LevenbergMarquardt:
-    """The Levenberg-Marquardt of the carriage fit (`fit_closed_loop`)."""
+    """The Levenberg-Marquardt of the carriage fit (`fit_closed_loop`):
+    converged by the statistical test (`identification.convergence`, the
+    noise level estimated from the residuals, which are percent of the
+    signal, not weighted by a noise level) or where an accepted step lowers
+    the loss by less than `tol` (relative), the tolerance the README's
+    figures were stated at; no bound on a step."""
     return LevenbergMarquardt(
-        loss_rtol=tol, param_atol=math.inf, decrement_tol=None, max_step=None
+        test=ConvergenceTest(loss_rtol=tol),
+        loose=ConvergenceTest(step_se=math.inf, decrease_chi2=1.0, loss_rtol=1e-4),
+        max_step=None,
     )
 
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..convergence import Distance
+
 
 class StartFailed(RuntimeError):
     """The model cannot be evaluated at the starting parameters."""
@@ -31,6 +33,8 @@ class StageOutcome:
         residuals: the residuals at its end.
         converged: it met its convergence test.
         message: why it stopped.
+        distance: how far from converged it stopped, in standard errors and
+            chi-square units (`identification.convergence.Distance`).
     """
 
     theta: np.ndarray
@@ -41,6 +45,7 @@ class StageOutcome:
     residuals: np.ndarray
     converged: bool
     message: str
+    distance: Distance | None = None
 
 
 @dataclass
@@ -61,6 +66,15 @@ class StageContext:
         history: the loss after every accepted step is appended here.
         stop: `theta -> reason or None`, asked after accepted steps (the
             fitters that can honour it do).
+        noise_scale: `loss -> s^2` of the convergence test
+            (`identification.convergence.noise_scale`): 1 where the
+            residuals are weighted by the true noise levels.
+        saved: the stage's state at its last accepted iterate, from an
+            interrupted run (`identification.checkpoint`), to continue from;
+            `None` starts the stage afresh.
+        save: `state -> None`, to be called with the stage's state (a dict
+            of arrays and numbers) after every accepted iterate; the fitters
+            that can continue from it (Levenberg-Marquardt, optax) do.
     """
 
     problem: object
@@ -73,6 +87,9 @@ class StageContext:
     progress: object = None
     history: list | None = None
     stop: Callable | None = None
+    noise_scale: Callable | None = None
+    saved: dict | None = None
+    save: Callable | None = None
 
 
 class AbstractFitter(abc.ABC):

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..uncertainty import newton_decrement
+from ..convergence import FINAL, LOOSE, ConvergenceTest, distance
 from ._base import AbstractFitter, StageContext, StageOutcome, StartFailed
 
 
@@ -133,14 +133,16 @@ class Optax(AbstractFitter):
             start (one unit = one standard error; what `"lbfgs"` by name
             does); `False` (the default) runs in `theta` itself, where a
             learning rate is a relative change of a log-fitted parameter.
-        decrement_tol: converged when the remaining Gauss-Newton step is
-            below this, in standard errors (1 in intermediate stages).
+        test: converged where the last step and the gradient, measured in
+            the Gauss-Newton metric (the predicted decrease
+            `g^T H^-1 g / s^2`, a gradient test in chi-square units), pass it
+            (`identification.convergence`; `LOOSE` in intermediate stages).
         refresh: iterations between Gauss-Newton matrix refreshes.
     """
 
     transformation: optax.GradientTransformation
     precondition: bool = False
-    decrement_tol: float = 1e-2
+    test: ConvergenceTest = FINAL
     refresh: int = 10
 
     default_max_iterations = 200
@@ -155,13 +157,16 @@ class Optax(AbstractFitter):
             theta,
             context.t_end,
             context.max_iterations,
-            self.decrement_tol if context.final else 1.0,
+            self.test if context.final else LOOSE,
             context.linearized,
             context.clock,
             context.progress,
             context.history,
             refresh=self.refresh,
             precondition=self.precondition,
+            noise_scale=context.noise_scale,
+            saved=context.saved,
+            save=context.save,
         )
 
 
@@ -171,13 +176,16 @@ def optax_stage(
     theta: np.ndarray,
     t_end: float,
     max_iterations: int,
-    decrement_tol: float,
+    test: ConvergenceTest,
     linearized: Callable,
     clock,
     progress=None,
     history: list | None = None,
     refresh: int = 10,
     precondition: bool = True,
+    noise_scale: Callable | None = None,
+    saved: dict | None = None,
+    save: Callable | None = None,
 ):
     """Run `optimizer` on the loss of `problem` windowed at `t_end` (s).
 
@@ -187,8 +195,9 @@ def optax_stage(
         theta: start, the problem's coordinates.
         t_end: window end, s.
         max_iterations: the most gradient evaluations.
-        decrement_tol: converged when `sqrt(g^T H^-1 g)` is below this, in
-            standard errors.
+        test: converged where the last step (in standard errors) and the
+            gradient in the Gauss-Newton metric (`g^T H^-1 g / s^2`,
+            chi-square units) pass it (`identification.convergence`).
         linearized: `theta -> (loss, gradient, J^T J, ok, residuals)` by
             forward mode (the fit's own, timed).
         clock: the fit's compile/run timer (`timed(fn, *args)`).
@@ -198,16 +207,25 @@ def optax_stage(
         precondition: run in coordinates of unit curvature (one unit = one
             standard error at the stage's start); `False` runs in
             `log(params)`, where a learning rate is a relative change.
+        noise_scale: `loss -> s^2` of the test (default 1).
+        saved: a state `save` was given, to continue from instead of
+            starting at `theta` (`identification.checkpoint`).
+        save: called with the stage's state (iterate, optimizer state,
+            preconditioner) after every accepted step.
 
     Returns:
         A `StageOutcome` with the Gauss-Newton matrix and residuals at its
         end.
     """
     theta = np.asarray(theta, dtype=float)
-    value, gradient, hessian, ok, residuals = linearized(theta)
-    if not ok:
-        raise StartFailed("the simulation failed at the starting parameters")
-    transform = _transform(hessian) if precondition else np.eye(theta.size)
+    if saved is None:
+        value, gradient, hessian, ok, residuals = linearized(theta)
+        if not ok:
+            raise StartFailed("the simulation failed at the starting parameters")
+        transform = _transform(hessian) if precondition else np.eye(theta.size)
+    else:
+        theta, transform = np.asarray(saved["theta0"]), np.asarray(saved["transform"])
+        hessian, residuals = np.asarray(saved["hessian"]), saved["residuals"]
     objective = _Preconditioned(
         problem=problem,
         theta0=jnp.asarray(theta, dtype=float),
@@ -219,18 +237,32 @@ def optax_stage(
     # The stage's start: the loss and the gradient in u (g_u = P^T g_theta)
     # from the linearisation already taken, so no reverse pass is compiled
     # for it.
-    value = jnp.asarray(value, dtype=float)
-    grad = jnp.asarray(transform.T @ gradient, dtype=float)
     iterations, evaluations, scale = 1, 0, 1.0
     message, converged = "maximum iterations reached", False
+    scale_of = (lambda loss: 1.0) if noise_scale is None else noise_scale
+    last_step = None
+    if saved is None:
+        value = jnp.asarray(value, dtype=float)
+        grad = jnp.asarray(transform.T @ gradient, dtype=float)
+    else:
+        u = jnp.asarray(saved["u"])
+        structure = jax.tree.structure(opt_state)
+        opt_state = jax.tree.unflatten(
+            structure, [jnp.asarray(leaf) for leaf in saved["opt_state"]]
+        )
+        value, grad = jnp.asarray(saved["value"]), jnp.asarray(saved["grad"])
+        iterations, evaluations = int(saved["iterations"]), int(saved["evaluations"])
+        scale = float(saved["scale"])
+        last_step = None if saved["step"] is None else np.asarray(saved["step"])
     while True:
-        # g_theta = P^-T g_u, so g_theta^T H^-1 g_theta = |g_u|^2 where H is
-        # the matrix P was made from; refreshed H's are used as they come.
+        # g_theta = P^-T g_u; the Gauss-Newton matrix is the last refreshed.
         gradient = np.linalg.solve(transform.T, np.asarray(grad))
-        if newton_decrement(gradient, hessian) < decrement_tol:
-            converged, message = True, "remaining Gauss-Newton step below tolerance"
+        where = distance(last_step, gradient, hessian, scale_of(float(value)))
+        if test.met(where):
+            converged, message = True, f"converged: {where.text()}"
             break
         if iterations >= max_iterations:
+            message = f"{message}; {where.text()}"
             break
         trial, trial_state, trial_value, trial_grad = clock.timed(
             _update, objective, optimizer, u, opt_state, value, grad
@@ -256,6 +288,7 @@ def optax_stage(
                 break
             continue
         scale = min(1.0, 2.0 * scale)
+        last_step = transform @ np.asarray(trial - u)
         u, opt_state, value, grad = trial, trial_state, trial_value, trial_grad
         iterations += 1
         if history is not None:
@@ -265,10 +298,36 @@ def optax_stage(
             progress.set_postfix(loss=f"{float(value):.6g}", t_end=f"{t_end:.3g}s")
         if iterations % refresh == 0:
             _, _, hessian, _, residuals = linearized(np.asarray(objective.theta(u)))
+        if save is not None:
+            save(
+                dict(
+                    theta0=theta,
+                    transform=transform,
+                    u=np.asarray(u),
+                    opt_state=[np.asarray(x) for x in jax.tree.leaves(opt_state)],
+                    value=np.asarray(value),
+                    grad=np.asarray(grad),
+                    iterations=iterations,
+                    evaluations=evaluations,
+                    scale=scale,
+                    step=last_step,
+                    hessian=hessian,
+                    residuals=np.asarray(residuals),
+                )
+            )
     theta = np.asarray(objective.theta(u))
     loss, gradient, hessian, _, residuals = linearized(theta)
-    if not converged:
-        converged = newton_decrement(gradient, hessian) < decrement_tol
+    where = distance(last_step, gradient, hessian, scale_of(loss))
+    if not converged and test.met(where):
+        converged, message = True, f"converged: {where.text()}"
     return StageOutcome(
-        theta, loss, iterations, evaluations, hessian, residuals, converged, message
+        theta,
+        loss,
+        iterations,
+        evaluations,
+        hessian,
+        residuals,
+        converged,
+        message,
+        where,
     )

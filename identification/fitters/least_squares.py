@@ -29,7 +29,7 @@ import lineax as lx
 import numpy as np
 import optimistix as optx
 
-from ..uncertainty import newton_decrement
+from ..convergence import FINAL, LOOSE, ConvergenceTest, remaining
 from ._base import AbstractFitter, StageContext, StageOutcome, StartFailed
 
 #: optimistix solvers by `--optimizer` name.
@@ -87,13 +87,13 @@ class OptimistixLeastSquares(AbstractFitter):
             1e-8 in the last stage and 1e-4 before it, a traced value so
             that every stage shares one compilation); default optimistix's
             Gauss-Newton.
-        decrement_tol: the result counts as converged when the remaining
-            Gauss-Newton step is below this, in standard errors (1 in
-            intermediate stages).
+        test: the result counts as converged where the Gauss-Newton step
+            that remains after the solver stops passes it
+            (`identification.convergence`; `LOOSE` in intermediate stages).
     """
 
     solver: Callable = OPTIMISTIX_SOLVERS["gauss-newton"]
-    decrement_tol: float = 1e-2
+    test: ConvergenceTest = FINAL
 
     default_max_iterations = 50
 
@@ -105,10 +105,11 @@ class OptimistixLeastSquares(AbstractFitter):
             context.t_end,
             context.max_iterations,
             1e-8 if context.final else 1e-4,
-            self.decrement_tol if context.final else 1.0,
+            self.test if context.final else LOOSE,
             context.linearized,
             context.clock,
             context.progress,
+            context.noise_scale,
         )
 
 
@@ -119,10 +120,11 @@ def optimistix_stage(
     t_end: float,
     max_iterations: int,
     tolerance: float,
-    decrement_tol: float,
+    test: ConvergenceTest,
     linearized,
     clock,
     progress=None,
+    noise_scale=None,
 ):
     """Run the optimistix solver `make_solver(tolerance)` on `problem`
     windowed at `t_end` (s).
@@ -130,8 +132,9 @@ def optimistix_stage(
     Args:
         tolerance: the solver's rtol = atol (on residuals and log(params));
             a traced value, so every stage shares one compilation.
-        decrement_tol: the result counts as converged when the remaining
-            Gauss-Newton step is below this, in standard errors.
+        test: the result counts as converged where the Gauss-Newton step
+            that remains passes it (`identification.convergence`).
+        noise_scale: `loss -> s^2` of the test (default 1).
         Others as for `optax_stage`.
 
     Returns:
@@ -166,12 +169,13 @@ def optimistix_stage(
             False,
             "the simulation failed at the solver's last step",
         )
-    converged = newton_decrement(gradient, hessian) < decrement_tol
+    where = remaining(gradient, hessian, value, noise_scale)
+    converged = test.met(where)
     message = (
-        "remaining Gauss-Newton step below tolerance"
+        f"converged: {where.text()}"
         if converged
-        else f"optimistix: {result}"
+        else f"optimistix: {result}; {where.text()}"
     )
     return StageOutcome(
-        theta_out, value, steps, 0, hessian, residuals, converged, message
+        theta_out, value, steps, 0, hessian, residuals, converged, message, where
     )

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..uncertainty import newton_decrement
+from ..convergence import FINAL, LOOSE, ConvergenceTest, Distance, distance
 from ._base import AbstractFitter, StageContext, StageOutcome, StartFailed
 
 #: The largest change of any log(param) in one trial of the output-error fits
@@ -37,40 +37,22 @@ class LevenbergMarquardt(AbstractFitter):
     Jacobians (`levenberg_marquardt`).
 
     Attributes:
-        loss_rtol: converged when an accepted step lowers the loss by less
-            than this fraction...
-        param_atol: ...and moves no coordinate by more than this (a relative
-            change of a log-fitted parameter); or when
-        decrement_tol: the remaining Gauss-Newton step is shorter than this,
-            in standard errors (`sqrt(g^T H^-1 g)`); `None` skips that test
-            (residuals not weighted by the noise, as the carriage's), and a
-            loss no damping can lower then counts as converged.
+        test: the last stage's convergence test, in standard errors and
+            chi-square units (`identification.convergence`).
+        loose: the test of the intermediate stages of a continuation, which
+            only need to bring the next stage near its minimum.
         max_step: the largest change of a coordinate in one trial (`None`:
             unbounded).
-        loose: `(loss_rtol, param_atol, decrement_tol)` of the intermediate
-            stages of a continuation, which only need to bring the next stage
-            near its minimum.
     """
 
-    loss_rtol: float = 1e-8
-    param_atol: float = 1e-6
-    decrement_tol: float | None = 1e-2
+    test: ConvergenceTest = FINAL
+    loose: ConvergenceTest = LOOSE
     max_step: float | None = MAX_LOG_STEP
-    loose: tuple = (1e-4, 1e-3, 1.0)
 
     default_max_iterations = 50
 
     def run_stage(self, theta: np.ndarray, context: StageContext) -> StageOutcome:
-        if context.final:
-            loss_rtol, param_atol, decrement_tol = (
-                self.loss_rtol,
-                self.param_atol,
-                self.decrement_tol,
-            )
-        else:
-            loss_rtol, param_atol, decrement_tol = self.loose
-            if self.decrement_tol is None:
-                decrement_tol = None
+        test = self.test if context.final else self.loose
         # A trial that follows an accepted one is linearised at once: where
         # it is accepted too (every trial of the joint example is), the loop
         # asks for that linearisation next and gets it without simulating the
@@ -106,30 +88,63 @@ class LevenbergMarquardt(AbstractFitter):
                 return out[0], out[3]
             return context.trial_loss(th)
 
-        theta, value, iterations, evaluations, state, converged, message = (
-            levenberg_marquardt(
-                linearized,
-                trial_loss,
-                np.asarray(theta, dtype=float),
-                context.max_iterations,
-                loss_rtol,
-                param_atol,
-                decrement_tol,
-                [] if context.history is None else context.history,
-                context.stop,
-                self.max_step,
-            )
+        outcome = levenberg_marquardt(
+            linearized,
+            trial_loss,
+            np.asarray(theta, dtype=float),
+            context.max_iterations,
+            test,
+            [] if context.history is None else context.history,
+            context.stop,
+            self.max_step,
+            context.noise_scale,
+            context.saved,
+            context.save,
         )
         return StageOutcome(
-            theta=np.asarray(theta),
-            loss=value,
-            iterations=iterations,
-            evaluations=evaluations,
-            hessian=state["hessian"],
-            residuals=state["residuals"],
-            converged=converged,
-            message=message,
+            theta=np.asarray(outcome.theta),
+            loss=outcome.loss,
+            iterations=outcome.iterations,
+            evaluations=outcome.evaluations,
+            hessian=outcome.hessian,
+            residuals=outcome.residuals,
+            converged=outcome.converged,
+            message=outcome.message,
+            distance=outcome.distance,
         )
+
+
+@dataclass
+class LoopOutcome:
+    """What `levenberg_marquardt` ended with.
+
+    Attributes:
+        theta: the last accepted iterate.
+        loss: `0.5*sum(r^2)` there.
+        iterations: linearisations.
+        evaluations: trial evaluations.
+        hessian: `J^T J` there; residuals: the residuals there.
+        converged: it met its test; message: why it stopped.
+        distance: how far from converged it stopped
+            (`identification.convergence.Distance`).
+    """
+
+    theta: np.ndarray
+    loss: float
+    iterations: int
+    evaluations: int
+    hessian: np.ndarray
+    residuals: np.ndarray
+    converged: bool
+    message: str
+    distance: Distance
+
+
+#: Where no step lowers the loss (the loss is flat to the solver's
+#: precision), the fit counts as converged if the predicted decrease is below
+#: this multiple of the test's (0.1 chi-square, the minimum within 0.32
+#: standard errors, at the default test).
+STALL_FACTOR = 100.0
 
 
 def levenberg_marquardt(
@@ -137,13 +152,14 @@ def levenberg_marquardt(
     trial_loss: Callable,
     theta: np.ndarray,
     max_iterations: int,
-    loss_rtol: float,
-    param_atol: float,
-    decrement_tol: float | None,
+    test: ConvergenceTest,
     history: list,
     stop: Callable | None = None,
     max_step=None,
-):
+    noise_scale: Callable | None = None,
+    saved: dict | None = None,
+    save: Callable | None = None,
+) -> LoopOutcome:
     """Minimise `0.5*sum(r^2)` from `theta`.
 
     Args:
@@ -152,13 +168,12 @@ def levenberg_marquardt(
         trial_loss: `theta -> (loss, ok)`, the cheaper evaluation of a trial.
         theta: start.
         max_iterations: the most linearisations.
-        loss_rtol, param_atol: converged when an accepted step lowers the loss
-            by less than `loss_rtol` (relative) and moves no component of
-            `theta` by more than `param_atol`;
-        decrement_tol: or when the remaining Gauss-Newton step
-            `sqrt(g^T H^-1 g)` is below this (in standard errors where the
-            residuals are weighted by 1/noise); `None` skips that test, and a
-            loss that no damping can lower then counts as converged.
+        test: converged when the last accepted step and the predicted
+            decrease pass it (`identification.convergence`), checked at
+            every iterate, or (with its `loss_rtol`) when an accepted step
+            lowers the loss by less than that fraction. Where no damping
+            lowers the loss, converged if the predicted decrease is below
+            `STALL_FACTOR` times the test's.
         history: the loss after each accepted step is appended.
         stop: `theta -> reason or None`, asked after every accepted step; a
             reason ends the run there, unconverged, with that message.
@@ -168,56 +183,97 @@ def levenberg_marquardt(
             region where the linearisation holds, trial simulations can be
             very slow (the first iteration of a stick-slip fit spent 36 s on
             13 rejected trials that moved Vs by decades).
+        noise_scale: `loss -> s^2` (`identification.convergence.noise_scale`);
+            default 1 (residuals weighted by the true noise levels).
+        saved: a state `save` was given, to continue from instead of
+            `theta` (`identification.checkpoint`): the run goes on as it
+            would have from that accepted iterate.
+        save: called with the loop's state (a dict of arrays and numbers)
+            after every accepted step.
 
     Returns:
-        `(theta, loss, iterations, trial evaluations, {"hessian", "residuals"}
-        at theta, converged, message)`.
+        A `LoopOutcome`.
 
     Raises:
         StartFailed: `linearize` fails at the start.
     """
-    state = {}
+    scale_of = (lambda loss: 1.0) if noise_scale is None else noise_scale
+    step = None
 
-    def done(converged, message):
-        return theta, value, iterations, evaluations, state, converged, message
+    def here():
+        return distance(step, gradient, hessian, scale_of(value))
 
-    value, gradient, hessian, ok, r = linearize(theta)
-    if not ok:
-        raise StartFailed("the simulation failed at the starting parameters")
-    state["hessian"], state["residuals"] = hessian, r
-    damping = 1e-3
-    evaluations = 0
-    iterations = 1
+    def done(converged, message, where=None):
+        where = here() if where is None else where
+        if not converged:
+            message = f"{message}; {where.text()}"
+        return LoopOutcome(
+            theta,
+            value,
+            iterations,
+            evaluations,
+            hessian,
+            r,
+            converged,
+            message,
+            where,
+        )
+
+    if saved is None:
+        value, gradient, hessian, ok, r = linearize(theta)
+        if not ok:
+            raise StartFailed("the simulation failed at the starting parameters")
+        damping = 1e-3
+        evaluations = 0
+        iterations = 1
+    else:
+        theta, value, gradient, hessian, r = (
+            np.asarray(saved["theta"]),
+            float(saved["value"]),
+            np.asarray(saved["gradient"]),
+            np.asarray(saved["hessian"]),
+            np.asarray(saved["residuals"]),
+        )
+        damping, evaluations = float(saved["damping"]), int(saved["evaluations"])
+        iterations = int(saved["iterations"])
+        step = None if saved["step"] is None else np.asarray(saved["step"])
     while True:
-        if decrement_tol is not None and (
-            newton_decrement(gradient, hessian) < decrement_tol
-        ):
-            return done(True, "remaining Gauss-Newton step below tolerance")
+        where = here()
+        if test.met(where):
+            return done(
+                True,
+                f"converged: {where.text()}",
+                where,
+            )
         if iterations >= max_iterations:
-            return done(False, "maximum iterations reached")
+            return done(False, "maximum iterations reached", where)
         diagonal = np.diag(hessian)
         scale = np.maximum(diagonal, 1e-12 * max(np.max(diagonal), 1e-300))
         accepted = False
         while damping < 1e12:
             try:
-                step = -np.linalg.solve(hessian + damping * np.diag(scale), gradient)
+                trial_step = -np.linalg.solve(
+                    hessian + damping * np.diag(scale), gradient
+                )
             except np.linalg.LinAlgError:
                 damping *= 10.0
                 continue
-            if not np.all(np.isfinite(step)) or (
-                max_step is not None and np.any(np.abs(step) > max_step)
+            if not np.all(np.isfinite(trial_step)) or (
+                max_step is not None and np.any(np.abs(trial_step) > max_step)
             ):
                 damping *= 10.0
                 continue
-            trial_value, trial_ok = trial_loss(theta + step)
+            trial_value, trial_ok = trial_loss(theta + trial_step)
             evaluations += 1
             if trial_ok and np.isfinite(trial_value) and trial_value < value:
                 # The loss went down; the step stands only if the Jacobian
                 # there is finite too (a failed or overflowing sensitivity
                 # solve rejects the step like a failed simulation does).
-                trial = linearize(theta + step)
+                trial = linearize(theta + trial_step)
                 if trial[3]:
-                    predicted = -(gradient @ step + 0.5 * step @ hessian @ step)
+                    predicted = -(
+                        gradient @ trial_step + 0.5 * trial_step @ hessian @ trial_step
+                    )
                     ratio = (value - trial_value) / max(predicted, 1e-300)
                     damping *= max(1.0 / 3.0, 1.0 - (2.0 * ratio - 1.0) ** 3)
                     accepted = True
@@ -225,18 +281,31 @@ def levenberg_marquardt(
             damping *= 4.0
         if not accepted:
             # No decrease at any damping: the loss is flat to solver precision.
-            if decrement_tol is None:
-                return done(True, "no further decrease of the loss")
-            converged = newton_decrement(gradient, hessian) < 10 * decrement_tol
-            return done(converged, "no further decrease of the loss")
+            where = distance(None, gradient, hessian, scale_of(value))
+            converged = where.decrease_chi2 <= STALL_FACTOR * test.decrease_chi2
+            return done(converged, "no further decrease of the loss", where)
         change = (value - trial_value) / max(value, 1e-300)
-        theta = theta + step
+        theta = theta + trial_step
+        step = trial_step
         value, gradient, hessian, _, r = trial
-        state["hessian"], state["residuals"] = hessian, r
         iterations += 1
         history.append(value)
+        if save is not None:
+            save(
+                dict(
+                    theta=theta,
+                    value=value,
+                    gradient=gradient,
+                    hessian=hessian,
+                    residuals=r,
+                    damping=damping,
+                    evaluations=evaluations,
+                    iterations=iterations,
+                    step=step,
+                )
+            )
         reason = None if stop is None else stop(theta)
         if reason:
             return done(False, reason)
-        if change < loss_rtol and np.max(np.abs(step)) < param_atol:
-            return done(True, "relative change of loss and parameters below tolerance")
+        if test.loss_rtol is not None and change < test.loss_rtol:
+            return done(True, "relative decrease of the loss below tolerance")

@@ -35,8 +35,9 @@ from jaxtyping import Array, Float
 
 from frictionjax import AbstractSystem, SolverConfig
 
+from ..convergence import ConvergenceTest, Distance
 from ..fields import set_values
-from ..fitters.levenberg_marquardt import levenberg_marquardt
+from ..fitters.levenberg_marquardt import LoopOutcome, levenberg_marquardt
 from ._base import ParameterSet
 from .open_loop import OpenLoopProblem, batch_axis, solve_states
 
@@ -467,6 +468,7 @@ def multiple_shooting(
     window_samples: int = DEFAULT_WINDOW_SAMPLES,
     max_iterations: int = 50,
     noise_known: bool = True,
+    journal=None,
 ) -> tuple[np.ndarray, list]:
     """Fit `problem` (an `OpenLoopProblem` of position records,
     `supports_shooting`) by multiple shooting, from the coordinates `theta`.
@@ -492,6 +494,9 @@ def multiple_shooting(
         window_samples: samples per window (to start with).
         max_iterations: the most linearisations per phase.
         noise_known: the residuals are weighted by the true noise levels.
+        journal: the fit's progress file (`identification.checkpoint`):
+            each phase is kept there, its state at every accepted iterate,
+            and a resumed fit continues from it.
 
     Returns:
         `(theta, phases)`: the fitted coordinates and, per phase, a dict of
@@ -505,7 +510,15 @@ def multiple_shooting(
     window = int(window_samples)
     while True:
         fitted = _shoot(
-            problem, theta, clock, progress, history, window, max_iterations, phases
+            problem,
+            theta,
+            clock,
+            progress,
+            history,
+            window,
+            max_iterations,
+            phases,
+            journal,
         )
         joint = phases[-1]
         shorter = window // 2
@@ -515,7 +528,17 @@ def multiple_shooting(
         window = shorter
 
 
-def _shoot(problem, theta, clock, progress, history, window, max_iterations, phases):
+def _shoot(
+    problem,
+    theta,
+    clock,
+    progress,
+    history,
+    window,
+    max_iterations,
+    phases,
+    journal=None,
+):
     """Both phases of `multiple_shooting` at one window length; appends their
     logs to `phases` and returns the fitted coordinates."""
     shooting = ShootingProblem(
@@ -545,47 +568,90 @@ def _shoot(problem, theta, clock, progress, history, window, max_iterations, pha
         return value, gradient[p:], hessian[p:, p:], ok, r
 
     def log(label, outcome, u):
-        _, value, iterations, evaluations, state, converged, message = outcome
         phases.append(
             dict(
                 label=label,
-                iterations=iterations,
-                loss_evaluations=evaluations,
-                loss=value,
-                converged=converged,
-                message=message,
+                iterations=outcome.iterations,
+                loss_evaluations=outcome.evaluations,
+                loss=outcome.loss,
+                converged=outcome.converged,
+                message=outcome.message,
                 theta=u[:p].copy(),
                 windows=windows,
                 window_samples=window,
-                data_chi2=data_chi2(shooting, state["residuals"]),
+                data_chi2=data_chi2(shooting, outcome.residuals),
             )
         )
 
-    outcome = levenberg_marquardt(
+    outcome = _phase(
+        journal,
+        f"shooting {window} window states",
+        history,
         states_only,
         lambda s: trial(np.concatenate([held, s])),
         u[p:],
         max_iterations,
-        1e-4,
-        np.inf,
-        1.0,
+        ConvergenceTest(step_se=np.inf, decrease_chi2=1.0, loss_rtol=1e-4),
         [],
     )
-    u = np.concatenate([held, outcome[0]])
+    u = np.concatenate([held, outcome.theta])
     log("window states", outcome, u)
     # No bound on the steps here (unlike output error): a window's trial
     # simulation is short at any parameters, and bounding the early steps
     # (sigma1 moved by a factor 8 in one) made the joint phase crawl.
-    outcome = levenberg_marquardt(
+    outcome = _phase(
+        journal,
+        f"shooting {window} joint",
+        history,
         linearized,
         trial,
         u,
         max_iterations,
-        1e-3,
-        np.inf,
-        1.0,
+        ConvergenceTest(step_se=np.inf, decrease_chi2=1.0, loss_rtol=1e-3),
         [] if history is None else history,
     )
-    u = outcome[0]
+    u = outcome.theta
     log("multiple shooting", outcome, u)
     return u[:p]
+
+
+def _phase(journal, name, fit_history, linearize, trial, start, iterations, test, own):
+    """`levenberg_marquardt` for one phase, kept in `journal` (where given):
+    a phase that finished before is not run again, one that was running goes
+    on from its last accepted iterate. `own` is the list the phase appends
+    its losses to; `fit_history` the fit's, kept with the journal."""
+    if journal is None:
+        return levenberg_marquardt(linearize, trial, start, iterations, test, own)
+    kept = [] if fit_history is None else fit_history
+    stored = journal.finished(name)
+    if stored is not None:
+        return LoopOutcome(
+            **{k: v for k, v in stored.items() if k != "distance"},
+            distance=Distance(*stored["distance"]),
+        )
+    outcome = levenberg_marquardt(
+        linearize,
+        trial,
+        start,
+        iterations,
+        test,
+        own,
+        saved=journal.state(name),
+        save=lambda state: journal.save_state(name, state, kept),
+    )
+    journal.save_finished(
+        name,
+        dict(
+            theta=np.asarray(outcome.theta),
+            loss=float(outcome.loss),
+            iterations=int(outcome.iterations),
+            evaluations=int(outcome.evaluations),
+            hessian=np.asarray(outcome.hessian),
+            residuals=np.asarray(outcome.residuals),
+            converged=bool(outcome.converged),
+            message=outcome.message,
+            distance=[outcome.distance.step_se, outcome.distance.decrease_chi2],
+        ),
+        kept,
+    )
+    return outcome

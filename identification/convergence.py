@@ -1,0 +1,174 @@
+"""When a least-squares fit has converged, in the units of its statistics.
+
+A fit of residuals weighted by 1/noise has converged when going on could not
+change its answer by anything its own standard errors could see. Two numbers
+say so, both from the Gauss-Newton model `H = J^T J`, `g = J^T r` at the
+current iterate (the tests MINPACK's `xtol`/`ftol` and Dennis and
+Schnabel's stopping rules express in relative terms, here in statistical
+ones):
+
+- the last accepted step, in standard errors: `max_i |dtheta_i| / se_i`,
+  `se_i = sqrt(s^2 (H^-1)_ii)`;
+- the decrease of chi-square the Gauss-Newton step predicts from here,
+  `g^T H^-1 g / s^2`: the square of the distance to the model's minimum in
+  the metric of the covariance (a decrease d puts the minimum at most
+  `sqrt(d)` standard errors away along the worst direction).
+
+`s^2` is 1 where the residuals are weighted by the true noise levels, and the
+reduced chi-square `2*loss/(n - p)` where they are not (the covariance's
+own scale, `identification.uncertainty`). Directions the data do not
+determine (a singular `H`) carry an infinite standard error: a step along
+them counts as 0 standard errors and they predict no decrease, so an
+unidentifiable parameter cannot hold a fit up.
+
+The thresholds (`ConvergenceTest`): a last step of at most 0.01 standard
+errors and a predicted decrease of at most 1e-3 chi-square units (the
+minimum within 0.032 standard errors). Both are far below anything a
+confidence interval shows and well above the solver's own noise floor at
+the fits' default tolerances (rtol 1e-8).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Distance:
+    """How far a fit's iterate is from converged.
+
+    Attributes:
+        step_se: the last accepted step, in standard errors (largest over
+            the parameters; 0 before any step).
+        decrease_chi2: the decrease of chi-square the Gauss-Newton step
+            predicts from here (chi-square units; `inf` where the
+            Gauss-Newton matrix is not finite).
+    """
+
+    step_se: float
+    decrease_chi2: float
+
+    @property
+    def optimum_se(self) -> float:
+        """The predicted minimum's distance, in standard errors along the
+        worst direction: `sqrt(decrease_chi2)`."""
+        return float(np.sqrt(max(self.decrease_chi2, 0.0)))
+
+    def text(self) -> str:
+        """The distance in words, for messages."""
+        return (
+            f"last step {self.step_se:.3g} standard errors, predicted decrease "
+            f"{self.decrease_chi2:.3g} chi-square (minimum within "
+            f"{self.optimum_se:.3g} standard errors)"
+        )
+
+
+@dataclass(frozen=True)
+class ConvergenceTest:
+    """A fit stage's convergence test (module docstring).
+
+    Attributes:
+        step_se: converged only where the last accepted step moved no
+            parameter by more than this, in standard errors...
+        decrease_chi2: ...and the Gauss-Newton step predicts at most this
+            decrease of chi-square.
+        loss_rtol: also converged where an accepted step lowers the loss by
+            less than this fraction of it (`None`: no such test). The loose
+            phases of multiple shooting and the EMPS carriage's fit (whose
+            published figures are stated at a relative tolerance) use it.
+    """
+
+    step_se: float = 0.01
+    decrease_chi2: float = 1e-3
+    loss_rtol: float | None = None
+
+    def met(self, distance: Distance) -> bool:
+        """Whether `distance` passes the statistical test."""
+        return (
+            distance.step_se <= self.step_se
+            and distance.decrease_chi2 <= self.decrease_chi2
+        )
+
+
+#: The final stage's test (module docstring).
+FINAL = ConvergenceTest()
+
+#: An intermediate stage of a continuation only brings the next stage near
+#: its minimum: within one standard error (a predicted decrease of 1
+#: chi-square unit), or a step that lowers the loss by less than 1e-4.
+LOOSE = ConvergenceTest(step_se=np.inf, decrease_chi2=1.0, loss_rtol=1e-4)
+
+
+def noise_scale(loss: float, samples: int, parameters: int, noise_known: bool) -> float:
+    """`s^2`: 1 where the residuals are weighted by the true noise levels,
+    else the reduced chi-square `2*loss/(samples - parameters)`."""
+    if noise_known:
+        return 1.0
+    return 2.0 * float(loss) / max(int(samples) - int(parameters), 1)
+
+
+def _pseudo_inverse(hessian: np.ndarray):
+    """`(H^-1, P)`: the inverse of `H` with the directions below 1e-14 of the
+    largest eigenvalue dropped (as `identification.uncertainty` does), and
+    the projection onto the directions kept; `None` where `H` is not
+    finite."""
+    hessian = np.asarray(hessian, dtype=float)
+    if not np.all(np.isfinite(hessian)):
+        return None
+    hessian = 0.5 * (hessian + hessian.T)
+    eigenvalues, vectors = np.linalg.eigh(hessian)
+    floor = max(float(np.max(np.abs(eigenvalues))), 1e-300) * 1e-14
+    kept = eigenvalues > floor
+    inverse = np.where(kept, 1.0 / np.maximum(eigenvalues, floor), 0.0)
+    return (vectors * inverse) @ vectors.T, (vectors * kept) @ vectors.T
+
+
+def distance(
+    step: np.ndarray | None,
+    gradient: np.ndarray,
+    hessian: np.ndarray,
+    scale: float = 1.0,
+) -> Distance:
+    """The `Distance` of an iterate from converged.
+
+    Args:
+        step: the last accepted step in the fit's coordinates (`None`
+            before any).
+        gradient: `J^T r` at the iterate.
+        hessian: `J^T J` at the iterate.
+        scale: `s^2` (`noise_scale`).
+    """
+    inverted = _pseudo_inverse(hessian)
+    gradient = np.asarray(gradient, dtype=float)
+    if inverted is None or not np.all(np.isfinite(gradient)):
+        return Distance(np.inf, np.inf)
+    inverse, determined = inverted
+    scale = max(float(scale), 1e-300)
+    decrease = max(float(gradient @ inverse @ gradient), 0.0) / scale
+    if step is None:
+        return Distance(0.0, decrease)
+    # Only the part of the step along directions the data determine counts:
+    # along the others the standard error is infinite.
+    step = np.abs(determined @ np.asarray(step, dtype=float))
+    se = np.sqrt(np.maximum(np.diag(inverse), 0.0) * scale)
+    ratios = np.where(se > 0, step / np.maximum(se, 1e-300), 0.0)
+    return Distance(float(np.max(ratios, initial=0.0)), decrease)
+
+
+def remaining(gradient, hessian, loss: float, noise_scale=None) -> Distance:
+    """The `Distance` of an iterate whose last step is not known (a solver
+    that ran its own loop): the step counted is the Gauss-Newton step that
+    remains from it, `-H^-1 g`.
+
+    Args:
+        gradient, hessian: `J^T r` and `J^T J` at the iterate.
+        loss: `0.5*sum(r^2)` there.
+        noise_scale: `loss -> s^2` (default 1).
+    """
+    scale = 1.0 if noise_scale is None else noise_scale(loss)
+    inverted = _pseudo_inverse(hessian)
+    if inverted is None or not np.all(np.isfinite(gradient)):
+        return Distance(np.inf, np.inf)
+    return distance(
+        -inverted[0] @ np.asarray(gradient, dtype=float), gradient, hessian, scale
+    )
