@@ -23,11 +23,15 @@ from ._fit import DEFAULT_STAGES as DEFAULT_STAGES
 from ._fit import STRATEGIES as STRATEGIES
 from ._fit import decorrelation as decorrelation
 from ._fit import fit as fit
+from .checkpoint import Journal as Journal
+from .checkpoint import ResumeRefused as ResumeRefused
 from .compare import Comparison as Comparison
 from .compare import ModelScore as ModelScore
 from .compare import compare_models as compare_models
 from .compare import compared_parameters as compared_parameters
 from .compare import information_criteria as information_criteria
+from .convergence import ConvergenceTest as ConvergenceTest
+from .convergence import Distance as Distance
 from .design import DesignReport as DesignReport
 from .design import DesignResult as DesignResult
 from .design import DurationResult as DurationResult
