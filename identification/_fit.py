@@ -37,6 +37,7 @@ from .fitters import (
     StartFailed,
 )
 from .problems.shooting import multiple_shooting, supports_shooting
+from .profile import needs_profile, profiles
 from .solution import RESULTS, FitFailed, FitSolution, StageLog, result_of
 from .uncertainty import gauss_newton_uncertainty
 
@@ -120,6 +121,7 @@ def fit(
     optimizer_name: str | None = None,
     checkpoint: str | Path | None = None,
     resume: bool = False,
+    profile: bool = True,
 ) -> FitSolution:
     """Fit `problem`'s parameters by `fitter`, with a continuation in record
     length, or by multiple shooting where that fails.
@@ -161,6 +163,12 @@ def fit(
             optax fitters; an optimistix stage runs again from its start).
             The result is the uninterrupted fit's; `wall_s` and `compile_s`
             count this run only.
+        profile: where the fit converged, compute the profile likelihood of
+            every parameter the local analysis does not settle (relative
+            standard error above 20 %; `identification.profile`) and report
+            those the records do not determine within a factor 10 as
+            unidentifiable (`FitSolution.unidentifiable`, their standard
+            errors infinite).
 
     Returns:
         A `FitSolution`; its `result` says how the final stage ended, its
@@ -382,6 +390,7 @@ def fit(
         reason,
         throw,
         optimizer_name,
+        profile,
     )
 
 
@@ -402,6 +411,7 @@ def _solution(
     reason,
     throw,
     optimizer_name,
+    profile=True,
 ) -> FitSolution:
     """The `FitSolution` of a finished fit, its standard errors included."""
     result = result_of(converged, message)
@@ -421,6 +431,15 @@ def _solution(
         noise_scale,
         value_derivative=problem.parameters.derivatives(params),
     )
+    found = {}
+    if profile and result is RESULTS.successful:
+        found = _profiles(
+            problem, theta, final_loss, outcome.hessian, noise_scale, uncertainty, clock
+        )
+        for name, item in found.items():
+            if not item.identifiable:
+                uncertainty.stderr[name] = float("inf")
+                uncertainty.relative_stderr[name] = float("inf")
     return FitSolution(
         names=problem.names,
         theta=np.asarray(theta),
@@ -436,7 +455,6 @@ def _solution(
         uncertainty=uncertainty,
         iterations=totals[0],
         loss_evaluations=totals[1],
-        wall_s=clock.run_s,
         compile_s=clock.compile_s,
         stages=logs,
         history=history,
@@ -449,6 +467,8 @@ def _solution(
         optimizer=optimizer_name or type(fitter).__name__,
         systems=problem.systems_at(theta),
         convergence=outcome.distance,
+        profiles=found,
+        wall_s=clock.run_s,
     )
 
 
@@ -481,4 +501,24 @@ def _outcome_from(stored: dict) -> StageOutcome:
         converged=bool(stored["converged"]),
         message=stored["message"],
         distance=None if where is None else Distance(*where),
+    )
+
+
+def _profiles(problem, theta, loss, hessian, scale, uncertainty, clock) -> dict:
+    """The profiles (`identification.profile`) of the parameters whose
+    relative standard error the local analysis leaves above 20 %."""
+    chosen = needs_profile(uncertainty.relative_stderr)
+    if not chosen:
+        return {}
+    inverse = np.linalg.pinv(0.5 * (hessian + hessian.T), rcond=1e-14, hermitian=True)
+    stderr_theta = np.sqrt(np.maximum(np.diag(inverse), 0.0) * scale)
+    return profiles(
+        lambda th: checked_normal_equations(problem, th, problem.duration, clock),
+        np.asarray(theta, dtype=float),
+        loss,
+        tuple(problem.names),
+        chosen,
+        problem.parameters.relative(),
+        stderr_theta,
+        scale,
     )

@@ -119,7 +119,11 @@ def _pseudo_inverse(hessian: np.ndarray):
     eigenvalues, vectors = np.linalg.eigh(hessian)
     floor = max(float(np.max(np.abs(eigenvalues))), 1e-300) * 1e-14
     kept = eigenvalues > floor
-    inverse = np.where(kept, 1.0 / np.maximum(eigenvalues, floor), 0.0)
+    inverse = np.zeros_like(eigenvalues)
+    with np.errstate(over="ignore"):  # an H of denormal numbers: dropped
+        inverse[kept] = 1.0 / eigenvalues[kept]
+    kept &= np.isfinite(inverse)
+    inverse = np.where(kept, inverse, 0.0)
     return (vectors * inverse) @ vectors.T, (vectors * kept) @ vectors.T
 
 

@@ -110,6 +110,8 @@ class FitSolution:
         convergence: how far from converged the last stage ended: its last
             step in standard errors and the predicted decrease of chi-square
             (`identification.convergence.Distance`).
+        profiles: the profile likelihood of each parameter the local
+            analysis did not settle, by name (`identification.profile`).
     """
 
     names: tuple
@@ -135,6 +137,14 @@ class FitSolution:
     optimizer: str = "lm"
     systems: dict = field(default_factory=dict)
     convergence: Distance | None = None
+    profiles: dict = field(default_factory=dict)
+
+    @property
+    def unidentifiable(self) -> tuple[str, ...]:
+        """The parameters whose profile stays within the joint 95 %
+        threshold of the minimum a factor 10 away: the records do not
+        determine them (`identification.profile`)."""
+        return tuple(n for n, p in self.profiles.items() if not p.identifiable)
 
     @property
     def converged(self) -> bool:
@@ -182,6 +192,8 @@ class FitSolution:
                     "condition_number": u.condition_number,
                     "worst_direction": u.worst_direction,
                     "worst_direction_relative_stderr": u.worst_direction_stderr,
+                    "unidentifiable": list(self.unidentifiable),
+                    "profiles": {n: p.to_json() for n, p in self.profiles.items()},
                 },
                 "noise_scale": u.noise_scale,
             }
