@@ -37,7 +37,7 @@ from .fitters import (
     StartFailed,
 )
 from .problems.shooting import multiple_shooting, supports_shooting
-from .profile import needs_profile, profiles
+from .profile import PROFILE_MIN_BUDGET_S, needs_profile, profiles
 from .solution import RESULTS, FitFailed, FitSolution, StageLog, result_of
 from .uncertainty import gauss_newton_uncertainty
 
@@ -437,7 +437,7 @@ def _solution(
             problem, theta, final_loss, outcome.hessian, noise_scale, uncertainty, clock
         )
         for name, item in found.items():
-            if not item.identifiable:
+            if item.identifiable is False:
                 uncertainty.stderr[name] = float("inf")
                 uncertainty.relative_stderr[name] = float("inf")
     return FitSolution(
@@ -521,4 +521,5 @@ def _profiles(problem, theta, loss, hessian, scale, uncertainty, clock) -> dict:
         problem.parameters.relative(),
         stderr_theta,
         scale,
+        budget_s=max(PROFILE_MIN_BUDGET_S, clock.run_s),
     )

@@ -22,10 +22,15 @@ them counts as 0 standard errors and they predict no decrease, so an
 unidentifiable parameter cannot hold a fit up.
 
 The thresholds (`ConvergenceTest`): a last step of at most 0.01 standard
-errors and a predicted decrease of at most 1e-3 chi-square units (the
-minimum within 0.032 standard errors). Both are far below anything a
-confidence interval shows and well above the solver's own noise floor at
-the fits' default tolerances (rtol 1e-8).
+errors, and a predicted decrease of at most 1e-3 chi-square units (the
+minimum within 0.032 standard errors) or a last step that lowered
+chi-square by at most that much, actually and as predicted (MINPACK's `ftol`
+test: in a curved valley the Gauss-Newton step overshoots, the damped steps
+that are accepted crawl, and the full step's prediction stays high; on
+presliding-only drag records the last stage crawled 50 iterations at 4e-4
+standard errors a step while the Gauss-Newton step still predicted 0.09).
+Both are far below anything a confidence interval shows and well above the
+solver's own noise floor at the fits' default tolerances (rtol 1e-8).
 """
 
 from dataclasses import dataclass
@@ -43,10 +48,14 @@ class Distance:
         decrease_chi2: the decrease of chi-square the Gauss-Newton step
             predicts from here (chi-square units; `inf` where the
             Gauss-Newton matrix is not finite).
+        step_decrease_chi2: what the last accepted step lowered chi-square
+            by, the larger of its actual and its predicted decrease (`inf`
+            before any step).
     """
 
     step_se: float
     decrease_chi2: float
+    step_decrease_chi2: float = np.inf
 
     @property
     def optimum_se(self) -> float:
@@ -56,9 +65,14 @@ class Distance:
 
     def text(self) -> str:
         """The distance in words, for messages."""
+        lowered = (
+            f", lowering chi-square by {self.step_decrease_chi2:.3g}"
+            if np.isfinite(self.step_decrease_chi2)
+            else ""
+        )
         return (
-            f"last step {self.step_se:.3g} standard errors, predicted decrease "
-            f"{self.decrease_chi2:.3g} chi-square (minimum within "
+            f"last step {self.step_se:.3g} standard errors{lowered}; predicted "
+            f"decrease {self.decrease_chi2:.3g} chi-square (minimum within "
             f"{self.optimum_se:.3g} standard errors)"
         )
 
@@ -70,8 +84,11 @@ class ConvergenceTest:
     Attributes:
         step_se: converged only where the last accepted step moved no
             parameter by more than this, in standard errors...
-        decrease_chi2: ...and the Gauss-Newton step predicts at most this
-            decrease of chi-square.
+        decrease_chi2: ...and either the Gauss-Newton step predicts at most
+            this decrease of chi-square, or the last step lowered it by at
+            most this (actually and as predicted: MINPACK's `ftol` test, for
+            a curved valley where the Gauss-Newton step overshoots and the
+            damped steps that are accepted have stopped making progress).
         loss_rtol: also converged where an accepted step lowers the loss by
             less than this fraction of it (`None`: no such test). The loose
             phases of multiple shooting and the EMPS carriage's fit (whose
@@ -84,10 +101,8 @@ class ConvergenceTest:
 
     def met(self, distance: Distance) -> bool:
         """Whether `distance` passes the statistical test."""
-        return (
-            distance.step_se <= self.step_se
-            and distance.decrease_chi2 <= self.decrease_chi2
-        )
+        least = min(distance.decrease_chi2, distance.step_decrease_chi2)
+        return distance.step_se <= self.step_se and least <= self.decrease_chi2
 
 
 #: The final stage's test (module docstring).
@@ -132,6 +147,7 @@ def distance(
     gradient: np.ndarray,
     hessian: np.ndarray,
     scale: float = 1.0,
+    step_decrease: float = np.inf,
 ) -> Distance:
     """The `Distance` of an iterate from converged.
 
@@ -141,6 +157,8 @@ def distance(
         gradient: `J^T r` at the iterate.
         hessian: `J^T J` at the iterate.
         scale: `s^2` (`noise_scale`).
+        step_decrease: what the last step lowered the loss `0.5*sum(r^2)`
+            by, the larger of actual and predicted (`inf` before any).
     """
     inverted = _pseudo_inverse(hessian)
     gradient = np.asarray(gradient, dtype=float)
@@ -151,12 +169,13 @@ def distance(
     decrease = max(float(gradient @ inverse @ gradient), 0.0) / scale
     if step is None:
         return Distance(0.0, decrease)
+    lowered = 2.0 * float(step_decrease) / scale
     # Only the part of the step along directions the data determine counts:
     # along the others the standard error is infinite.
     step = np.abs(determined @ np.asarray(step, dtype=float))
     se = np.sqrt(np.maximum(np.diag(inverse), 0.0) * scale)
     ratios = np.where(se > 0, step / np.maximum(se, 1e-300), 0.0)
-    return Distance(float(np.max(ratios, initial=0.0)), decrease)
+    return Distance(float(np.max(ratios, initial=0.0)), decrease, lowered)
 
 
 def remaining(gradient, hessian, loss: float, noise_scale=None) -> Distance:

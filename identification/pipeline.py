@@ -157,6 +157,7 @@ def fit_experiments(
     follow_up: bool = True,
     checkpoint=None,
     resume: bool = False,
+    profile: bool = True,
 ) -> FitReport:
     """Read the records of `spec`, fit `params` jointly, and summarise.
 
@@ -186,6 +187,8 @@ def fit_experiments(
             hold-out refit where its experiment asks for one).
         checkpoint, resume: the fit's progress file and whether to continue
             from it (`identification.fit`).
+        profile: profile the parameters the local analysis does not settle
+            (`identification.fit`).
 
     Raises:
         DataError: a bad record or parameter name.
@@ -215,6 +218,7 @@ def fit_experiments(
         optimizer_name=name,
         checkpoint=checkpoint,
         resume=resume,
+        profile=profile,
     )
     report = FitReport(
         spec=spec,

@@ -31,13 +31,22 @@ within 6 simulations; an identifiable one (sigma0, 13 % relative standard
 error) ran to 90 without a budget, 170 s of simulations at stiffnesses ten
 times the estimate's.
 
-Profiles cost refits, so `fit` computes them only where the local analysis
-is not already decisive (`needs_profile`): for parameters whose relative
+Profiles cost refits, and a refit at a held value can be far slower than
+the fit's own simulations (a softer bristle breaks loose: on the presliding
+records a held sigma0 took 10 s a linearisation against 0.15 s at the
+estimate). So `fit` computes them only where the local analysis is not
+already decisive, within a time budget shared equally by the parameters
+(the fit's own iteration time, at least `PROFILE_MIN_BUDGET_S`; one slow
+profile cannot starve the others); a parameter whose profile its share does
+not finish is left undecided (`Profile.identifiable` is `None`), not called
+identifiable. The ones profiled
+(`needs_profile`) are those whose relative
 standard error exceeds `PROFILED_RELATIVE_STDERR`, where the quadratic
 picture spans a range over which the model can change character. A
 parameter determined to a few percent is not profiled.
 """
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +65,10 @@ PROFILE_LEVEL = 0.95
 #: The most simulations (linearisations and trials) of each refit.
 PROFILE_EVALUATIONS = 8
 
+#: The profiles' time budget: at least this (s), or the fit's own iteration
+#: time where that is longer; parameters not reached are left undecided.
+PROFILE_MIN_BUDGET_S = 10.0
+
 #: Parameters with a larger relative standard error are profiled.
 PROFILED_RELATIVE_STDERR = 0.2
 
@@ -71,22 +84,23 @@ class Profile:
             refitted (an upper bound where the refit stopped early).
         threshold: the rise an identifiable parameter's profile reaches on
             both sides (`profile_threshold`).
-        identifiable: both rises reach `threshold`.
+        identifiable: both rises reach `threshold` (`None`: the time
+            budget ran out first, undecided).
         iterations: linearisations of the two refits.
     """
 
     name: str
     rise_chi2: tuple
     threshold: float
-    identifiable: bool
+    identifiable: bool | None
     iterations: int
 
     def to_json(self) -> dict:
         """The profile as `fit.json`'s identifiability block writes it."""
         return {
             "factor": PROFILE_FACTOR,
-            "rise_chi2_down": float(self.rise_chi2[0]),
-            "rise_chi2_up": float(self.rise_chi2[1]),
+            "rise_chi2_down": _finite(self.rise_chi2[0]),
+            "rise_chi2_up": _finite(self.rise_chi2[1]),
             "threshold_chi2": self.threshold,
             "identifiable": self.identifiable,
         }
@@ -101,12 +115,13 @@ def profile_threshold(parameters: int) -> float:
 
 def needs_profile(relative_stderr: dict) -> tuple[str, ...]:
     """The parameters whose relative standard error exceeds
-    `PROFILED_RELATIVE_STDERR` (or is not finite)."""
-    return tuple(
+    `PROFILED_RELATIVE_STDERR` (or is not finite), most uncertain first."""
+    chosen = [
         name
         for name, value in relative_stderr.items()
         if not np.isfinite(value) or value > PROFILED_RELATIVE_STDERR
-    )
+    ]
+    return tuple(sorted(chosen, key=lambda n: -relative_stderr[n]))
 
 
 def profiles(
@@ -118,6 +133,7 @@ def profiles(
     relative: np.ndarray,
     stderr_theta: np.ndarray,
     scale: float = 1.0,
+    budget_s: float = np.inf,
 ) -> dict[str, Profile]:
     """The `Profile` of each parameter of `chosen`.
 
@@ -133,10 +149,15 @@ def profiles(
             away instead (`stderr_theta`, in the coordinate).
         stderr_theta: standard errors in the coordinates.
         scale: `s^2` (1 where the residuals are weighted by the true noise).
+        budget_s: the time the profiles may take, s, shared equally by the
+            parameters (a slow one cannot use another's); a profile not
+            finished within its share is undecided.
     """
     out = {}
     threshold = profile_threshold(len(names))
+    share = budget_s / max(len(chosen), 1)
     for name in chosen:
+        deadline = time.monotonic() + share
         i = names.index(name)
         if relative[i]:
             offset = np.log(PROFILE_FACTOR)
@@ -148,12 +169,19 @@ def profiles(
         rises, iterations = [], 0
         for sign in (-1.0, 1.0):
             rise, used = _held_refit(
-                linearize, theta, loss, i, sign * offset, scale, threshold
+                linearize, theta, loss, i, sign * offset, scale, threshold, deadline
             )
             rises.append(rise)
             iterations += used
-        identifiable = bool(min(rises) >= threshold)
-        out[name] = Profile(name, tuple(rises), threshold, identifiable, iterations)
+        decided = [r for r in rises if r is not None]
+        if decided and min(decided) < threshold:
+            identifiable = False
+        elif len(decided) == 2:
+            identifiable = True
+        else:
+            identifiable = None
+        rises = tuple(np.nan if r is None else r for r in rises)
+        out[name] = Profile(name, rises, threshold, identifiable, iterations)
     return out
 
 
@@ -161,10 +189,11 @@ class _Decided(Exception):
     """A profile refit that has already answered its question."""
 
 
-def _held_refit(linearize, theta, loss, index, offset, scale, threshold):
+def _held_refit(linearize, theta, loss, index, offset, scale, threshold, deadline):
     """The rise of chi-square with coordinate `index` held at
-    `theta[index] + offset` and the others refitted; and the linearisations
-    used."""
+    `theta[index] + offset` and the others refitted (`None` where the
+    deadline came first and the rise is not known to be below `threshold`);
+    and the linearisations used."""
     others = np.arange(theta.size) != index
     held = theta.copy()
     held[index] += offset
@@ -182,6 +211,8 @@ def _held_refit(linearize, theta, loss, index, offset, scale, threshold):
     def evaluate(sub):
         if used[0] >= PROFILE_EVALUATIONS:
             raise _Decided(lowest[0])
+        if time.monotonic() > deadline:
+            raise _Decided(None)
         out = linearize(full(sub))
         used[0] += 1
         if out[3]:
@@ -208,7 +239,12 @@ def _held_refit(linearize, theta, loss, index, offset, scale, threshold):
             [],
         )
     except _Decided as decided:
-        return float(decided.args[0]), used[0]
+        rise = decided.args[0]
+        return (None if rise is None else float(rise)), used[0]
     except Exception:  # the model cannot be simulated there at all
         return float("inf"), used[0]
     return rise_of(outcome.loss), used[0]
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None

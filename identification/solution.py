@@ -144,7 +144,7 @@ class FitSolution:
         """The parameters whose profile stays within the joint 95 %
         threshold of the minimum a factor 10 away: the records do not
         determine them (`identification.profile`)."""
-        return tuple(n for n, p in self.profiles.items() if not p.identifiable)
+        return tuple(n for n, p in self.profiles.items() if p.identifiable is False)
 
     @property
     def converged(self) -> bool:

@@ -240,7 +240,7 @@ def optax_stage(
     iterations, evaluations, scale = 1, 0, 1.0
     message, converged = "maximum iterations reached", False
     scale_of = (lambda loss: 1.0) if noise_scale is None else noise_scale
-    last_step = None
+    last_step, lowered = None, np.inf
     if saved is None:
         value = jnp.asarray(value, dtype=float)
         grad = jnp.asarray(transform.T @ gradient, dtype=float)
@@ -254,10 +254,11 @@ def optax_stage(
         iterations, evaluations = int(saved["iterations"]), int(saved["evaluations"])
         scale = float(saved["scale"])
         last_step = None if saved["step"] is None else np.asarray(saved["step"])
+        lowered = float(saved["lowered"])
     while True:
         # g_theta = P^-T g_u; the Gauss-Newton matrix is the last refreshed.
         gradient = np.linalg.solve(transform.T, np.asarray(grad))
-        where = distance(last_step, gradient, hessian, scale_of(float(value)))
+        where = distance(last_step, gradient, hessian, scale_of(float(value)), lowered)
         if test.met(where):
             converged, message = True, f"converged: {where.text()}"
             break
@@ -289,6 +290,7 @@ def optax_stage(
             continue
         scale = min(1.0, 2.0 * scale)
         last_step = transform @ np.asarray(trial - u)
+        lowered = abs(float(value) - float(trial_value))
         u, opt_state, value, grad = trial, trial_state, trial_value, trial_grad
         iterations += 1
         if history is not None:
@@ -311,13 +313,14 @@ def optax_stage(
                     evaluations=evaluations,
                     scale=scale,
                     step=last_step,
+                    lowered=lowered,
                     hessian=hessian,
                     residuals=np.asarray(residuals),
                 )
             )
     theta = np.asarray(objective.theta(u))
     loss, gradient, hessian, _, residuals = linearized(theta)
-    where = distance(last_step, gradient, hessian, scale_of(loss))
+    where = distance(last_step, gradient, hessian, scale_of(loss), lowered)
     if not converged and test.met(where):
         converged, message = True, f"converged: {where.text()}"
     return StageOutcome(

@@ -199,9 +199,10 @@ def levenberg_marquardt(
     """
     scale_of = (lambda loss: 1.0) if noise_scale is None else noise_scale
     step = None
+    lowered = np.inf  # by the last step, the larger of actual and predicted
 
     def here():
-        return distance(step, gradient, hessian, scale_of(value))
+        return distance(step, gradient, hessian, scale_of(value), lowered)
 
     def done(converged, message, where=None):
         where = here() if where is None else where
@@ -237,6 +238,7 @@ def levenberg_marquardt(
         damping, evaluations = float(saved["damping"]), int(saved["evaluations"])
         iterations = int(saved["iterations"])
         step = None if saved["step"] is None else np.asarray(saved["step"])
+        lowered = float(saved["lowered"])
     while True:
         where = here()
         if test.met(where):
@@ -285,6 +287,7 @@ def levenberg_marquardt(
             converged = where.decrease_chi2 <= STALL_FACTOR * test.decrease_chi2
             return done(converged, "no further decrease of the loss", where)
         change = (value - trial_value) / max(value, 1e-300)
+        lowered = max(value - trial_value, predicted)
         theta = theta + trial_step
         step = trial_step
         value, gradient, hessian, _, r = trial
@@ -302,6 +305,7 @@ def levenberg_marquardt(
                     evaluations=evaluations,
                     iterations=iterations,
                     step=step,
+                    lowered=lowered,
                 )
             )
         reason = None if stop is None else stop(theta)

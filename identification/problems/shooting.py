@@ -452,6 +452,15 @@ def supports_shooting(problem) -> bool:
     )
 
 
+#: The joint phase may take this many times the fit's iterations per stage:
+#: stopping it early hands the output-error stage a point it crawls from.
+#: Measured on stick-slip records of another truth than the example's
+#: (benchmarks/fit_regimes.py, "stick-slip"): capped at 50, the joint phase
+#: ended at loss 2.7e5 (data alone 4e3) and the output error after it ran 50
+#: iterations and stopped 1.95 standard errors short; at 200, the joint
+#: phase reached 7.1e4 and the output error converged in 37.
+JOINT_ITERATIONS_FACTOR = 4
+
 #: Multiple shooting halves its windows (from the same start) while the
 #: joint phase ends with a data chi-square above this (windows long enough to
 #: decorrelate within themselves), down to `MIN_WINDOW_SAMPLES`.
@@ -492,7 +501,8 @@ def multiple_shooting(
         progress: a tqdm bar, ticked once per linearisation.
         history: accepted losses of the joint phase are appended here.
         window_samples: samples per window (to start with).
-        max_iterations: the most linearisations per phase.
+        max_iterations: the most linearisations of the window-states phase
+            (`JOINT_ITERATIONS_FACTOR` times as many for the joint phase).
         noise_known: the residuals are weighted by the true noise levels.
         journal: the fit's progress file (`identification.checkpoint`):
             each phase is kept there, its state at every accepted iterate,
@@ -606,7 +616,7 @@ def _shoot(
         linearized,
         trial,
         u,
-        max_iterations,
+        JOINT_ITERATIONS_FACTOR * max_iterations,
         ConvergenceTest(step_se=np.inf, decrease_chi2=1.0, loss_rtol=1e-3),
         [] if history is None else history,
     )
