@@ -128,11 +128,11 @@ def main() -> None:
             f"unidentifiable {row['unidentifiable']}",
             flush=True,
         )
+        if args.json is not None:  # after every row: a long run keeps its rows
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(rows, indent=2) + "\n")
     print()
     print(_table(rows))
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(rows, indent=2) + "\n")
 
 
 if __name__ == "__main__":
