@@ -25,15 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .checkpoint import Journal, fingerprint
+from .checkpoint import Journal, fingerprint, outcome_fields, outcome_from
 from .clock import Clock
-from .convergence import Distance, noise_scale
+from .convergence import noise_scale
 from .evaluate import checked_loss, checked_normal_equations
 from .fitters import (
     AbstractFitter,
     LevenbergMarquardt,
     StageContext,
-    StageOutcome,
     StartFailed,
 )
 from .problems.shooting import multiple_shooting, supports_shooting
@@ -250,13 +249,13 @@ def fit(
         stage = f"{kind} {len(logs)} to {t_end!r} s"
         stored = None if journal is None else journal.finished(stage)
         if stored is not None:
-            outcome = _outcome_from(stored)
+            outcome = outcome_from(stored)
         else:
             outcome = fitter.run_stage(
                 theta, _context(stage, t_end, final, samples, stop)
             )
             if journal is not None:
-                journal.save_finished(stage, _outcome_to(outcome), history)
+                journal.save_finished(stage, outcome_fields(outcome), history)
         totals[0] += outcome.iterations
         totals[1] += outcome.evaluations
         logs.append(
@@ -469,38 +468,6 @@ def _solution(
         convergence=outcome.distance,
         profiles=found,
         wall_s=clock.run_s,
-    )
-
-
-def _outcome_to(outcome: StageOutcome) -> dict:
-    """A `StageOutcome` as the progress file keeps it."""
-    where = outcome.distance
-    return dict(
-        theta=np.asarray(outcome.theta),
-        loss=float(outcome.loss),
-        iterations=int(outcome.iterations),
-        evaluations=int(outcome.evaluations),
-        hessian=np.asarray(outcome.hessian),
-        residuals=np.asarray(outcome.residuals),
-        converged=bool(outcome.converged),
-        message=outcome.message,
-        distance=None if where is None else [where.step_se, where.decrease_chi2],
-    )
-
-
-def _outcome_from(stored: dict) -> StageOutcome:
-    """The inverse of `_outcome_to`."""
-    where = stored["distance"]
-    return StageOutcome(
-        theta=np.asarray(stored["theta"]),
-        loss=float(stored["loss"]),
-        iterations=int(stored["iterations"]),
-        evaluations=int(stored["evaluations"]),
-        hessian=np.asarray(stored["hessian"]),
-        residuals=np.asarray(stored["residuals"]),
-        converged=bool(stored["converged"]),
-        message=stored["message"],
-        distance=None if where is None else Distance(*where),
     )
 
 

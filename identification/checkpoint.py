@@ -75,6 +75,44 @@ def fingerprint(problem, fitter, **settings) -> str:
     return digest.hexdigest()
 
 
+def outcome_fields(outcome) -> dict:
+    """A finished stage's `identification.fitters.StageOutcome` as the
+    journal keeps it (`outcome_from` reads it back)."""
+    where = outcome.distance
+    return dict(
+        theta=np.asarray(outcome.theta),
+        loss=float(outcome.loss),
+        iterations=int(outcome.iterations),
+        evaluations=int(outcome.evaluations),
+        hessian=np.asarray(outcome.hessian),
+        residuals=np.asarray(outcome.residuals),
+        converged=bool(outcome.converged),
+        message=outcome.message,
+        distance=None
+        if where is None
+        else [where.step_se, where.decrease_chi2, where.step_decrease_chi2],
+    )
+
+
+def outcome_from(stored: dict):
+    """The `StageOutcome` that `outcome_fields` kept."""
+    from .convergence import Distance
+    from .fitters import StageOutcome
+
+    where = stored["distance"]
+    return StageOutcome(
+        theta=np.asarray(stored["theta"]),
+        loss=float(stored["loss"]),
+        iterations=int(stored["iterations"]),
+        evaluations=int(stored["evaluations"]),
+        hessian=np.asarray(stored["hessian"]),
+        residuals=np.asarray(stored["residuals"]),
+        converged=bool(stored["converged"]),
+        message=stored["message"],
+        distance=None if where is None else Distance(*where),
+    )
+
+
 def _describe(fitter) -> str:
     """The fitter's class and settings, without object addresses (an optax
     transformation is named by its class only)."""

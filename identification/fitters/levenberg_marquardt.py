@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..convergence import FINAL, LOOSE, ConvergenceTest, Distance, distance
+from ..convergence import FINAL, LOOSE, ConvergenceTest, distance
 from ._base import AbstractFitter, StageContext, StageOutcome, StartFailed
 
 #: The largest change of any log(param) in one trial of the output-error fits
@@ -88,7 +88,7 @@ class LevenbergMarquardt(AbstractFitter):
                 return out[0], out[3]
             return context.trial_loss(th)
 
-        outcome = levenberg_marquardt(
+        return levenberg_marquardt(
             linearized,
             trial_loss,
             np.asarray(theta, dtype=float),
@@ -101,43 +101,6 @@ class LevenbergMarquardt(AbstractFitter):
             context.saved,
             context.save,
         )
-        return StageOutcome(
-            theta=np.asarray(outcome.theta),
-            loss=outcome.loss,
-            iterations=outcome.iterations,
-            evaluations=outcome.evaluations,
-            hessian=outcome.hessian,
-            residuals=outcome.residuals,
-            converged=outcome.converged,
-            message=outcome.message,
-            distance=outcome.distance,
-        )
-
-
-@dataclass
-class LoopOutcome:
-    """What `levenberg_marquardt` ended with.
-
-    Attributes:
-        theta: the last accepted iterate.
-        loss: `0.5*sum(r^2)` there.
-        iterations: linearisations.
-        evaluations: trial evaluations.
-        hessian: `J^T J` there; residuals: the residuals there.
-        converged: it met its test; message: why it stopped.
-        distance: how far from converged it stopped
-            (`identification.convergence.Distance`).
-    """
-
-    theta: np.ndarray
-    loss: float
-    iterations: int
-    evaluations: int
-    hessian: np.ndarray
-    residuals: np.ndarray
-    converged: bool
-    message: str
-    distance: Distance
 
 
 #: Where no step lowers the loss (the loss is flat to the solver's
@@ -159,7 +122,7 @@ def levenberg_marquardt(
     noise_scale: Callable | None = None,
     saved: dict | None = None,
     save: Callable | None = None,
-) -> LoopOutcome:
+) -> StageOutcome:
     """Minimise `0.5*sum(r^2)` from `theta`.
 
     Args:
@@ -192,7 +155,7 @@ def levenberg_marquardt(
             after every accepted step.
 
     Returns:
-        A `LoopOutcome`.
+        A `StageOutcome`.
 
     Raises:
         StartFailed: `linearize` fails at the start.
@@ -208,8 +171,8 @@ def levenberg_marquardt(
         where = here() if where is None else where
         if not converged:
             message = f"{message}; {where.text()}"
-        return LoopOutcome(
-            theta,
+        return StageOutcome(
+            np.asarray(theta),
             value,
             iterations,
             evaluations,

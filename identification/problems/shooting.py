@@ -35,9 +35,10 @@ from jaxtyping import Array, Float
 
 from frictionjax import AbstractSystem, SolverConfig
 
-from ..convergence import ConvergenceTest, Distance
+from ..checkpoint import outcome_fields, outcome_from
+from ..convergence import ConvergenceTest
 from ..fields import set_values
-from ..fitters.levenberg_marquardt import LoopOutcome, levenberg_marquardt
+from ..fitters.levenberg_marquardt import levenberg_marquardt
 from ._base import ParameterSet
 from .open_loop import OpenLoopProblem, batch_axis, solve_states
 
@@ -635,10 +636,7 @@ def _phase(journal, name, fit_history, linearize, trial, start, iterations, test
     kept = [] if fit_history is None else fit_history
     stored = journal.finished(name)
     if stored is not None:
-        return LoopOutcome(
-            **{k: v for k, v in stored.items() if k != "distance"},
-            distance=Distance(*stored["distance"]),
-        )
+        return outcome_from(stored)
     outcome = levenberg_marquardt(
         linearize,
         trial,
@@ -651,17 +649,7 @@ def _phase(journal, name, fit_history, linearize, trial, start, iterations, test
     )
     journal.save_finished(
         name,
-        dict(
-            theta=np.asarray(outcome.theta),
-            loss=float(outcome.loss),
-            iterations=int(outcome.iterations),
-            evaluations=int(outcome.evaluations),
-            hessian=np.asarray(outcome.hessian),
-            residuals=np.asarray(outcome.residuals),
-            converged=bool(outcome.converged),
-            message=outcome.message,
-            distance=[outcome.distance.step_se, outcome.distance.decrease_chi2],
-        ),
+        outcome_fields(outcome),
         kept,
     )
     return outcome
