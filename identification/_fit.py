@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .checkpoint import Journal, fingerprint, outcome_fields, outcome_from
+from .checkpoint import Journal, fingerprint
 from .clock import Clock
 from .convergence import noise_scale
 from .evaluate import checked_loss, checked_normal_equations
@@ -219,7 +219,7 @@ def fit(
             "measured signal is the position"
         )
 
-    def _context(stage, t_end, final, samples, stop):
+    def _context(t_end, final, samples, stop, saved, save):
         return StageContext(
             problem=problem,
             t_end=t_end,
@@ -234,28 +234,25 @@ def fit(
             noise_scale=lambda loss: noise_scale(
                 loss, samples, len(problem.names), problem.noise_known
             ),
-            saved=None if journal is None else journal.state(stage),
-            save=None
-            if journal is None
-            else lambda state: journal.save_state(stage, state, history),
+            saved=saved,
+            save=save,
         )
 
     def output_error(theta, fraction, kind, stop=None):
         final = fraction >= 1.0
         t_end = longest if final else fraction * longest
         samples = int(np.sum(problem.layout().times <= t_end))
+
+        def run(saved, save):
+            context = _context(t_end, final, samples, stop, saved, save)
+            return fitter.run_stage(theta, context)
+
         # stages are named by their place and window: the fit's course is
         # the same on every run, so a resumed fit meets them in this order
         stage = f"{kind} {len(logs)} to {t_end!r} s"
-        stored = None if journal is None else journal.finished(stage)
-        if stored is not None:
-            outcome = outcome_from(stored)
-        else:
-            outcome = fitter.run_stage(
-                theta, _context(stage, t_end, final, samples, stop)
-            )
-            if journal is not None:
-                journal.save_finished(stage, outcome_fields(outcome), history)
+        outcome = (
+            run(None, None) if journal is None else journal.stage(stage, history, run)
+        )
         totals[0] += outcome.iterations
         totals[1] += outcome.evaluations
         logs.append(
@@ -420,20 +417,18 @@ def _solution(
         raise FitFailed(f"the fit did not converge: {message}")
     params = problem.parameters.values_dict(theta)
     n = problem.size
-    noise_scale = (
-        1.0 if problem.noise_known else 2.0 * final_loss / max(n - len(params), 1)
-    )
+    scale = noise_scale(final_loss, n, len(params), problem.noise_known)
     uncertainty = gauss_newton_uncertainty(
         problem.names,
         params,
         outcome.hessian,
-        noise_scale,
+        scale,
         value_derivative=problem.parameters.derivatives(params),
     )
     found = {}
     if profile and result is RESULTS.successful:
         found = _profiles(
-            problem, theta, final_loss, outcome.hessian, noise_scale, uncertainty, clock
+            problem, theta, final_loss, outcome.hessian, scale, uncertainty, clock
         )
         for name, item in found.items():
             if item.identifiable is False:

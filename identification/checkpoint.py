@@ -75,9 +75,9 @@ def fingerprint(problem, fitter, **settings) -> str:
     return digest.hexdigest()
 
 
-def outcome_fields(outcome) -> dict:
+def _outcome_fields(outcome) -> dict:
     """A finished stage's `identification.fitters.StageOutcome` as the
-    journal keeps it (`outcome_from` reads it back)."""
+    journal keeps it (`_outcome_from` reads it back)."""
     where = outcome.distance
     return dict(
         theta=np.asarray(outcome.theta),
@@ -94,8 +94,8 @@ def outcome_fields(outcome) -> dict:
     )
 
 
-def outcome_from(stored: dict):
-    """The `StageOutcome` that `outcome_fields` kept."""
+def _outcome_from(stored: dict):
+    """The `StageOutcome` that `_outcome_fields` kept."""
     from .convergence import Distance
     from .fitters import StageOutcome
 
@@ -171,10 +171,26 @@ class Journal:
             )
         self.history = list(meta["history"])
         for index, (name, scalars) in enumerate(meta["finished"]):
-            self._finished[name] = _unpack(f"f{index}.", scalars, arrays)
+            self._finished[name] = _unpack(scalars, arrays)
         if meta["running"] is not None:
             name, scalars = meta["running"]
-            self._running = (name, _unpack("r.", scalars, arrays))
+            self._running = (name, _unpack(scalars, arrays))
+
+    def stage(self, stage: str, history: list, run):
+        """Run `stage` through the journal: `run(saved, save)` runs it (from
+        `saved`, a state kept at its last accepted iterate, or afresh where
+        `None`; calling `save(state)` after every accepted iterate) and
+        returns its `StageOutcome`. A stage that finished before is not run
+        again: its kept outcome is returned. `history` is the fit's loss
+        history, kept with every write."""
+        stored = self._finished.get(stage)
+        if stored is not None:
+            return _outcome_from(stored)
+        outcome = run(
+            self.state(stage), lambda state: self.save_state(stage, state, history)
+        )
+        self.save_finished(stage, _outcome_fields(outcome), history)
+        return outcome
 
     def finished(self, stage: str) -> dict | None:
         """The stored outcome of `stage` where it finished before."""
@@ -254,7 +270,7 @@ def _pack(prefix: str, values: dict, arrays: dict) -> dict:
     return scalars
 
 
-def _unpack(prefix: str, scalars: dict, arrays: dict) -> dict:
+def _unpack(scalars: dict, arrays: dict) -> dict:
     """The inverse of `_pack`."""
     values = {}
     for name, entry in scalars.items():

@@ -164,7 +164,12 @@ def distance(
     gradient = np.asarray(gradient, dtype=float)
     if inverted is None or not np.all(np.isfinite(gradient)):
         return Distance(np.inf, np.inf)
-    inverse, determined = inverted
+    return _distance(step, gradient, *inverted, scale, step_decrease)
+
+
+def _distance(step, gradient, inverse, determined, scale, step_decrease) -> Distance:
+    """`distance` from the pseudo-inverse and the projection
+    `_pseudo_inverse` gave."""
     scale = max(float(scale), 1e-300)
     decrease = max(float(gradient @ inverse @ gradient), 0.0) / scale
     if step is None:
@@ -190,8 +195,8 @@ def remaining(gradient, hessian, loss: float, noise_scale=None) -> Distance:
     """
     scale = 1.0 if noise_scale is None else noise_scale(loss)
     inverted = _pseudo_inverse(hessian)
+    gradient = np.asarray(gradient, dtype=float)
     if inverted is None or not np.all(np.isfinite(gradient)):
         return Distance(np.inf, np.inf)
-    return distance(
-        -inverted[0] @ np.asarray(gradient, dtype=float), gradient, hessian, scale
-    )
+    step = -inverted[0] @ gradient
+    return _distance(step, gradient, *inverted, scale, np.inf)

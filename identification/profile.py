@@ -54,6 +54,7 @@ from scipy.stats import chi2
 
 from .convergence import ConvergenceTest
 from .fitters.levenberg_marquardt import levenberg_marquardt
+from .solution import json_number
 
 #: How far each profile holds its parameter from the estimate: a factor 10
 #: (in the coordinate's own scale: log for a positive parameter).
@@ -99,8 +100,8 @@ class Profile:
         """The profile as `fit.json`'s identifiability block writes it."""
         return {
             "factor": PROFILE_FACTOR,
-            "rise_chi2_down": _finite(self.rise_chi2[0]),
-            "rise_chi2_up": _finite(self.rise_chi2[1]),
+            "rise_chi2_down": json_number(self.rise_chi2[0]),
+            "rise_chi2_up": json_number(self.rise_chi2[1]),
             "threshold_chi2": self.threshold,
             "identifiable": self.identifiable,
         }
@@ -244,7 +245,3 @@ def _held_refit(linearize, theta, loss, index, offset, scale, threshold, deadlin
     except Exception:  # the model cannot be simulated there at all
         return float("inf"), used[0]
     return rise_of(outcome.loss), used[0]
-
-
-def _finite(value: float) -> float | None:
-    return float(value) if np.isfinite(value) else None

@@ -178,8 +178,8 @@ class FitSolution:
         }
         if self.convergence is not None:
             content["convergence"] = {
-                "last_step_stderr": _finite(self.convergence.step_se),
-                "predicted_decrease_chi2": _finite(self.convergence.decrease_chi2),
+                "last_step_stderr": json_number(self.convergence.step_se),
+                "predicted_decrease_chi2": json_number(self.convergence.decrease_chi2),
             }
         if u is not None:
             content |= {
@@ -209,6 +209,6 @@ class FitSolution:
         return content
 
 
-def _finite(value: float) -> float | None:
+def json_number(value: float) -> float | None:
     """`value`, or `None` (JSON null) where it is not finite."""
     return float(value) if np.isfinite(value) else None

@@ -35,7 +35,6 @@ from jaxtyping import Array, Float
 
 from frictionjax import AbstractSystem, SolverConfig
 
-from ..checkpoint import outcome_fields, outcome_from
 from ..convergence import ConvergenceTest
 from ..fields import set_values
 from ..fitters.levenberg_marquardt import levenberg_marquardt
@@ -627,29 +626,15 @@ def _shoot(
 
 
 def _phase(journal, name, fit_history, linearize, trial, start, iterations, test, own):
-    """`levenberg_marquardt` for one phase, kept in `journal` (where given):
-    a phase that finished before is not run again, one that was running goes
-    on from its last accepted iterate. `own` is the list the phase appends
-    its losses to; `fit_history` the fit's, kept with the journal."""
+    """`levenberg_marquardt` for one phase, kept in `journal` (where given,
+    `identification.checkpoint.Journal.stage`). `own` is the list the phase
+    appends its losses to; `fit_history` the fit's, kept with the journal."""
+
+    def run(saved, save):
+        return levenberg_marquardt(
+            linearize, trial, start, iterations, test, own, saved=saved, save=save
+        )
+
     if journal is None:
-        return levenberg_marquardt(linearize, trial, start, iterations, test, own)
-    kept = [] if fit_history is None else fit_history
-    stored = journal.finished(name)
-    if stored is not None:
-        return outcome_from(stored)
-    outcome = levenberg_marquardt(
-        linearize,
-        trial,
-        start,
-        iterations,
-        test,
-        own,
-        saved=journal.state(name),
-        save=lambda state: journal.save_state(name, state, kept),
-    )
-    journal.save_finished(
-        name,
-        outcome_fields(outcome),
-        kept,
-    )
-    return outcome
+        return run(None, None)
+    return journal.stage(name, [] if fit_history is None else fit_history, run)
