@@ -30,6 +30,7 @@ _EXPORTS = {
     "ExponentialRelease": ".forcing",
     "LinearRelease": ".forcing",
     "SmoothRelease": ".forcing",
+    "Sine": ".forcing",
     "TabulatedForce": ".forcing",
     "AsymmetricCoulombViscous": ".friction",
     "CoulombSigmoid": ".friction",
@@ -53,7 +54,10 @@ _EXPORTS = {
     "simulate_batch": ".simulate",
     "SolverConfig": ".solver",
     "default_solver": ".solver",
+    "AbstractMechanism": ".systems",
     "AbstractSystem": ".systems",
+    "DriveTrain": ".systems",
+    "TwoLinkArm": ".systems",
     "Carriage": ".systems",
     "DragSystem": ".systems",
     "Linkage": ".systems",
@@ -118,6 +122,7 @@ if TYPE_CHECKING:
     from .forcing import BlendedRelease as BlendedRelease
     from .forcing import ExponentialRelease as ExponentialRelease
     from .forcing import LinearRelease as LinearRelease
+    from .forcing import Sine as Sine
     from .forcing import SmoothRelease as SmoothRelease
     from .forcing import TabulatedForce as TabulatedForce
     from .friction import GMS as GMS
@@ -157,8 +162,11 @@ if TYPE_CHECKING:
     from .sweep import chapter_sweep as chapter_sweep
     from .sweep import grid as grid
     from .sweep import sweep as sweep
+    from .systems import AbstractMechanism as AbstractMechanism
     from .systems import AbstractSystem as AbstractSystem
     from .systems import Carriage as Carriage
     from .systems import DragSystem as DragSystem
+    from .systems import DriveTrain as DriveTrain
     from .systems import Linkage as Linkage
+    from .systems import TwoLinkArm as TwoLinkArm
     from .systems import ZeroOrderHold as ZeroOrderHold

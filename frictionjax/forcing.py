@@ -140,6 +140,30 @@ class ExponentialRelease(AbstractForcing):
         return None
 
 
+class Sine(AbstractForcing):
+    """A sinusoidal drive `F0*sin(2*pi*frequency*t + phase)`; smooth.
+
+    For a mechanism driven by a torque or force of its own (`DriveTrain`,
+    `TwoLinkArm`), `F0` defaults to the mechanism's amplitude field.
+
+    Args:
+        frequency: Hz.
+        phase: rad.
+        F0: amplitude, N (or N m); `None` takes the mechanism's.
+    """
+
+    frequency: float | Float[Array, ""] = parameter(1.0, lower=0.0, unit="Hz")
+    phase: float | Float[Array, ""] = parameter(0.0, unit="rad")
+    F0: float | Float[Array, ""] | None = parameter(None, unit="N")
+
+    def __call__(self, t: ArrayLike, hold_force: ArrayLike) -> Float[Array, ""]:
+        F0 = hold_force if self.F0 is None else self.F0
+        return F0 * jnp.sin(2.0 * jnp.pi * self.frequency * t + self.phase)
+
+    def jump_ts(self) -> None:
+        return None
+
+
 class TabulatedForce(AbstractForcing):
     """A user's force record, linearly interpolated and held past its ends.
 

@@ -12,7 +12,7 @@ from jaxtyping import Array, Bool, Float, Int, PyTree
 from .parameters import canonical
 from .solver import SolverConfig
 from .solvers.fused import solve_batch
-from .systems import AbstractSystem
+from .systems import AbstractMechanism
 
 
 class Trajectory(eqx.Module):
@@ -20,14 +20,19 @@ class Trajectory(eqx.Module):
 
     Attributes:
         ts: sample times, s, shape (n,).
-        ys: states `[x, v, *z]` at `ts`, shape (n, 2 + state_size).
-        input_force: drive F(t), N, shape (n,).
-        friction_force: Ff at each sample, N, shape (n,).
+        ys: states at `ts`, shape (n, state): `[x, v, *z]` for one degree of
+            freedom, `[q, qd, *z]` for `dofs` of them
+            (`frictionjax.systems.mechanism`).
+        input_force: drive at each sample, N (or N m), shape (n,), or
+            (n, inputs) for a mechanism with several inputs.
+        friction_force: friction force at each sample, N (or N m), shape
+            (n,), or (n, contacts) for a mechanism with several contacts.
         steps: solver steps taken (accepted + rejected).
         accepted_steps, rejected_steps: their split.
         rhs_evals: vector-field evaluations, where the solver counts them
             (-1 where it does not).
         result: diffrax result code (0 = success).
+        dofs: degrees of freedom of the system (static).
     """
 
     ts: Float[Array, " n"]
@@ -39,22 +44,33 @@ class Trajectory(eqx.Module):
     rejected_steps: Int[Array, ""]
     rhs_evals: Int[Array, ""]
     result: Int[Array, ""]
+    dofs: int = eqx.field(static=True, default=1)
 
     @property
     def x(self) -> Float[Array, " n"]:
-        """Position, m."""
+        """Position (the first, for several degrees of freedom), m or rad."""
         return self.ys[..., 0]
 
     @property
     def v(self) -> Float[Array, " n"]:
-        """Velocity, m/s."""
-        return self.ys[..., 1]
+        """Velocity (the first), m/s or rad/s."""
+        return self.ys[..., self.dofs]
+
+    @property
+    def q(self) -> Float[Array, "n dofs"]:
+        """Every generalised position, m or rad."""
+        return self.ys[..., : self.dofs]
+
+    @property
+    def qd(self) -> Float[Array, "n dofs"]:
+        """Every generalised velocity, m/s or rad/s."""
+        return self.ys[..., self.dofs : 2 * self.dofs]
 
     @property
     def z(self) -> Float[Array, " n"]:
         """First internal friction state (m for bristle models), 0 if none."""
-        if self.ys.shape[-1] > 2:
-            return self.ys[..., 2]
+        if self.ys.shape[-1] > 2 * self.dofs:
+            return self.ys[..., 2 * self.dofs]
         return jnp.zeros_like(self.ys[..., 0])
 
     @property
@@ -89,7 +105,7 @@ def _blocks(ts: Float[Array, " n"], per_block: int):
 
 
 def _solve(
-    system: AbstractSystem,
+    system: AbstractMechanism,
     duration: float,
     dt: float,
     solver: SolverConfig,
@@ -173,18 +189,19 @@ def _trajectory(system, ts, ys, accepted, rejected, result, solver) -> Trajector
     return Trajectory(
         ts=ts,
         ys=ys,
-        input_force=jax.vmap(system.input_force)(ts, ys[:, 0]),
+        input_force=jax.vmap(system.input_at)(ts, ys),
         friction_force=jax.vmap(system.friction_force)(ts, ys),
         steps=steps,
         accepted_steps=accepted,
         rejected_steps=rejected,
         rhs_evals=jnp.asarray(solver.rhs_evals(steps)),
         result=result,
+        dofs=system.dofs,
     )
 
 
 def simulate(
-    system: AbstractSystem,
+    system: AbstractMechanism,
     duration: float | None = None,
     dt: float = 1e-3,
     solver: SolverConfig = SolverConfig(),
@@ -221,7 +238,7 @@ def _simulate(system, duration, dt, solver, adjoint) -> Trajectory:
 
 
 def simulate_runs(
-    build: Callable[[PyTree, PyTree], AbstractSystem],
+    build: Callable[[PyTree, PyTree], AbstractMechanism],
     base: PyTree,
     values: PyTree[Array],
     duration: float,
@@ -268,13 +285,13 @@ def simulate_runs(
     )
 
 
-def _run_of(systems: AbstractSystem, index) -> AbstractSystem:
+def _run_of(systems: AbstractMechanism, index) -> AbstractMechanism:
     """Run `index` of a batch of systems (array leaves with a leading axis)."""
     return jax.tree.map(lambda leaf: leaf[index], systems)
 
 
 def simulate_batch(
-    systems: AbstractSystem,
+    systems: AbstractMechanism,
     duration: float | None = None,
     dt: float = 1e-3,
     solver: SolverConfig = SolverConfig(),

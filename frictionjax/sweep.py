@@ -170,7 +170,8 @@ def _runs(system, paths, values, solver, duration, dt):
         return _replaced(system, paths, value)
 
     trajectory = simulate_runs(build, system, values, duration, dt, solver)
-    x0 = jax.vmap(lambda value: build(system, value).initial_position())(values)
+    # the metrics are of the (first) position
+    x0 = jax.vmap(lambda value: build(system, value).initial_positions()[0])(values)
     metrics = jax.vmap(trajectory_metrics)(trajectory.ts, trajectory.x, x0)
     return (
         {name: getattr(metrics, name) for name in METRIC_NAMES},

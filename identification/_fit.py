@@ -215,8 +215,9 @@ def fit(
     shootable = supports_shooting(problem)
     if strategy == "multiple-shooting" and not shootable:
         raise ValueError(
-            "strategy: multiple shooting needs open-loop records whose first "
-            "measured signal is the position"
+            "strategy: multiple shooting needs open-loop records of a "
+            "one-degree-of-freedom system whose one measured signal is the "
+            "position"
         )
 
     def _context(t_end, final, samples, stop, saved, save):
@@ -328,7 +329,7 @@ def fit(
                         "auto: no stage of the continuation decorrelated"
                         if shootable
                         else "auto: the continuation (multiple shooting needs "
-                        "open-loop position records)"
+                        "open-loop position records of one degree of freedom)"
                     )
         if chosen == "multiple-shooting":
             theta, phases = multiple_shooting(

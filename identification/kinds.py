@@ -1,9 +1,10 @@
 """Kinds of system an `EXPERIMENTS.toml` can name, and what each reads.
 
-An experiment's `system` key is `"linkage"`, `"drag"`, `"carriage"` (the
-EMPS closed loop, `identification.emps`) or a class path
-`"package.module:Class"` of a user's own `frictionjax.AbstractSystem`
-(importable from the TOML's folder or an installed package). A kind builds
+An experiment's `system` key is `"linkage"`, `"drag"`, `"drive_train"`,
+`"two_link_arm"`, `"carriage"` (the EMPS closed loop, `identification.emps`)
+or a class path `"package.module:Class"` of a user's own
+`frictionjax.AbstractMechanism` (importable from the TOML's folder or an
+installed package). A kind builds
 the system from the experiment's table: its own keys (a linkage's
 `release_time`, a drag's `u`), its fields by name (`[experiment.known]`),
 and its friction law (`model`); it says which parameters a fit takes by
@@ -19,14 +20,19 @@ from pathlib import Path
 
 import equinox as eqx
 
-from frictionjax import AbstractFriction, AbstractSystem, SolverConfig
+from frictionjax import (
+    AbstractFriction,
+    AbstractMechanism,
+    AbstractSystem,
+    SolverConfig,
+)
 from frictionjax.models import (
     FRICTION_MODELS,
     RELEASE_PROFILES,
     friction_from_values,
     make_forcing,
 )
-from frictionjax.systems import DragSystem, Linkage
+from frictionjax.systems import DragSystem, DriveTrain, Linkage, TwoLinkArm
 
 from .errors import DataError
 from .fields import UnknownField, leaves, resolve, set_values
@@ -72,6 +78,19 @@ def checked(tree, where: str):
     return tree
 
 
+def flattened(table: Mapping, prefix: str = "") -> dict:
+    """A TOML table of values with its sub-tables as dotted names:
+    `{"motor_friction": {"Fs": 0.05}}` is `{"motor_friction.Fs": 0.05}`."""
+    flat = {}
+    for key, value in table.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flattened(value, f"{name}."))
+        else:
+            flat[name] = value
+    return flat
+
+
 def with_values(
     system, values: Mapping, where: str, skip_unknown=(), table: str | None = None
 ):
@@ -92,6 +111,7 @@ def with_values(
         DataError: a name `system` has not (and not in `skip_unknown`), or a
             value its declaration refuses.
     """
+    values = flattened(values)
     for name, value in values.items():
         here = where if table is None else f"{where}: {table}.{name}"
         try:
@@ -295,7 +315,8 @@ class DragKind(SystemKind):
 
 
 class ClassKind(SystemKind):
-    """A user's own `frictionjax.AbstractSystem`, by class path."""
+    """A system class: a user's own `frictionjax.AbstractMechanism` by class
+    path, or a built-in mechanism by its word (`drive_train`, `two_link_arm`)."""
 
     default_model = None
 
@@ -304,6 +325,18 @@ class ClassKind(SystemKind):
         self.cls = cls
 
     def build(self, raw, where, friction, folder):
+        if friction is not None and not issubclass(self.cls, AbstractSystem):
+            fields = [
+                f.name
+                for f in dataclasses.fields(self.cls)
+                if f.name.endswith("friction")
+            ]
+            raise DataError(
+                f"{where}: model: {self.name} has a law per contact "
+                f"({', '.join(fields) or 'its contacts'}); set each one's values "
+                "by path (motor_friction.Fs) in [initial] or [experiment.known], "
+                "or build the system with other laws in a module of your own"
+            )
         try:
             system = self.cls() if friction is None else self.cls(friction=friction)
         except (TypeError, ValueError) as error:
@@ -316,7 +349,8 @@ class ClassKind(SystemKind):
 
 def import_class(path: str, folder: Path, where: str) -> type:
     """The class `"package.module:Class"` names, importable from `folder` (the
-    TOML's) or an installed package; it must be a `frictionjax.AbstractSystem`.
+    TOML's) or an installed package; it must be a `frictionjax.AbstractMechanism`
+    (an `AbstractSystem` for one degree of freedom).
 
     Raises:
         DataError: a malformed path, a module that does not import, a missing
@@ -325,7 +359,7 @@ def import_class(path: str, folder: Path, where: str) -> type:
     module_name, colon, class_name = path.partition(":")
     if not colon or not module_name or not class_name:
         raise DataError(
-            f"{where}: system must be 'linkage', 'drag', 'carriage' or "
+            f"{where}: system must be one of {sorted([*KINDS, 'carriage'])} or "
             f"'package.module:Class', got {path!r}"
         )
     added = str(folder.resolve())
@@ -341,16 +375,21 @@ def import_class(path: str, folder: Path, where: str) -> type:
         if added in sys.path:
             sys.path.remove(added)
     cls = getattr(module, class_name, None)
-    if not (inspect.isclass(cls) and issubclass(cls, AbstractSystem)):
+    if not (inspect.isclass(cls) and issubclass(cls, AbstractMechanism)):
         raise DataError(
             f"{where}: system {path!r}: {module_name} has no frictionjax."
-            f"AbstractSystem subclass {class_name!r}"
+            f"AbstractMechanism subclass {class_name!r}"
         )
     return cls
 
 
 #: The kinds named by a word.
-KINDS: dict[str, SystemKind] = {"linkage": LinkageKind(), "drag": DragKind()}
+KINDS: dict[str, SystemKind] = {
+    "linkage": LinkageKind(),
+    "drag": DragKind(),
+    "drive_train": ClassKind("drive_train", DriveTrain),
+    "two_link_arm": ClassKind("two_link_arm", TwoLinkArm),
+}
 
 
 def kind_of(name, folder: Path, where: str) -> SystemKind:
@@ -364,7 +403,7 @@ def kind_of(name, folder: Path, where: str) -> SystemKind:
         return KINDS[name]
     if not isinstance(name, str) or ":" not in name:
         raise DataError(
-            f"{where}: system must be one of ['carriage', 'drag', 'linkage'] or "
+            f"{where}: system must be one of {sorted([*KINDS, 'carriage'])} or "
             f"'package.module:Class', got {name!r}"
         )
     return ClassKind(name, import_class(name, folder, where))

@@ -121,7 +121,13 @@ class FitReport:
 
 
 def _in_file_order(spec: ExperimentFile, by_name: dict) -> dict:
-    return {e.name: by_name[e.name] for e in spec.experiments if e.name in by_name}
+    """The curves in the file's order of experiments (an experiment's
+    further signals, `"name: column"`, after its first)."""
+    order = {e.name: i for i, e in enumerate(spec.experiments)}
+    kept = [k for k in by_name if k.partition(": ")[0] in order]
+    return {
+        k: by_name[k] for k in sorted(kept, key=lambda k: order[k.partition(": ")[0]])
+    }
 
 
 def known_values(spec: ExperimentFile, names) -> dict:

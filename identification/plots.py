@@ -34,7 +34,9 @@ def fit_figure(
     """Data against the fitted model for every experiment, with residuals.
 
     Args:
-        curves: `{name: (t, data, model)}`, t in s, the signal in `unit`.
+        curves: `{name: (t, data, model)}`, t in s, the signal in `unit`;
+            a name `"experiment: column"` is that experiment's signal
+            `column` (plotted under that name instead of `signal`).
         params: fitted values to print in the title (optional).
         title: figure title (optional).
         unit: the signal's unit (`"m"`: shown in mm with residuals in um;
@@ -63,7 +65,8 @@ def fit_figure(
         top.plot(t, factor * x_data, ".", ms=1.5, color="0.55", label="data")
         top.plot(t, factor * x_model, "-", lw=1.0, color="C3", label="fitted model")
         top.set_title(name, fontsize=10)
-        top.set_ylabel(f"{signal} ({label})")
+        shown = name.partition(": ")[2] or signal
+        top.set_ylabel(f"{shown} ({label})")
         top.tick_params(labelbottom=False)
         residual = residual_factor * (x_data - x_model)
         bottom.plot(t, residual, ".", ms=1.0, color="C0")
@@ -79,7 +82,13 @@ def fit_figure(
         axes[2 * row + 1, column].set_visible(False)
     heading = title or "data against fitted model"
     if params:
-        heading += "\n" + ", ".join(f"{k} = {v:.5g}" for k, v in params.items())
+        values = [f"{k} = {v:.5g}" for k, v in params.items()]
+        # a few values per line, so that a long list stays on the figure
+        per_line = max(1, 2 * columns)
+        heading += "".join(
+            "\n" + ", ".join(values[i : i + per_line])
+            for i in range(0, len(values), per_line)
+        )
     figure.suptitle(heading, fontsize=11)
     figure.tight_layout()
     return figure

@@ -379,6 +379,10 @@ def reference_path(reference, **params) -> Path:
     gets a new file."""
     text = json.dumps(params, sort_keys=True, default=repr)
     code = "".join(_code_text(f) for f in _REFERENCE_CODE)
+    module = inspect.getmodule(reference)
+    if module is not None and module.__name__ != __name__:
+        # a reference of another module: all of that module's code
+        code += _code_text(module)
     digest = hashlib.sha256((reference.__name__ + text + code).encode()).hexdigest()
     folder = Path(__file__).resolve().parent.parent / ".pytest_cache" / "references"
     return folder / f"{reference.__name__}_{digest[:20]}.npz"

@@ -158,7 +158,7 @@ def test_score_runs_on_the_fit(rotary, capsys):
 
 BAD = [
     ("missing_module", "system {module}", "does not import"),
-    ("no_class", "system {cls}", "has no frictionjax.AbstractSystem"),
+    ("no_class", "system {cls}", "has no frictionjax.AbstractMechanism"),
     ("unknown_field", "known", "known.damping"),
     ("negative_inertia", "initial", "inertia must be > 0"),
 ]

@@ -1,4 +1,5 @@
-"""The interface every mechanical system implements."""
+"""The one-degree-of-freedom systems: the mechanisms with one position and
+one friction contact (`AbstractMechanism` with `dofs = 1`)."""
 
 import abc
 
@@ -7,10 +8,10 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ..friction import AbstractFriction
-from ..parameters import check_bounds
+from .mechanism import AbstractMechanism
 
 
-class AbstractSystem(eqx.Module):
+class AbstractSystem(AbstractMechanism):
     """A one-degree-of-freedom mechanism with friction.
 
     The state is `y = [x, v, *z]`: position (m), velocity (m/s) and the friction
@@ -20,13 +21,7 @@ class AbstractSystem(eqx.Module):
 
     friction: eqx.AbstractVar[AbstractFriction]
 
-    #: The unit of the position `x` (`"m"`; `"rad"` for a rotary joint, whose
-    #: velocity is then rad/s and its "forces" torques in N m).
-    position_unit = "m"
-
-    def __check_init__(self):
-        # every system's declared bounds (`frictionjax.parameter`)
-        check_bounds(self)
+    dofs = 1
 
     @abc.abstractmethod
     def acceleration(self, t: ArrayLike, x, v, friction_force) -> Float[Array, ""]:
@@ -40,47 +35,30 @@ class AbstractSystem(eqx.Module):
     def initial_position(self) -> Float[Array, ""]:
         """Position at t = 0, m."""
 
-    @property
-    @abc.abstractmethod
-    def default_duration(self) -> float:
-        """The chapter's simulation horizon for this system, s."""
-
-    @property
-    @abc.abstractmethod
-    def position_scale(self) -> float:
-        """Typical displacement, m (scales absolute tolerances)."""
-
-    def jump_ts(self) -> Float[Array, " kinks"] | None:
-        """Times (s) where the input has kinks; `None` if smooth."""
-        return None
+    def input_at(self, t: ArrayLike, y: Float[Array, " state"]) -> Float[Array, ""]:
+        """`input_force` at time `t` (s) and state `y` (N)."""
+        return self.input_force(t, y[0])
 
     def relative_velocity(self, t: ArrayLike, v: ArrayLike) -> ArrayLike:
         """Sliding velocity seen by the friction contact, m/s."""
         del t
         return v
 
-    def initial_state(self) -> Float[Array, " state"]:
-        """`[x0, 0, z0]` with the friction state relaxed."""
-        x0 = jnp.asarray(self.initial_position(), dtype=float)
-        return jnp.concatenate(
-            [jnp.stack([x0, jnp.zeros_like(x0)]), self.friction.initial_state()]
-        )
+    @property
+    def contacts(self) -> tuple[AbstractFriction]:
+        """The one contact's law, `(friction,)`."""
+        return (self.friction,)
 
-    def vector_field(self, t, y, args=None) -> Float[Array, " state"]:
-        """`dy/dt` for `y = [x, v, *z]` (diffrax signature)."""
-        del args
-        x, v, z = y[0], y[1], y[2:]
-        vrel = self.relative_velocity(t, v)
-        friction_force = self.friction.force(vrel, z)
-        dz = self.friction.state_rhs(vrel, z)
-        dv = self.acceleration(t, x, v, friction_force)
-        return jnp.concatenate([jnp.stack([v, dv]), jnp.atleast_1d(dz)])
+    def contact_velocities(self, t, q, qd) -> Float[Array, " 1"]:
+        del q
+        return jnp.stack([self.relative_velocity(t, qd[0])])
+
+    def accelerations(self, t, q, qd, friction_forces) -> Float[Array, " 1"]:
+        return jnp.stack([self.acceleration(t, q[0], qd[0], friction_forces[0])])
+
+    def initial_positions(self) -> Float[Array, " 1"]:
+        return jnp.reshape(jnp.asarray(self.initial_position(), dtype=float), (1,))
 
     def friction_force(self, t, y) -> Float[Array, ""]:
         """Friction force (N) at state `y`."""
         return self.friction.force(self.relative_velocity(t, y[1]), y[2:])
-
-    def state_scale(self) -> Float[Array, " state"]:
-        """Typical magnitude of each state, for per-state absolute tolerances."""
-        scale = jnp.asarray(self.position_scale, dtype=float)
-        return jnp.concatenate([jnp.stack([scale, scale]), self.friction.state_scale()])

@@ -35,16 +35,24 @@ def fit_json(report) -> dict:
     }
     per_experiment = {}
     by_name = {e.name: e for e in report.spec.experiments}
-    for name, (_, data, model) in report.curves.items():
+    for key, (_, data, model) in report.curves.items():
         rms = float(np.sqrt(np.mean(np.square(model - data))))
+        name, _, column = key.partition(": ")
         experiment = by_name[name]
-        per_experiment[name] = {
-            "signal": experiment.measured[0],
-            "unit": signal_unit(experiment),
+        column = column or experiment.measured[0]
+        signal = {
             "rms_residual": rms,
-            "noise_sd": experiment.noise_sd[0],
-            "samples": int(np.size(data)),
+            "noise_sd": experiment.noise_sd[experiment.measured.index(column)],
         }
+        if column == experiment.measured[0]:
+            per_experiment[name] = {
+                "signal": column,
+                "unit": signal_unit(experiment),
+                **signal,
+                "samples": int(np.size(data)),
+            }
+        if len(experiment.measured) > 1:
+            per_experiment[name].setdefault("signals", {})[column] = signal
     content["experiments"] = per_experiment
     kind = report.spec.experiments[0].options["kind"]
     content |= kind.fit_json(report)

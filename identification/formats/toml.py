@@ -17,7 +17,8 @@ from frictionjax.models import FRICTION_MODELS, default_parameters
 from ..errors import DataError
 from ..experiment import Experiment
 from ..fitters import OPTIMIZER_NAMES
-from ..kinds import kind_of, law_of, number, with_values
+from ..kinds import flattened, kind_of, law_of, number, with_values
+from ..observables import check_observable
 
 #: What `[fit] strategy` and `--strategy` accept (`identification.fit`).
 STRATEGIES = ("auto", "continuation", "multiple-shooting")
@@ -142,7 +143,9 @@ def _values_table(table, where) -> dict:
     (their bounds are checked where they are set on a system)."""
     if not isinstance(table, dict):
         raise DataError(f"{where} must be a table of parameter values")
-    return {name: number(value, where, name) for name, value in table.items()}
+    return {
+        name: number(value, where, name) for name, value in flattened(table).items()
+    }
 
 
 def _measured(raw, where) -> tuple:
@@ -208,7 +211,13 @@ def _experiment(raw, index, base: Path, path: Path, initial: dict) -> Experiment
     known = raw.get("known", {})
     if not isinstance(known, dict):
         raise DataError(f"{where}: known must be a table ([experiment.known])")
+    known = flattened(known)
     system = kind.apply_known(system, known, where)
+    for column in measured if kind.name != "carriage" else ():
+        try:
+            check_observable(system, column)
+        except ValueError as error:
+            raise DataError(f"{where}: {error}") from None
     # [initial] starts every parameter this experiment's known table leaves
     starts = {k: v for k, v in initial.items() if k not in known}
     system = with_values(

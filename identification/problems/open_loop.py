@@ -212,16 +212,19 @@ class OpenLoopProblem(AbstractResidualProblem):
         return parts
 
     def curves(self, residuals) -> dict:
-        """`{name: (t, data, model)}` of each experiment's first measured
-        signal (its position, usually), from `residuals` at the fitted
-        parameters: no further simulation."""
+        """`{name: (t, data, model)}` of each experiment's measured signals
+        (its position, usually), from `residuals` at the fitted parameters:
+        no further simulation. An experiment's second and further signals
+        are named `"name: column"`."""
         out = {}
         for batch, r in zip(self.batches, self.split_residuals(residuals)):
-            data = np.asarray(batch.data)[..., 0]
-            model = data + r[..., 0] / np.asarray(batch.weight)[:, None, 0]
+            data = np.asarray(batch.data)
+            model = data + r / np.asarray(batch.weight)[:, None, :]
             ts = np.asarray(batch.ts)
             for i, name in enumerate(batch.names):
-                out[name] = (ts[i], data[i], model[i])
+                for j, observable in enumerate(batch.observables):
+                    key = name if j == 0 else f"{name}: {observable.column}"
+                    out[key] = (ts[i], data[i, :, j], model[i, :, j])
         return out
 
     def placements(self) -> dict:

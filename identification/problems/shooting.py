@@ -445,10 +445,13 @@ def data_chi2(shooting: ShootingProblem, residuals: np.ndarray) -> float:
 
 def supports_shooting(problem) -> bool:
     """Whether `problem` can be fitted by multiple shooting: open-loop
-    records whose one measured signal is the position (the window starts are
-    estimated from it)."""
+    records of one-degree-of-freedom systems whose one measured signal is
+    the position (the window starts are estimated from it; a mechanism of
+    several degrees of freedom has states no record gives)."""
     return isinstance(problem, OpenLoopProblem) and all(
-        tuple(o.column for o in b.observables) == ("x",) for b in problem.batches
+        tuple(o.column for o in b.observables) == ("x",)
+        and isinstance(b.systems, AbstractSystem)
+        for b in problem.batches
     )
 
 
