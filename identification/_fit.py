@@ -48,6 +48,16 @@ DEFAULT_STAGES = (0.125, 0.25, 0.5, 1.0)
 #: where its residuals decorrelate.
 STRATEGIES = ("auto", "continuation", "multiple-shooting")
 
+#: What `auto` fits instead of a continuation that decorrelates or runs away
+#: where multiple shooting cannot take over (records that do not give the
+#: whole state at a window's start: a mechanism of several degrees of
+#: freedom, signals other than the position): one output-error stage on the
+#: full records from the start. On the drive train's example the
+#: continuation's 0.5 s stage decorrelated and its course ended 189
+#: iterations later, unconverged at 6 times the optimum's loss, where the
+#: full records converge from the same start in 15.
+FULL_RECORDS = "full records"
+
 #: Samples per multiple-shooting window unless told.
 DEFAULT_WINDOW_SAMPLES = 200
 
@@ -80,7 +90,11 @@ def decorrelation(problem, residuals: np.ndarray, t_end: float) -> tuple[float, 
     active = layout.times <= t_end
     r = np.where(active, np.asarray(residuals), 0.0)
     square = float(np.sum(r * r))
-    same = layout.series[1:] == layout.series[:-1]
+    # each series (an experiment's signal) in time order: the residuals of
+    # several signals are interleaved sample by sample
+    order = np.lexsort((layout.times, layout.series))
+    r, series = r[order], layout.series[order]
+    same = series[1:] == series[:-1]
     lagged = float(np.sum(np.where(same, r[1:] * r[:-1], 0.0)))
     count = int(np.sum(active))
     chi2 = square / max(count - len(problem.names), 1)
@@ -146,7 +160,9 @@ def fit(
             `problem.noise_known`), where a stage moves a parameter by more
             than `RUNAWAY_FACTOR` from the start, or where a stage cannot
             start from the last one's result. Multiple shooting needs
-            open-loop position records; elsewhere `auto` is the continuation.
+            open-loop position records of one degree of freedom; elsewhere
+            `auto` fits the full records from the start instead
+            (`FULL_RECORDS`) where a stage before the last fails so.
         window_samples: samples per multiple-shooting window.
         progress: show a tqdm progress bar (one tick per iteration).
         throw: raise `FitFailed` where the fit does not converge (else the
@@ -272,11 +288,20 @@ def fit(
     try:
         chosen = strategy
         if strategy in ("auto", "continuation"):
-            auto = strategy == "auto" and shootable
+            auto = strategy == "auto"
+            # where multiple shooting cannot take over (a mechanism of several
+            # degrees of freedom, signals other than the position), `auto`
+            # leaves a failing continuation for the full records from the start
+            fallback = "multiple-shooting" if shootable else FULL_RECORDS
             for index, fraction in enumerate(stages):
                 try:
                     outcome, t_end = output_error(
-                        theta, fraction, "output error", stop=runaway if auto else None
+                        theta,
+                        fraction,
+                        "output error",
+                        stop=runaway
+                        if auto and (shootable or fraction < 1.0)
+                        else None,
                     )
                 except StartFailed:
                     if index == 0:
@@ -291,16 +316,17 @@ def fit(
                         "(the previous stage's result)"
                     )
                     if auto:
-                        chosen = "multiple-shooting"
+                        chosen = fallback
                         reason = f"auto: {message}"
                     break
                 theta = outcome.theta
                 converged, message = outcome.converged, outcome.message
-                if not auto:
+                # the full records are the continuation's own last stage
+                if not auto or (not shootable and t_end >= longest):
                     continue
                 moved = runaway(theta)
                 if moved:
-                    chosen = "multiple-shooting"
+                    chosen = fallback
                     reason = (
                         f"auto: the stage to {t_end:.4g} s {moved} (more than a "
                         f"factor {RUNAWAY_FACTOR:g}): its window does not "
@@ -313,7 +339,7 @@ def fit(
                     and chi2 > DECORRELATED_CHI2
                     and rho > DECORRELATED_AUTOCORRELATION
                 ):
-                    chosen = "multiple-shooting"
+                    chosen = fallback
                     reason = (
                         f"auto: the residuals of the stage to {t_end:.4g} s are "
                         f"decorrelated (reduced chi-square {chi2:.3g}, lag-1 "
@@ -325,12 +351,16 @@ def fit(
                 # (an iteration cap, a flat loss) is left as it is: multiple
                 # shooting would not mend it.
                 if strategy == "auto":
-                    reason = (
-                        "auto: no stage of the continuation decorrelated"
+                    reason = "auto: no stage of the continuation decorrelated" + (
+                        ""
                         if shootable
-                        else "auto: the continuation (multiple shooting needs "
-                        "open-loop position records of one degree of freedom)"
+                        else " (multiple shooting needs open-loop position "
+                        "records of one degree of freedom)"
                     )
+        if chosen == FULL_RECORDS:
+            outcome, _ = output_error(start, 1.0, "output error, full records")
+            theta = outcome.theta
+            converged, message = outcome.converged, outcome.message
         if chosen == "multiple-shooting":
             theta, phases = multiple_shooting(
                 problem,

@@ -68,7 +68,10 @@ def mechanism_parameters(spec: ExperimentFile) -> tuple[str, ...]:
     inertia, a stiffness): every law of a comparison fits them too."""
     if not spec.fit_params_given:
         return ()
-    return tuple(n for n in spec.fit_params if n not in INITIAL_VALUES)
+    # a law's parameter by name (`Fs`) or by its contact's path (`load_friction.Fs`)
+    return tuple(
+        n for n in spec.fit_params if n.rpartition(".")[2] not in INITIAL_VALUES
+    )
 
 
 def parse_models(text: str | None) -> tuple[str, ...]:

@@ -22,7 +22,10 @@ them counts as 0 standard errors and they predict no decrease, so an
 unidentifiable parameter cannot hold a fit up.
 
 The thresholds (`ConvergenceTest`): a last step of at most 0.01 standard
-errors, and a predicted decrease of at most 1e-3 chi-square units (the
+errors, or a predicted minimum that close (a predicted decrease of at most
+1e-4: at the solver's noise floor the accepted steps jitter, on the drive
+train's motor-angle records 0.03 standard errors a step with the minimum
+0.002 away), and a predicted decrease of at most 1e-3 chi-square units (the
 minimum within 0.032 standard errors) or a last step that lowered
 chi-square by at most that much, actually and as predicted (MINPACK's `ftol`
 test: in a curved valley the Gauss-Newton step overshoots, the damped steps
@@ -83,7 +86,9 @@ class ConvergenceTest:
 
     Attributes:
         step_se: converged only where the last accepted step moved no
-            parameter by more than this, in standard errors...
+            parameter by more than this, in standard errors, or the
+            Gauss-Newton step from here would not (its minimum within this
+            many standard errors)...
         decrease_chi2: ...and either the Gauss-Newton step predicts at most
             this decrease of chi-square, or the last step lowered it by at
             most this (actually and as predicted: MINPACK's `ftol` test, for
@@ -102,7 +107,11 @@ class ConvergenceTest:
     def met(self, distance: Distance) -> bool:
         """Whether `distance` passes the statistical test."""
         least = min(distance.decrease_chi2, distance.step_decrease_chi2)
-        return distance.step_se <= self.step_se and least <= self.decrease_chi2
+        # the last step, or the Gauss-Newton step from here (Dennis and
+        # Schnabel's gradient test): where the residuals' numerical noise
+        # jitters the accepted steps, the model's minimum is the better judge
+        near = min(distance.step_se, distance.optimum_se) <= self.step_se
+        return near and least <= self.decrease_chi2
 
 
 #: The final stage's test (module docstring).

@@ -19,6 +19,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import equinox as eqx
+import jax
+import numpy as np
 
 from frictionjax import (
     AbstractFriction,
@@ -345,6 +347,54 @@ class ClassKind(SystemKind):
                 f"{error}"
             ) from None
         return system, {}
+
+    def with_model(self, experiment, model: str, initial: Mapping):
+        """`experiment` with its friction law replaced by `model`'s; for a
+        mechanism with a law per contact, every contact's, each from the
+        values its present law shares with `model`'s, then the file's
+        `[initial.<contact>]`, then the law's defaults."""
+        if issubclass(self.cls, AbstractSystem):
+            return super().with_model(experiment, model, initial)
+        from dataclasses import replace
+
+        system = experiment.system
+        for name in contact_fields(system):
+            old = getattr(system, name)
+            values = {
+                f.name: float(getattr(old, f.name))
+                for f in dataclasses.fields(old)
+                if np.ndim(getattr(old, f.name, None)) == 0
+                and isinstance(
+                    getattr(old, f.name), float | np.floating | np.ndarray | jax.Array
+                )
+            }
+            prefix = f"{name}."
+            values |= {
+                k.removeprefix(prefix): v
+                for k, v in initial.items()
+                if k.startswith(prefix)
+            }
+            law = law_of(model, values)
+            system = eqx.tree_at(lambda s, n=name: getattr(s, n), system, law)
+        system = checked(system, f"experiment {experiment.name!r}")
+        return replace(experiment, system=system, model=model)
+
+    def compared_params(self, model: str, experiments: Sequence) -> tuple[str, ...]:
+        names = super().compared_params(model, experiments)
+        if issubclass(self.cls, AbstractSystem):
+            return names
+        contacts = contact_fields(experiments[0].system)
+        return tuple(f"{c}.{n}" for c in contacts for n in names)
+
+
+def contact_fields(system) -> list[str]:
+    """The fields of `system` that hold a friction law (one per contact of a
+    mechanism with several)."""
+    return [
+        f.name
+        for f in dataclasses.fields(system)
+        if isinstance(getattr(system, f.name, None), AbstractFriction)
+    ]
 
 
 def import_class(path: str, folder: Path, where: str) -> type:

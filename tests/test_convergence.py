@@ -125,7 +125,7 @@ def test_levenberg_marquardt_stops_at_scipys_optimum_within_the_test():
     assert out.converged, out.message
     assert out.message.startswith("converged: last step")
     assert np.all(np.abs(out.theta - reference) / se < 0.032)
-    assert out.distance.step_se <= FINAL.step_se
+    assert min(out.distance.step_se, out.distance.optimum_se) <= FINAL.step_se
     assert out.distance.decrease_chi2 <= FINAL.decrease_chi2
     # the test's numbers, recomputed from the result
     _, g, h, _, _ = linearize(out.theta)
@@ -182,3 +182,15 @@ def test_a_solver_that_ran_its_own_loop_is_judged_by_the_step_that_remains():
     assert not FINAL.met(d)
     _, g, h, _, _ = linearize(reference)
     assert FINAL.met(remaining(g, h, 0.0))
+
+
+def test_a_jittering_step_at_the_models_minimum_is_converged():
+    """Steps of 0.03 standard errors lowering chi-square by the residuals'
+    numerical noise (3e-3), the Gauss-Newton minimum 0.002 standard errors
+    away: converged (the drive train's motor-angle fit); the same steps with
+    the minimum 0.03 away are not."""
+    from identification.convergence import Distance
+
+    assert FINAL.met(Distance(0.028, 5.2e-6, 3.1e-3))
+    assert not FINAL.met(Distance(0.028, 9e-4, 3.1e-3))
+    assert not FINAL.met(Distance(0.028, 2e-3, 5e-4))

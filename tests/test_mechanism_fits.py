@@ -88,6 +88,10 @@ def test_both_angles_determine_both_contacts_and_the_shaft(drive_train):
         assert signal["rms_residual"] == pytest.approx(1e-4, rel=0.1)
     assert slow["unit"] == "rad"
     assert content["identifiability"]["unidentifiable"] == []
+    contacts = content["identifiability"]["contacts"]
+    assert set(contacts) == {"motor_friction", "load_friction"}
+    for entries in contacts.values():
+        assert all(entry["determined"] for entry in entries.values()), entries
     header = (toml.parent / "data" / "slow.csv").read_text().splitlines()[0]
     assert header == "t,motor_angle,load_angle"
 

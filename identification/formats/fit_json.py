@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
+from ..kinds import contact_fields
 from ..observables import signal_unit
+from ..profile import PROFILED_RELATIVE_STDERR
 from .csv import read_json_object
 
 
@@ -27,6 +29,9 @@ def fit_json(report) -> dict:
     hold-out)."""
     solution = report.result
     content = solution.to_json()
+    contacts = contact_fields(report.spec.experiments[0].system)
+    if len(contacts) > 1 and "identifiability" in content:
+        content["identifiability"]["contacts"] = per_contact(content, contacts)
     content["known"] = report.known
     content["solver"] = {
         "solver": type(report.solver.solver).__name__,
@@ -57,6 +62,33 @@ def fit_json(report) -> dict:
     kind = report.spec.experiments[0].options["kind"]
     content |= kind.fit_json(report)
     return content
+
+
+def per_contact(content: dict, contacts: list[str]) -> dict:
+    """For a mechanism with several contacts, what the fit determined of
+    each: `{contact: {parameter: {"relative_stderr", "determined"}}}`, a
+    parameter determined where its relative standard error is finite, at
+    most `PROFILED_RELATIVE_STDERR`, and its profile did not find it
+    unidentifiable."""
+    relative = content.get("relative_stderr", {})
+    unidentifiable = set(content["identifiability"].get("unidentifiable", []))
+    out = {}
+    for contact in contacts:
+        entries = {}
+        for name in content["params"]:
+            if not name.startswith(f"{contact}."):
+                continue
+            rel = relative.get(name)
+            determined = (
+                rel is not None
+                and np.isfinite(rel)
+                and rel <= PROFILED_RELATIVE_STDERR
+                and name not in unidentifiable
+            )
+            entries[name] = {"relative_stderr": rel, "determined": bool(determined)}
+        if entries:
+            out[contact] = entries
+    return out
 
 
 @dataclass(frozen=True)
