@@ -244,9 +244,12 @@ def _loss(system, adjoint):
 @pytest.mark.parametrize(
     "system, where",
     [
-        (
+        # the drive train's own accelerations are the one-body arithmetic
+        # twice; the arm's go through the base's Cholesky solve (lineax)
+        pytest.param(
             fj.DriveTrain(torque_amplitude=0.3),
             lambda s: (s.motor_friction.Fs, s.load_friction.sigma0, s.shaft_stiffness),
+            marks=pytest.mark.slow,
         ),
         (
             fj.TwoLinkArm(),
