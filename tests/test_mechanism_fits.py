@@ -203,4 +203,5 @@ def test_the_example_over_five_seeds(tmp_path):
         assert 0.3 < ratios[-1] < 1.8, (name, ratios[-1])
     # pooled over the nine parameters, 0.7..1.4
     pooled = float(np.sqrt(np.mean(np.square(ratios))))
+    print("spread / stderr:", dict(zip(EXAMPLE_TRUTH, np.round(ratios, 2))), pooled)
     assert 0.7 < pooled < 1.4, (pooled, ratios)

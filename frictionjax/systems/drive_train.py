@@ -73,11 +73,6 @@ class DriveTrain(AbstractMechanism):
         """`(motor_friction, load_friction)`."""
         return (self.motor_friction, self.load_friction)
 
-    def contact_velocities(self, t, q, qd) -> Float[Array, " 2"]:
-        """Each bearing sees its own body's rate, rad/s."""
-        del t, q
-        return qd
-
     def input_force(self, t: ArrayLike, q=None) -> Float[Array, ""]:
         """Motor torque `tau(t)`, N m."""
         del q

@@ -40,7 +40,8 @@ class AbstractMechanism(eqx.Module):
     """A mechanism with `dofs` degrees of freedom and friction contacts.
 
     Subclasses set the class variable `dofs`, and give `contacts`,
-    `contact_velocities`, `input_force`, `initial_positions`,
+    `contact_velocities` (unless contact `i` sees velocity `i`),
+    `input_force`, `initial_positions`,
     `default_duration`, `position_scale`, and either `mass_matrix` with
     `generalised_forces` or `accelerations`.
     """
@@ -60,12 +61,20 @@ class AbstractMechanism(eqx.Module):
     def contacts(self) -> tuple[AbstractFriction, ...]:
         """The friction law of each contact, in the order of the state."""
 
-    @abc.abstractmethod
     def contact_velocities(
         self, t: ArrayLike, q: Float[Array, " dofs"], qd: Float[Array, " dofs"]
     ) -> Float[Array, " contacts"]:
         """The sliding velocity each contact sees, m/s or rad/s; linear in
-        `qd` (its derivative in `qd` is each contact's force direction)."""
+        `qd` (its derivative in `qd` is each contact's force direction).
+        By default contact `i` sees velocity `i` (a law at each joint or on
+        each body), which needs one contact per degree of freedom."""
+        del t, q
+        if len(self.contacts) != self.dofs:
+            raise NotImplementedError(
+                f"{type(self).__name__} has {len(self.contacts)} contacts for "
+                f"{self.dofs} degrees of freedom: give contact_velocities"
+            )
+        return qd
 
     @abc.abstractmethod
     def input_force(self, t: ArrayLike, q=None) -> Float[Array, "*inputs"]:

@@ -87,11 +87,6 @@ class TwoLinkArm(AbstractMechanism):
         """`(shoulder_friction, elbow_friction)`."""
         return (self.shoulder_friction, self.elbow_friction)
 
-    def contact_velocities(self, t, q, qd) -> Float[Array, " 2"]:
-        """Each joint's law sees that joint's relative rate, rad/s."""
-        del t, q
-        return qd
-
     def input_force(self, t: ArrayLike, q=None) -> Float[Array, " 2"]:
         """Joint torques `[tau1, tau2]`, N m."""
         del q
