@@ -328,11 +328,10 @@ class ClassKind(SystemKind):
 
     def build(self, raw, where, friction, folder):
         if friction is not None and not issubclass(self.cls, AbstractSystem):
-            fields = [
-                f.name
-                for f in dataclasses.fields(self.cls)
-                if f.name.endswith("friction")
-            ]
+            try:
+                fields = contact_fields(self.cls())
+            except (TypeError, ValueError):  # no defaults: the next error says
+                fields = []
             raise DataError(
                 f"{where}: model: {self.name} has a law per contact "
                 f"({', '.join(fields) or 'its contacts'}); set each one's values "

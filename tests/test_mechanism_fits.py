@@ -205,3 +205,23 @@ def test_the_example_over_five_seeds(tmp_path):
     pooled = float(np.sqrt(np.mean(np.square(ratios))))
     print("spread / stderr:", dict(zip(EXAMPLE_TRUTH, np.round(ratios, 2))), pooled)
     assert 0.7 < pooled < 1.4, (pooled, ratios)
+
+
+def test_a_written_experiment_file_of_a_mechanism_reads_back(tmp_path):
+    """`design` writes its DESIGN.toml through `experiments_toml`: for a law
+    per contact its values are written by path, and the file reads back to
+    the same systems."""
+    from identification import load_experiments
+    from identification.formats.toml import experiments_toml
+
+    toml = tmp_path / "EXPERIMENTS.toml"
+    toml.write_text(drive_train_toml())
+    spec = load_experiments(toml)
+    text = experiments_toml(spec, list(spec.experiments), "written")
+    assert "motor_friction.Fs = " in text and "\nFs = " not in text
+    again = tmp_path / "again" / "EXPERIMENTS.toml"
+    again.parent.mkdir()
+    again.write_text(text)
+    read = load_experiments(again)
+    for before, after in zip(spec.experiments, read.experiments):
+        assert before.system == after.system, before.name

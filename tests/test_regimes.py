@@ -15,15 +15,15 @@ from frictionjax.cli.main import main
 
 CASES = [(regime, release) for regime in REGIMES for release in (False, True)]
 
-#: Open in issue 30: on the presliding-plus-sliding drags alone `auto` leaves
-#: the continuation (its 5 s stage decorrelates) and multiple shooting stalls
-#: far above the noise (loss 3.2e6 against 8e3 with 200-sample windows, 2.4e7
-#: with 100), more than ten minutes without converging.
-#: And on the presliding drags alone the Gauss-Newton matrix is singular at
-#: the result (Vs along its null space), so every standard error is
-#: infinite; Vs is named unidentifiable, while sigma1 sits at 1.2e5 N s/m
-#: (truth 200) with its profile undecided within the time budget.
-STALLS = {("presliding+sliding", False), ("presliding", False)}
+#: Open in issue 30: on the presliding drags alone the Gauss-Newton matrix
+#: is singular at the result (Vs along its null space), so every standard
+#: error is infinite; Vs is named unidentifiable, while sigma1 sits at
+#: 1.2e5 N s/m (truth 200) with its profile undecided within the time
+#: budget. (The presliding-plus-sliding drags alone, listed here before,
+#: converge since the convergence test also accepts a Gauss-Newton minimum
+#: within 0.01 standard errors: 540 s in the slow run, against 49 s for the
+#: stick-slip regime, far over the fit-time target.)
+STALLS = {("presliding", False)}
 
 
 @pytest.mark.slow

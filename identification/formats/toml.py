@@ -470,8 +470,17 @@ def _toml_value(value) -> str:
 def _law_values(experiment) -> dict:
     from frictionjax.models import parameter_values
 
-    from ..kinds import friction_field
+    from ..kinds import contact_fields, friction_field
 
+    contacts = contact_fields(experiment.system)
+    if len(contacts) > 1:  # a law per contact: its values by path
+        return {
+            f"{contact}.{name}": value
+            for contact in contacts
+            for name, value in parameter_values(
+                getattr(experiment.system, contact)
+            ).items()
+        }
     path = friction_field(experiment.system)
     law = experiment.system
     for key in path.split("."):
