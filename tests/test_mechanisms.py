@@ -5,6 +5,8 @@ arm's closed form is its Lagrangian's Euler-Lagrange equation (finite
 differences); energy balances; each contact's bristle bound; reverse mode
 equals forward mode; batches and sweeps; what a record may measure."""
 
+import dataclasses
+
 import diffrax
 import equinox as eqx
 import jax
@@ -281,7 +283,8 @@ def test_reverse_mode_equals_forward_mode(system, where):
 
 def test_a_batch_and_a_sweep_of_drive_trains():
     """`simulate_batch` (the fused loop) gives each run's `simulate`, and
-    `sweep` over the shaft and the load runs every point."""
+    `sweep` over the shaft and the load runs every point, fused and by
+    `vmap` alike."""
     stiffness = np.array([10.0, 20.0, 40.0])
     systems = jax.vmap(
         lambda k: eqx.tree_at(lambda s: s.shaft_stiffness, fj.DriveTrain(), k)
@@ -294,16 +297,24 @@ def test_a_batch_and_a_sweep_of_drive_trains():
         np.testing.assert_allclose(
             np.asarray(batch.ys[i]), np.asarray(one.ys), rtol=1e-6, atol=1e-9
         )
-    result = fj.sweep(
-        fj.DriveTrain(),
-        fj.grid(shaft_stiffness=[10.0, 40.0], load_inertia=[5e-3, 2e-2]),
-        solver=solver,
-        duration=1.0,
-        progress=False,
+    points = fj.grid(shaft_stiffness=[10.0, 40.0], load_inertia=[5e-3, 2e-2])
+    fused, vmapped = (
+        fj.sweep(
+            fj.DriveTrain(),
+            points,
+            solver=dataclasses.replace(solver, batch_loop=loop),
+            duration=1.0,
+            progress=False,
+        )
+        for loop in ("fused", "vmap")
     )
-    assert result.size == 4
-    assert np.all(result.stats["result"] == 0)
-    assert np.all(np.isfinite(result.metrics["max_amplitude"]))
+    for result in (fused, vmapped):
+        assert result.size == 4
+        assert np.all(result.stats["result"] == 0)
+        assert np.all(np.isfinite(result.metrics["max_amplitude"]))
+    np.testing.assert_allclose(
+        fused.metrics["max_amplitude"], vmapped.metrics["max_amplitude"], rtol=1e-6
+    )
 
 
 def test_what_a_record_may_measure():
