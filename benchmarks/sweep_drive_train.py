@@ -28,6 +28,7 @@ Writes results/sweep_drive_train.json and .md and prints the table.
 """
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -130,9 +131,10 @@ def fj_subset(pts, idx, rtol) -> np.ndarray:
     return np.asarray(batch.q)
 
 
-def numbalsoda_solver(rtol):
-    """`solve(amplitude, k, Jl) -> q (samples, 2)` by numbalsoda LSODA, the
-    drive train's equations compiled once (the run's values as data)."""
+@functools.lru_cache(maxsize=1)
+def numbalsoda_solver():
+    """`solve(amplitude, k, Jl, rtol) -> q (samples, 2)` by numbalsoda LSODA,
+    the drive train's equations compiled once (the run's values as data)."""
     import numba as nb
     from numbalsoda import lsoda, lsoda_sig
 
@@ -165,11 +167,11 @@ def numbalsoda_solver(rtol):
 
     address = rhs.address
     grid = np.linspace(0.0, DURATION, int(round(DURATION / DT)) + 1)
-    # atol on the angles is rtol/100 rad per 0.1 rad of scale (SolverConfig's)
-    atol = rtol * 1e-2 / 0.1 * 0.1
 
-    def solve(amplitude, k, load_inertia):
+    def solve(amplitude, k, load_inertia, rtol):
         data = np.array([amplitude, k, load_inertia])
+        # atol rtol/100 rad, SolverConfig's on the angles (scale 0.1 rad)
+        atol = rtol * 1e-2
         usol, ok = lsoda(address, np.zeros(6), grid, data=data, rtol=rtol, atol=atol)
         if not ok:
             raise RuntimeError(f"numbalsoda failed at {data}")
@@ -191,10 +193,10 @@ def calibrate(pts, idx, refs):
                 time.perf_counter() - start,
             )
         )
-        solve = numbalsoda_solver(rtol)
+        solve = numbalsoda_solver()
         start = time.perf_counter()
         try:
-            q = np.stack([solve(*(pts[n][i] for n in pts)) for i in idx])
+            q = np.stack([solve(*(pts[n][i] for n in pts), rtol) for i in idx])
             error = float(np.max(np.abs(q - refs)))
         except RuntimeError:
             error = math.inf
@@ -238,12 +240,12 @@ def time_frictionjax(pts, rtol):
 
 
 def time_numbalsoda(pts, rtol):
-    solve = numbalsoda_solver(rtol)
-    solve(0.2, 20.0, 1e-2)  # compiled
+    solve = numbalsoda_solver()
+    solve(0.2, 20.0, 1e-2, rtol)  # compiled
     n = pts["torque_amplitude"].size
     cpu, wall = time.process_time(), time.perf_counter()
     for i in range(n):
-        solve(*(pts[name][i] for name in pts))
+        solve(*(pts[name][i] for name in pts), rtol)
     return {"cpu_s": time.process_time() - cpu, "wall_s": time.perf_counter() - wall}
 
 

@@ -19,8 +19,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import equinox as eqx
-import jax
-import numpy as np
 
 from frictionjax import (
     AbstractFriction,
@@ -33,6 +31,7 @@ from frictionjax.models import (
     RELEASE_PROFILES,
     friction_from_values,
     make_forcing,
+    parameter_values,
 )
 from frictionjax.systems import DragSystem, DriveTrain, Linkage, TwoLinkArm
 
@@ -358,15 +357,7 @@ class ClassKind(SystemKind):
 
         system = experiment.system
         for name in contact_fields(system):
-            old = getattr(system, name)
-            values = {
-                f.name: float(getattr(old, f.name))
-                for f in dataclasses.fields(old)
-                if np.ndim(getattr(old, f.name, None)) == 0
-                and isinstance(
-                    getattr(old, f.name), float | np.floating | np.ndarray | jax.Array
-                )
-            }
+            values = parameter_values(getattr(system, name))
             prefix = f"{name}."
             values |= {
                 k.removeprefix(prefix): v
@@ -388,12 +379,9 @@ class ClassKind(SystemKind):
 
 def contact_fields(system) -> list[str]:
     """The fields of `system` that hold a friction law (one per contact of a
-    mechanism with several)."""
-    return [
-        f.name
-        for f in dataclasses.fields(system)
-        if isinstance(getattr(system, f.name, None), AbstractFriction)
-    ]
+    mechanism with several; `AbstractMechanism.contact_names`), none for a
+    system that is no mechanism (the carriage's closed loop)."""
+    return list(getattr(system, "contact_names", ()))
 
 
 def import_class(path: str, folder: Path, where: str) -> type:

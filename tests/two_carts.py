@@ -27,10 +27,6 @@ class TwoCarts(fj.AbstractMechanism):
     amplitude: float | Float[Array, ""] = fj.parameter(4.0, unit="N")
     frequency: float | Float[Array, ""] = fj.parameter(1.0, lower=0.0, unit="Hz")
 
-    @property
-    def contacts(self):
-        return (self.floor1, self.floor2, self.rubbing)
-
     def contact_velocities(self, t, q, qd):
         # each cart on the floor, and the second relative to the first
         return jnp.stack([qd[0], qd[1], qd[1] - qd[0]])

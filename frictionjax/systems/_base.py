@@ -45,9 +45,9 @@ class AbstractSystem(AbstractMechanism):
         return v
 
     @property
-    def contacts(self) -> tuple[AbstractFriction]:
-        """The one contact's law, `(friction,)`."""
-        return (self.friction,)
+    def contact_names(self) -> tuple[str]:
+        """The one contact's law is the `friction` field."""
+        return ("friction",)
 
     def contact_velocities(self, t, q, qd) -> Float[Array, " 1"]:
         del q

@@ -68,11 +68,6 @@ class DriveTrain(AbstractMechanism):
     qm0: float | Float[Array, ""] = parameter(0.0, unit="rad")
     ql0: float | Float[Array, ""] = parameter(0.0, unit="rad")
 
-    @property
-    def contacts(self) -> tuple[AbstractFriction, AbstractFriction]:
-        """`(motor_friction, load_friction)`."""
-        return (self.motor_friction, self.load_friction)
-
     def input_force(self, t: ArrayLike, q=None) -> Float[Array, ""]:
         """Motor torque `tau(t)`, N m."""
         del q

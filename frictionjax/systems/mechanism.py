@@ -25,6 +25,7 @@ The one-degree-of-freedom systems (`AbstractSystem`) are the case `n = 1`,
 """
 
 import abc
+import dataclasses
 
 import equinox as eqx
 import jax
@@ -39,8 +40,9 @@ from ..parameters import check_bounds
 class AbstractMechanism(eqx.Module):
     """A mechanism with `dofs` degrees of freedom and friction contacts.
 
-    Subclasses set the class variable `dofs`, and give `contacts`,
-    `contact_velocities` (unless contact `i` sees velocity `i`),
+    Subclasses set the class variable `dofs`, and give their contacts' laws
+    as fields (`contacts` collects them), `contact_velocities` (unless
+    contact `i` sees velocity `i`),
     `input_force`, `initial_positions`,
     `default_duration`, `position_scale`, and either `mass_matrix` with
     `generalised_forces` or `accelerations`.
@@ -57,9 +59,20 @@ class AbstractMechanism(eqx.Module):
         check_bounds(self)
 
     @property
-    @abc.abstractmethod
+    def contact_names(self) -> tuple[str, ...]:
+        """The fields that hold the contacts' laws, in the order of the
+        state: every field whose value is a friction law, in declaration
+        order (the paths a fit names their parameters by)."""
+        return tuple(
+            f.name
+            for f in dataclasses.fields(self)
+            if isinstance(getattr(self, f.name, None), AbstractFriction)
+        )
+
+    @property
     def contacts(self) -> tuple[AbstractFriction, ...]:
         """The friction law of each contact, in the order of the state."""
+        return tuple(getattr(self, name) for name in self.contact_names)
 
     def contact_velocities(
         self, t: ArrayLike, q: Float[Array, " dofs"], qd: Float[Array, " dofs"]
@@ -172,34 +185,27 @@ class AbstractMechanism(eqx.Module):
             [q0, qd0, *(law.initial_state() for law in self.contacts)]
         )
 
+    def _contact_terms(self, t, y):
+        """Each contact's force and the rate of its state at `y`."""
+        n = self.dofs
+        vrel = self.contact_velocities(t, y[:n], y[n : 2 * n])
+        pairs = list(enumerate(zip(self.contacts, self.contact_states(y))))
+        forces = jnp.stack([law.force(vrel[i], z) for i, (law, z) in pairs])
+        rates = [jnp.atleast_1d(law.state_rhs(vrel[i], z)) for i, (law, z) in pairs]
+        return forces, rates
+
     def vector_field(self, t, y, args=None) -> Float[Array, " state"]:
         """`dy/dt` (diffrax signature)."""
         del args
         n = self.dofs
         q, qd = y[:n], y[n : 2 * n]
-        states = self.contact_states(y)
-        vrel = self.contact_velocities(t, q, qd)
-        laws = self.contacts
-        forces = jnp.stack(
-            [law.force(vrel[i], z) for i, (law, z) in enumerate(zip(laws, states))]
-        )
-        rates = [
-            jnp.atleast_1d(law.state_rhs(vrel[i], z))
-            for i, (law, z) in enumerate(zip(laws, states))
-        ]
+        forces, rates = self._contact_terms(t, y)
         qdd = self.accelerations(t, q, qd, forces)
         return jnp.concatenate([qd, qdd, *rates])
 
     def contact_forces(self, t, y) -> Float[Array, " contacts"]:
         """Each contact's friction force (N or N m) at state `y`."""
-        n = self.dofs
-        vrel = self.contact_velocities(t, y[:n], y[n : 2 * n])
-        return jnp.stack(
-            [
-                law.force(vrel[i], z)
-                for i, (law, z) in enumerate(zip(self.contacts, self.contact_states(y)))
-            ]
-        )
+        return self._contact_terms(t, y)[0]
 
     def friction_force(self, t, y) -> Float[Array, "*contacts"]:
         """The friction forces at state `y`: one per contact (N or N m)."""

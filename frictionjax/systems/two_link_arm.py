@@ -82,11 +82,6 @@ class TwoLinkArm(AbstractMechanism):
     q10: float | Float[Array, ""] = parameter(0.0, unit="rad")
     q20: float | Float[Array, ""] = parameter(0.0, unit="rad")
 
-    @property
-    def contacts(self) -> tuple[AbstractFriction, AbstractFriction]:
-        """`(shoulder_friction, elbow_friction)`."""
-        return (self.shoulder_friction, self.elbow_friction)
-
     def input_force(self, t: ArrayLike, q=None) -> Float[Array, " 2"]:
         """Joint torques `[tau1, tau2]`, N m."""
         del q
