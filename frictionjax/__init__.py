@@ -1,7 +1,9 @@
 """frictionjax: differentiable simulation of mechanical linkages with friction.
 
 Importing the package turns on float64 in JAX (the bristle state of LuGre,
-about 1e-5 m, and tight tolerances need it) and nothing else: the names below
+about 1e-5 m, and tight tolerances need it), selects XLA's CPU code
+generator that compiles this package's programs fastest
+(`frictionjax.xla_settings`), and nothing else: the names below
 load their modules on first use, so that a program such as the command line
 can choose settings read when equinox and diffrax are imported
 (`EQX_ON_ERROR`) or at JAX's first compilation (the persistent cache) first.
@@ -12,7 +14,11 @@ import sys
 import types
 from typing import TYPE_CHECKING
 
-import jax
+from . import xla_settings
+
+xla_settings.apply_cpu_flags()  # before JAX creates its CPU backend
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -78,6 +84,7 @@ _EXPORTS = {
     "grid": ".sweep",
     "sweep": ".sweep",
     "clear_caches": ".programs",
+    "enable_compilation_cache": ".cli.common",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -113,6 +120,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
+    from .cli.common import enable_compilation_cache as enable_compilation_cache
     from .controllers import ClosedLoop as ClosedLoop
     from .controllers import EMPSController as EMPSController
     from .controllers import SampledRecord as SampledRecord

@@ -384,8 +384,26 @@ def reference_path(reference, **params) -> Path:
         # a reference of another module: all of that module's code
         code += _code_text(module)
     digest = hashlib.sha256((reference.__name__ + text + code).encode()).hexdigest()
-    folder = Path(__file__).resolve().parent.parent / ".pytest_cache" / "references"
-    return folder / f"{reference.__name__}_{digest[:20]}.npz"
+    return COMPUTED_REFERENCES / f"{reference.__name__}_{digest[:20]}.npz"
+
+
+#: Where `cached` keeps the references it computes (per checkout).
+COMPUTED_REFERENCES = (
+    Path(__file__).resolve().parent.parent / ".pytest_cache" / "references"
+)
+
+#: References kept with the tests (`python tests/store_references.py`), so a
+#: fresh clone does not spend minutes recomputing them: the same files, by
+#: the same names, as `COMPUTED_REFERENCES` holds. A change to a reference's
+#: code or arguments changes its name, and the reference is computed afresh.
+STORED_REFERENCES = Path(__file__).resolve().parent / "references"
+
+
+def has_reference(reference, **params) -> bool:
+    """Whether `cached(reference, **params)` finds its result without
+    computing it."""
+    path = reference_path(reference, **params)
+    return (STORED_REFERENCES / path.name).exists() or path.exists()
 
 
 def save_reference(reference, ts, ys, **params) -> None:
@@ -393,13 +411,15 @@ def save_reference(reference, ts, ys, **params) -> None:
     path = reference_path(reference, **params)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, ts=ts, ys=ys)
+    arguments = json.dumps(params, sort_keys=True, default=repr)
+    np.savez(tmp, ts=ts, ys=ys, reference=reference.__name__, params=arguments)
     tmp.replace(path)
 
 
 def cached(reference, **params):
-    """`reference(**params)` (a `(ts, ys)` pair), computed once per checkout and
-    kept under `.pytest_cache/references/`.
+    """`reference(**params)` (a `(ts, ys)` pair): from `STORED_REFERENCES`
+    where it is kept with the tests, else computed once per checkout and kept
+    under `.pytest_cache/references/`.
 
     The references are slow (Radau at rtol 1e-10 on a stiff LuGre run takes
     tens of seconds) and independent of the project's code, so reusing them
@@ -407,9 +427,10 @@ def cached(reference, **params):
     and the reference code (`reference_path`).
     """
     path = reference_path(reference, **params)
-    if path.exists():
-        data = np.load(path)
-        return data["ts"], data["ys"]
+    for candidate in (STORED_REFERENCES / path.name, path):
+        if candidate.exists():
+            data = np.load(candidate)
+            return data["ts"], data["ys"]
     ts, ys = reference(**params)
     save_reference(reference, ts, ys, **params)
     return ts, ys

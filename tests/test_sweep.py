@@ -12,7 +12,7 @@ from concurrent.futures import ProcessPoolExecutor
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import cached, linkage_reference, reference_path, save_reference
+from helpers import cached, has_reference, linkage_reference, save_reference
 
 import frictionjax as fj
 from frictionjax.metrics import (
@@ -53,9 +53,7 @@ def references():
     cases = [("lugre", tr, z) for tr in RELEASE_TIMES for z in ZETAS]
     cases += [("coulomb", tr, None) for tr in RELEASE_TIMES]
     params = {case: _reference_params(*case) for case in cases}
-    missing = [
-        c for c in cases if not reference_path(linkage_reference, **params[c]).exists()
-    ]
+    missing = [c for c in cases if not has_reference(linkage_reference, **params[c])]
     computed = {}
     if missing:
         # spawn, not fork: the test process already runs JAX threads.
