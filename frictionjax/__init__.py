@@ -1,9 +1,7 @@
 """frictionjax: differentiable simulation of mechanical linkages with friction.
 
 Importing the package turns on float64 in JAX (the bristle state of LuGre,
-about 1e-5 m, and tight tolerances need it), selects XLA's CPU code
-generator that compiles this package's programs fastest
-(`frictionjax.xla_settings`), and nothing else: the names below
+about 1e-5 m, and tight tolerances need it) and nothing else: the names below
 load their modules on first use, so that a program such as the command line
 can choose settings read when equinox and diffrax are imported
 (`EQX_ON_ERROR`) or at JAX's first compilation (the persistent cache) first.
@@ -14,11 +12,7 @@ import sys
 import types
 from typing import TYPE_CHECKING
 
-from . import xla_settings
-
-xla_settings.apply_cpu_flags()  # before JAX creates its CPU backend
-
-import jax  # noqa: E402
+import jax
 
 jax.config.update("jax_enable_x64", True)
 

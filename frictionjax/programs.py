@@ -62,7 +62,11 @@ def _folder() -> Path | None:
 
 
 def compile_flat(
-    name: str, fn: Callable, args: Sequence[jax.Array], key: str
+    name: str,
+    fn: Callable,
+    args: Sequence[jax.Array],
+    key: str,
+    compiler_options: dict | None = None,
 ) -> Callable:
     """Compile `fn(*args)` (a function of arrays only), through a stored
     `jax.export` artifact where the persistent cache is on.
@@ -74,13 +78,16 @@ def compile_flat(
         args: example arguments (arrays, possibly sharded).
         key: text naming everything else the program depends on (static
             configuration, tree structure).
+        compiler_options: XLA options for this program's compilation
+            (`jax.stages.Lowered.compile`); they do not change the stored
+            artifact, which is the program before XLA compiles it.
 
     Returns:
         The compiled callable, taking arguments like `args`.
     """
     folder = _folder()
     if folder is None or not _can_serialize():
-        return jax.jit(fn).lower(*args).compile()
+        return jax.jit(fn).lower(*args).compile(compiler_options)
     signature = [
         (tuple(a.shape), str(a.dtype), str(getattr(a, "sharding", None))) for a in args
     ]
@@ -100,7 +107,7 @@ def compile_flat(
         except NotImplementedError:
             # e.g. equinox's runtime checks as host callbacks (EQX_ON_ERROR
             # other than nan), which jax.export cannot serialize
-            return jax.jit(fn).lower(*args).compile()
+            return jax.jit(fn).lower(*args).compile(compiler_options)
         try:
             folder.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
@@ -108,10 +115,16 @@ def compile_flat(
             tmp.replace(path)
         except OSError:
             pass  # a read-only cache only costs the next start its tracing
-    return jax.jit(exported.call).lower(*args).compile()
+    return jax.jit(exported.call).lower(*args).compile(compiler_options)
 
 
-def compile_tree(name: str, fn: Callable, args: tuple, key: str = "") -> Callable:
+def compile_tree(
+    name: str,
+    fn: Callable,
+    args: tuple,
+    key: str = "",
+    compiler_options: dict | None = None,
+) -> Callable:
     """`compile_flat` for a function of PyTrees (equinox Modules among them).
 
     The array leaves of `args` become the program's arguments; everything
@@ -126,6 +139,7 @@ def compile_tree(name: str, fn: Callable, args: tuple, key: str = "") -> Callabl
         args: example arguments.
         key: further text the program depends on (e.g. the function's
             module and name).
+        compiler_options: XLA options for its compilation (`compile_flat`).
 
     Returns:
         A callable taking arguments of the same structure as `args` (new
@@ -145,6 +159,7 @@ def compile_tree(name: str, fn: Callable, args: tuple, key: str = "") -> Callabl
         key="\n".join(
             [key, repr(treedef), repr(static_def)] + [repr(s) for s in static_leaves]
         ),
+        compiler_options=compiler_options,
     )
 
     def call(*args):

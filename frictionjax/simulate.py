@@ -1,6 +1,7 @@
 """Integrate one system, or a batch of them, over time and sample it on a
 regular grid."""
 
+import functools
 from collections.abc import Callable
 
 import diffrax
@@ -13,6 +14,7 @@ from .parameters import canonical
 from .solver import SolverConfig
 from .solvers.fused import solve_batch
 from .systems import AbstractMechanism
+from .xla_settings import at_top_level, compile_time_options
 
 
 class Trajectory(eqx.Module):
@@ -232,9 +234,24 @@ def simulate(
     return _simulate(canonical(system), float(duration), float(dt), solver, adjoint)
 
 
-@eqx.filter_jit
 def _simulate(system, duration, dt, solver, adjoint) -> Trajectory:
-    return _solve(system, duration, dt, solver, adjoint)
+    return _simulate_program(top_level=at_top_level())(
+        system, duration, dt, solver, adjoint
+    )
+
+
+@functools.cache
+def _simulate_program(top_level: bool):
+    """`_solve` jitted, made at the first simulation (so that the compiler
+    options are chosen after the command line has set up its cache). JAX
+    takes compiler options only for a program it compiles on its own, not
+    for one traced inside another (`jax.grad`, `jax.vmap`, a jit)."""
+
+    def _simulate(system, duration, dt, solver, adjoint) -> Trajectory:
+        return _solve(system, duration, dt, solver, adjoint)
+
+    options = compile_time_options() if top_level else {}
+    return eqx.filter_jit(_simulate, compiler_options=options or None)
 
 
 def simulate_runs(

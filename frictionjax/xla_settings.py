@@ -1,88 +1,79 @@
-"""XLA CPU settings this package applies when it is imported.
+"""XLA compiler options for the programs whose compilation is most of a
+user's wait: one `simulate`, and a fit's loss and Gauss-Newton evaluations.
 
-XLA's CPU backend (jaxlib 0.5.3 and later) generates code for its fusions by
-default with its MLIR "fusion emitters". On this package's programs, which
-are thousands of small scalar operations inside a solver's while loop, those
-take about twice as long to compile as XLA's older elemental emitters, and
-the code they make runs slower, not faster (`benchmarks/compile_time.py`,
-benchmarks/README.md, "Compilation"). `--xla_cpu_use_fusion_emitters=false`
-selects the older emitters.
+XLA's CPU backend generates the code of its fused kernels, by default, with
+its MLIR "fusion emitters". On those programs (thousands of small scalar
+operations inside a solver's while loop) the older elemental emitters,
+`xla_cpu_use_fusion_emitters=False`, compile about a third faster and run
+as fast or faster (`benchmarks/compile_time.py`; benchmarks/README.md,
+"Compilation"). The batched sweep is the other way round: its fused loop
+over 24 lanes runs about a third slower with the older emitters, so sweeps,
+and every other program, keep XLA's default.
 
-XLA reads `XLA_FLAGS` once, when JAX creates its first backend, and it ends
-the process on a flag it does not know. So the flag is added only
+The option is given per program (`jax.jit(..., compiler_options=...)`), not
+through `XLA_FLAGS`: XLA refuses an option it does not know with an error
+that can be caught (it ends the process on an unknown flag), and nothing
+else a user compiles in the process changes. It is used only
 
-- where the installed jaxlib is one of the releases known to have it
-  (`FLAG_RELEASES`);
-- where `XLA_FLAGS` does not set it already (a user's own choice is kept);
-- where no JAX backend exists yet (importing `frictionjax` before computing
-  anything with JAX; otherwise nothing changes);
-- and not where `FRICTIONJAX_XLA_FLAGS=off`.
+- on the CPU backend;
+- where the installed jaxlib accepts it (checked once, by compiling a
+  one-operation program with it);
+- where `XLA_FLAGS` does not mention it (a user's own choice is kept);
+- and not where `FRICTIONJAX_XLA_OPTIONS=off`.
 
-The flag changes how XLA generates code, not what it computes: results
-agree with the default emitters to rounding.
+The option changes how XLA generates code, not what it computes: results
+agree with the default emitters to rounding (`tests/test_xla_settings.py`).
 """
 
-import importlib.metadata
+import functools
 import os
 
-FUSION_EMITTERS_FLAG = "--xla_cpu_use_fusion_emitters=false"
+FUSION_EMITTERS_OPTION = "xla_cpu_use_fusion_emitters"
 
-#: jaxlib releases (major, minor) that know `FUSION_EMITTERS_FLAG`: it is in
-#: the libraries of 0.5.3, 0.6.2, 0.8.0 and 0.10.2 (and not in 0.4.38).
-FLAG_RELEASES = ((0, 5), (0, 11))
-
-#: Set to "off" to leave `XLA_FLAGS` as it is.
-OPT_OUT_ENV = "FRICTIONJAX_XLA_FLAGS"
+#: Set to "off" to compile every program with XLA's defaults.
+OPT_OUT_ENV = "FRICTIONJAX_XLA_OPTIONS"
 
 
-def _release(version: str) -> tuple[int, int, int]:
-    parts = []
-    for piece in version.split(".")[:3]:
-        digits = "".join(ch for ch in piece if ch.isdigit())
-        parts.append(int(digits) if digits else 0)
-    return tuple(parts + [0] * (3 - len(parts)))  # type: ignore[return-value]
-
-
-def jaxlib_knows_flag(version: str) -> bool:
-    """Whether jaxlib `version` (e.g. "0.10.2") has `FUSION_EMITTERS_FLAG`:
-    from 0.5.3 up to (not including) the first minor release not yet
-    checked, `FLAG_RELEASES[1]`."""
-    release = _release(version)
-    return (0, 5, 3) <= release and release[:2] < FLAG_RELEASES[1]
-
-
-def _backends_exist() -> bool:
-    try:
-        from jax._src import xla_bridge
-    except ImportError:
-        return False
-    check = getattr(xla_bridge, "backends_are_initialized", None)
-    if check is not None:
-        return bool(check())
-    return bool(getattr(xla_bridge, "_backends", {}))
-
-
-def cpu_flags_to_add(environ: dict, jaxlib_version: str) -> str:
-    """The flags `apply_cpu_flags` would add to `environ["XLA_FLAGS"]` for
-    `jaxlib_version` ("" for none), backends aside."""
+def wanted_options(environ: dict, backend: str) -> dict:
+    """The options `compile_time_options` would try, for an environment and
+    a JAX backend name, before checking that jaxlib accepts them."""
     if environ.get(OPT_OUT_ENV, "").strip().lower() == "off":
-        return ""
-    if "xla_cpu_use_fusion_emitters" in environ.get("XLA_FLAGS", ""):
-        return ""
-    if not jaxlib_knows_flag(jaxlib_version):
-        return ""
-    return FUSION_EMITTERS_FLAG
+        return {}
+    if FUSION_EMITTERS_OPTION in environ.get("XLA_FLAGS", ""):
+        return {}
+    if backend != "cpu":
+        return {}
+    return {FUSION_EMITTERS_OPTION: False}
 
 
-def apply_cpu_flags() -> str:
-    """Add `FUSION_EMITTERS_FLAG` to `XLA_FLAGS` where that is safe (see the
-    module's docstring). Returns the flags added ("" for none)."""
+@functools.cache
+def compile_time_options() -> dict:
+    """Compiler options (`jax.jit(compiler_options=...)`) for programs whose
+    compilation takes longer than their run: `{}` where none apply (see the
+    module's docstring).
+
+    The first call creates JAX's backend and compiles a one-operation
+    program, so call it only where a compilation is about to happen anyway
+    (after `enable_compilation_cache`, where that is wanted)."""
+    import jax
+
+    options = wanted_options(os.environ, jax.default_backend())
+    if not options:
+        return {}
     try:
-        version = importlib.metadata.version("jaxlib")
-    except importlib.metadata.PackageNotFoundError:
-        return ""
-    added = cpu_flags_to_add(os.environ, version)
-    if not added or _backends_exist():
-        return ""
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {added}".strip()
-    return added
+        jax.jit(lambda x: x + 1).lower(1.0).compile(compiler_options=options)
+    except Exception:  # an older or newer jaxlib without the option
+        return {}
+    return dict(options)
+
+
+def at_top_level() -> bool:
+    """Whether JAX is not tracing (no jit, grad or vmap around the caller),
+    where a program may carry its own compiler options. `False` where this
+    JAX does not say (its trace context is not public API)."""
+    try:
+        from jax._src import core
+
+        return bool(core.trace_ctx.is_top_level())
+    except (ImportError, AttributeError):
+        return False

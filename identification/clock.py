@@ -11,6 +11,7 @@ import equinox as eqx
 import jax
 
 from frictionjax.programs import ProgramCache, compile_tree, source_digest
+from frictionjax.xla_settings import compile_time_options
 
 from .evaluate import STORED
 
@@ -126,6 +127,7 @@ class Clock:
                 args,
                 key=f"identification.{name}\n{source_digest(_SOURCE)}\n"
                 f"{user_source_digest(args)}",
+                compiler_options=compile_time_options(),
             ),
         )
         if not kept:

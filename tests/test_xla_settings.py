@@ -1,44 +1,45 @@
-"""The XLA CPU flag the package sets at import: when it is added, and that
-it changes how XLA generates code, not what a simulation computes."""
+"""The XLA option the package compiles `simulate` and the fit's evaluations
+with: when it is used, and that it changes how XLA generates code, not what
+a simulation computes."""
 
-import importlib.metadata
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
+import jax
 
 from frictionjax import xla_settings
-from frictionjax.xla_settings import FUSION_EMITTERS_FLAG, cpu_flags_to_add
+from frictionjax.xla_settings import FUSION_EMITTERS_OPTION, wanted_options
 
 ROOT = Path(__file__).resolve().parent.parent
+OPTION = {FUSION_EMITTERS_OPTION: False}
 
 
-def test_the_flag_is_added_only_where_safe():
-    assert cpu_flags_to_add({}, "0.10.2") == FUSION_EMITTERS_FLAG
-    assert cpu_flags_to_add({}, "0.5.3") == FUSION_EMITTERS_FLAG
-    # releases that do not have the flag, or were not checked for it
-    assert cpu_flags_to_add({}, "0.4.38") == ""
-    assert cpu_flags_to_add({}, "0.5.2") == ""
-    assert cpu_flags_to_add({}, "0.11.0") == ""
-    assert cpu_flags_to_add({}, "1.0.0") == ""
-    # a user's own setting, either way, is kept; the opt-out is honoured
+def test_the_option_is_wanted_only_where_it_helps_and_is_not_overridden():
+    assert wanted_options({}, "cpu") == OPTION
+    assert wanted_options({"XLA_FLAGS": "--xla_dump_to=/tmp/x"}, "cpu") == OPTION
+    # other backends, a user's own setting, the opt-out
+    assert wanted_options({}, "gpu") == {}
     own = {"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}
-    assert cpu_flags_to_add(own, "0.10.2") == ""
-    assert cpu_flags_to_add({"FRICTIONJAX_XLA_FLAGS": "off"}, "0.10.2") == ""
-    assert cpu_flags_to_add({"XLA_FLAGS": "--xla_dump_to=/tmp/x"}, "0.10.2") == (
-        FUSION_EMITTERS_FLAG
-    )
+    assert wanted_options(own, "cpu") == {}
+    assert wanted_options({"FRICTIONJAX_XLA_OPTIONS": "off"}, "cpu") == {}
 
 
-def test_importing_the_package_set_the_flag_here():
-    version = importlib.metadata.version("jaxlib")
-    if not xla_settings.jaxlib_knows_flag(version):
-        pytest.skip(f"jaxlib {version} is outside {xla_settings.FLAG_RELEASES}")
-    flags = os.environ.get("XLA_FLAGS", "")
-    assert "xla_cpu_use_fusion_emitters" in flags
+def test_this_jaxlib_accepts_the_option_and_a_traced_simulation_runs():
+    import frictionjax as fj
+
+    if jax.default_backend() == "cpu" and "fusion_emitters" not in os.environ.get(
+        "XLA_FLAGS", ""
+    ):
+        assert xla_settings.compile_time_options() == OPTION
+    assert xla_settings.at_top_level()
+    # Inside a trace the program is compiled by its caller, without options.
+    system = fj.Linkage(friction=fj.LuGre(), forcing=fj.LinearRelease(0.3))
+    inside = jax.jit(lambda: fj.simulate(system, duration=0.4).x[-1])()
+    outside = fj.simulate(system, duration=0.4).x[-1]
+    assert abs(float(inside) - float(outside)) <= 1e-12
 
 
 CHILD = r"""
@@ -48,7 +49,8 @@ import frictionjax as fj
 system = fj.Linkage(friction=fj.LuGre.from_damping_ratio(0.5),
                     forcing=fj.LinearRelease(release_time=0.3))
 traj = fj.simulate(system, duration=1.5, solver=fj.default_solver(1e-8))
-print(json.dumps(dict(flags=os.environ.get("XLA_FLAGS", ""),
+from frictionjax.xla_settings import compile_time_options
+print(json.dumps(dict(options=compile_time_options(),
                       x=np.asarray(traj.x).tolist(),
                       steps=int(traj.steps))))
 """
@@ -64,14 +66,13 @@ def _run(env_extra: dict) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def test_the_flag_changes_code_generation_not_results():
-    version = importlib.metadata.version("jaxlib")
-    if not xla_settings.jaxlib_knows_flag(version):
-        pytest.skip(f"jaxlib {version} is outside {xla_settings.FLAG_RELEASES}")
-    with_flag = _run({})
-    without = _run({"FRICTIONJAX_XLA_FLAGS": "off"})
-    assert FUSION_EMITTERS_FLAG in with_flag["flags"]
-    assert "fusion_emitters" not in without["flags"]
-    assert with_flag["steps"] == without["steps"]
-    worst = max(abs(a - b) for a, b in zip(with_flag["x"], without["x"], strict=True))
+def test_the_option_changes_code_generation_not_results():
+    if jax.default_backend() != "cpu":
+        return
+    with_option = _run({})
+    without = _run({"FRICTIONJAX_XLA_OPTIONS": "off"})
+    assert with_option["options"] == {FUSION_EMITTERS_OPTION: False}
+    assert without["options"] == {}
+    assert with_option["steps"] == without["steps"]
+    worst = max(abs(a - b) for a, b in zip(with_option["x"], without["x"], strict=True))
     assert worst <= 1e-13  # m, on positions of about 0.04 m
