@@ -22,11 +22,16 @@ The programs (each the way a user reaches it):
   fused batched loop, metrics only);
 - `fit_joint`: the joint example's Levenberg-Marquardt fit (its forward-mode
   Jacobian programs, every continuation stage), two iterations per stage;
-- `grad_joint`: the reverse-mode value and gradient of the joint loss (what
-  the optax fitters compile), one call;
+- `grad_joint`: the joint example fitted by the optax Adam fitter on whole
+  records, one iteration (its reverse-mode value and gradient, and the
+  programs `auto` adds: the multiple-shooting stage of its drag records and
+  the standard errors);
 - `shooting`: the stick-slip example by multiple shooting, two iterations;
 - `learned`: a spline-law (learned friction) fit on one drag record, two
   optax steps.
+
+`FRICTIONJAX_XLA_OPTIONS=off` in the environment compiles every program
+with XLA's defaults (the "before" of benchmarks/README.md, "Compilation").
 
 Prints one table and writes results/compile_time.json.
 """
@@ -67,7 +72,9 @@ import jax
 import frictionjax as fj
 imported = time.perf_counter() - start
 def finish(first_s, run_s):
+    from frictionjax.xla_settings import compile_time_options
     print(json.dumps(dict(
+        options=compile_time_options(),
         imports_s=imported, first_s=first_s, run_s=run_s,
         trace_s=phases["jaxpr_trace_duration"],
         lower_s=phases["jaxpr_to_mlir_module_duration"],
@@ -219,7 +226,11 @@ def main() -> int:
         "| program | cold first s | trace s | lower s | XLA s | run s | "
         "HLO ops before/after | warm first s | warm hits/misses |"
     )
-    print(f"\nXLA_FLAGS={args.xla_flags!r}; load {os.getloadavg()[0]:.1f}")
+    options = next(iter(rows.values()))["cold"].get("options")
+    print(
+        f"\nXLA_FLAGS={args.xla_flags!r}; simulate and fit evaluations compiled "
+        f"with {options}; load {os.getloadavg()[0]:.1f}"
+    )
     print(header)
     print("|---" * 9 + "|")
     for name, r in rows.items():
