@@ -78,7 +78,7 @@ _EXPORTS = {
     "grid": ".sweep",
     "sweep": ".sweep",
     "clear_caches": ".programs",
-    "enable_compilation_cache": ".cli.common",
+    "enable_compilation_cache": ".compilation_cache",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -114,7 +114,6 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
-    from .cli.common import enable_compilation_cache as enable_compilation_cache
     from .controllers import ClosedLoop as ClosedLoop
     from .controllers import EMPSController as EMPSController
     from .controllers import SampledRecord as SampledRecord

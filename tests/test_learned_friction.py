@@ -61,7 +61,8 @@ def test_greybox_is_lugre_exactly_at_its_initial_parameters():
     system = fj.Linkage(forcing=fj.LinearRelease(0.1))
     a = fj.simulate(eqx.tree_at(lambda s: s.friction, system, lugre), duration=0.3)
     b = fj.simulate(eqx.tree_at(lambda s: s.friction, system, greybox), duration=0.3)
-    np.testing.assert_array_equal(a.x, b.x)
+    # Two programs: XLA may fuse (and so round) their arithmetic differently.
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-15)  # m
     # The hidden layer is not zero: the output layer's gradient is not.
     grads = eqx.filter_grad(lambda law: law.force(0.003, jnp.array([1e-6])))(greybox)
     assert np.any(np.asarray(grads.correction.layers[-1].weight) != 0)

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..atomic import atomic_path, save_figure_atomic, write_text_atomic
+from ..compilation_cache import enable_compilation_cache
 
 __all__ = [
     "UserError",
@@ -38,39 +39,6 @@ def configure_runtime() -> None:
     """
     if "equinox" not in sys.modules:
         os.environ.setdefault("EQX_ON_ERROR", "nan")
-
-
-def enable_compilation_cache() -> Path | None:
-    """Turn on JAX's persistent compilation cache.
-
-    The folder is `$FRICTIONJAX_CACHE_DIR`, else `$XDG_CACHE_HOME/frictionjax/jax`,
-    else `~/.cache/frictionjax/jax`; `FRICTIONJAX_CACHE_DIR=off` disables it.
-    JAX decides at a process's first compilation whether it uses a cache, so
-    this must run before anything is compiled (importing `frictionjax`
-    compiles nothing; the commands call this before they build a program).
-
-    Returns:
-        The cache folder, or `None` where the cache is off or the folder
-        cannot be created.
-    """
-    import jax
-
-    setting = os.environ.get("FRICTIONJAX_CACHE_DIR")
-    if setting == "off":
-        return None
-    if setting:
-        path = Path(setting)
-    else:
-        base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-        path = base / "frictionjax" / "jax"
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return None
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    return path
 
 
 def prepare_out_dir(out: str | os.PathLike) -> Path:
