@@ -4,9 +4,9 @@ user's wait: one `simulate`, and a fit's loss and Gauss-Newton evaluations.
 XLA's CPU backend generates the code of its fused kernels, by default, with
 its MLIR "fusion emitters". On those programs (thousands of small scalar
 operations inside a solver's while loop) the older elemental emitters,
-`xla_cpu_use_fusion_emitters=False`, compile about a third faster and run
-as fast or faster (`benchmarks/compile_time.py`; benchmarks/README.md,
-"Compilation"). The batched sweep is the other way round: its fused loop
+`xla_cpu_use_fusion_emitters=False`, compile faster (one `simulate`: a fifth
+less time in XLA; every program of a fit: a third less) and run about as
+fast (`benchmarks/compile_time.py`; benchmarks/README.md, "Compilation"). The batched sweep is the other way round: its fused loop
 over 24 lanes runs about a third slower with the older emitters, so sweeps,
 and every other program, keep XLA's default.
 
