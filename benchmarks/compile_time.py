@@ -120,7 +120,6 @@ def fit():
 timed(fit)
 """,
     "grad_joint": r"""
-import equinox as eqx
 from identification import load_experiments
 from identification.pipeline import fit_experiments
 spec = load_experiments(sys.argv[1] + "/EXPERIMENTS.toml")

@@ -8,8 +8,8 @@ operations inside a solver's while loop) the older elemental emitters,
 less time in XLA; every program of a fit: a third less) and run about as
 fast (`benchmarks/compile_time.py`; benchmarks/README.md, "Compilation").
 The batched sweep is the other way round: its fused loop over 24 lanes runs
-about a third slower with the older emitters, so sweeps,
-and every other program, keep XLA's default.
+about a third slower with the older emitters, so sweeps, and every other
+program, keep XLA's default.
 
 The option is given per program (`jax.jit(..., compiler_options=...)`), not
 through `XLA_FLAGS`: XLA refuses an option it does not know with an error

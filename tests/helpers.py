@@ -8,6 +8,7 @@ derivation against the Lagrangian by finite differences).
 """
 
 import ast
+import functools
 import hashlib
 import inspect
 import json
@@ -356,6 +357,7 @@ _REFERENCE_CODE = (
 )
 
 
+@functools.cache
 def _code_text(function) -> str:
     """The syntax tree of `function` without docstrings: what it computes, not
     how it is laid out, commented or documented."""
@@ -377,7 +379,7 @@ def reference_path(reference, **params) -> Path:
     """Where `cached(reference, **params)` keeps its result: named by a hash of
     the arguments and of the reference code, so a changed parameter or model
     gets a new file."""
-    text = json.dumps(params, sort_keys=True, default=repr)
+    text = _arguments_text(params)
     code = "".join(_code_text(f) for f in _REFERENCE_CODE)
     module = inspect.getmodule(reference)
     if module is not None and module.__name__ != __name__:
@@ -399,11 +401,26 @@ COMPUTED_REFERENCES = (
 STORED_REFERENCES = Path(__file__).resolve().parent / "references"
 
 
+def _arguments_text(params: dict) -> str:
+    """The arguments of a reference as the text its name is hashed from (and
+    that its file records)."""
+    return json.dumps(params, sort_keys=True, default=repr)
+
+
+def _kept_reference(reference, **params) -> Path | None:
+    """The file holding `reference(**params)`: the one kept with the tests,
+    else the one computed in this checkout, else `None`."""
+    path = reference_path(reference, **params)
+    for candidate in (STORED_REFERENCES / path.name, path):
+        if candidate.exists():
+            return candidate
+    return None
+
+
 def has_reference(reference, **params) -> bool:
     """Whether `cached(reference, **params)` finds its result without
     computing it."""
-    path = reference_path(reference, **params)
-    return (STORED_REFERENCES / path.name).exists() or path.exists()
+    return _kept_reference(reference, **params) is not None
 
 
 def save_reference(reference, ts, ys, **params) -> None:
@@ -411,8 +428,9 @@ def save_reference(reference, ts, ys, **params) -> None:
     path = reference_path(reference, **params)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
-    arguments = json.dumps(params, sort_keys=True, default=repr)
-    np.savez(tmp, ts=ts, ys=ys, reference=reference.__name__, params=arguments)
+    np.savez(
+        tmp, ts=ts, ys=ys, reference=reference.__name__, params=_arguments_text(params)
+    )
     tmp.replace(path)
 
 
@@ -426,11 +444,10 @@ def cached(reference, **params):
     across test modules and runs is safe; the file is keyed by the arguments
     and the reference code (`reference_path`).
     """
-    path = reference_path(reference, **params)
-    for candidate in (STORED_REFERENCES / path.name, path):
-        if candidate.exists():
-            data = np.load(candidate)
-            return data["ts"], data["ys"]
+    kept = _kept_reference(reference, **params)
+    if kept is not None:
+        data = np.load(kept)
+        return data["ts"], data["ys"]
     ts, ys = reference(**params)
     save_reference(reference, ts, ys, **params)
     return ts, ys
