@@ -38,7 +38,7 @@ from .fitters import (
 from .problems.shooting import multiple_shooting, supports_shooting
 from .profile import PROFILE_MIN_BUDGET_S, needs_profile, profiles
 from .solution import RESULTS, FitFailed, FitSolution, StageLog, result_of
-from .uncertainty import gauss_newton_uncertainty
+from .uncertainty import gauss_newton_uncertainty, null_space_coordinates
 
 #: Default continuation: fractions of the longest record fitted at each stage.
 DEFAULT_STAGES = (0.125, 0.25, 0.5, 1.0)
@@ -515,4 +515,5 @@ def _profiles(problem, theta, loss, hessian, scale, uncertainty, clock) -> dict:
         stderr_theta,
         scale,
         budget_s=max(PROFILE_MIN_BUDGET_S, clock.run_s),
+        undetermined=null_space_coordinates(hessian),
     )

@@ -135,6 +135,7 @@ def profiles(
     stderr_theta: np.ndarray,
     scale: float = 1.0,
     budget_s: float = np.inf,
+    undetermined: np.ndarray | None = None,
 ) -> dict[str, Profile]:
     """The `Profile` of each parameter of `chosen`.
 
@@ -153,8 +154,15 @@ def profiles(
         budget_s: the time the profiles may take, s, shared equally by the
             parameters (a slow one cannot use another's); a profile not
             finished within its share is undecided.
+        undetermined: whether each coordinate lies along the null space of
+            the Gauss-Newton matrix (`null_space_coordinates`). One of them
+            that its profile names unidentifiable is held at the estimate in
+            the later profiles' refits: the loss does not depend on it there,
+            so a Levenberg-Marquardt step would move it by the damping
+            alone, into regions where the model may not even simulate.
     """
     out = {}
+    fixed = np.zeros(theta.size, dtype=bool)
     threshold = profile_threshold(len(names))
     share = budget_s / max(len(chosen), 1)
     for name in chosen:
@@ -168,9 +176,19 @@ def profiles(
             out[name] = Profile(name, (0.0, 0.0), threshold, False, 0)
             continue
         rises, iterations = [], 0
+        free = ~fixed
+        free[i] = False
         for sign in (-1.0, 1.0):
             rise, used = _held_refit(
-                linearize, theta, loss, i, sign * offset, scale, threshold, deadline
+                linearize,
+                theta,
+                loss,
+                i,
+                sign * offset,
+                scale,
+                threshold,
+                deadline,
+                free,
             )
             rises.append(rise)
             iterations += used
@@ -183,6 +201,8 @@ def profiles(
             identifiable = None
         rises = tuple(np.nan if r is None else r for r in rises)
         out[name] = Profile(name, rises, threshold, identifiable, iterations)
+        if identifiable is False and undetermined is not None and undetermined[i]:
+            fixed[i] = True
     return out
 
 
@@ -190,12 +210,14 @@ class _Decided(Exception):
     """A profile refit that has already answered its question."""
 
 
-def _held_refit(linearize, theta, loss, index, offset, scale, threshold, deadline):
+def _held_refit(
+    linearize, theta, loss, index, offset, scale, threshold, deadline, others
+):
     """The rise of chi-square with coordinate `index` held at
-    `theta[index] + offset` and the others refitted (`None` where the
-    deadline came first and the rise is not known to be below `threshold`);
-    and the linearisations used."""
-    others = np.arange(theta.size) != index
+    `theta[index] + offset` and the coordinates where `others` is true
+    refitted (the rest held at `theta`) (`None` where the deadline came first
+    and the rise is not known to be below `threshold`); and the
+    linearisations used."""
     held = theta.copy()
     held[index] += offset
     used = [0]

@@ -64,18 +64,15 @@ def gauss_newton_uncertainty(
 
     Returns:
         An `Uncertainty`. A singular information matrix gives infinite
-        standard errors along its null space, not an error.
+        standard errors to the parameters along its null space, not an
+        error; the others' come from the information with those held at
+        their values (`_covariance`).
     """
     hessian = np.asarray(hessian, dtype=float)
     hessian = 0.5 * (hessian + hessian.T)
     eigenvalues, eigenvectors = np.linalg.eigh(hessian)
     floor = max(float(np.max(np.abs(eigenvalues))), 1e-300) * 1e-14
-    inverse = np.where(
-        eigenvalues > floor, 1.0 / np.maximum(eigenvalues, floor), np.inf
-    )
-    covariance = (eigenvectors * inverse) @ eigenvectors.T * noise_scale
-    if np.any(~np.isfinite(inverse)):
-        covariance = np.where(np.isfinite(covariance), covariance, np.inf)
+    covariance = _covariance(hessian, floor, (eigenvalues, eigenvectors)) * noise_scale
     variance = np.diag(covariance)
     relative = np.sqrt(np.maximum(variance, 0.0))
     derivative = np.asarray(
@@ -109,6 +106,58 @@ def gauss_newton_uncertainty(
         else float("inf"),
         noise_scale=float(noise_scale),
     )
+
+
+#: A coordinate whose share of the information's null space (the norm of
+#: its components in the null eigenvectors) is below this has it by the
+#: rounding of `J^T J` (simulations at rtol 1e-8 leave components of order
+#: 1e-7), not by a trade-off with the undetermined parameters.
+NULL_SPACE_SHARE = 1e-3
+
+
+def _covariance(
+    information: np.ndarray, floor: float, eigen: tuple | None = None
+) -> np.ndarray:
+    """`F^-1`, where `F` is singular (eigenvalues at or below `floor`) the
+    covariance of the coordinates outside its null space with those inside
+    it held fixed: their variance infinite, their covariances with the
+    others undefined (NaN). On drag records that never break loose, for
+    example, `F` is singular along Vs alone, and sigma0 and Fs are still
+    determined to a few percent; the whole pseudo-inverse would call every
+    parameter undetermined through the null vector's rounding-level
+    components."""
+    eigenvalues, eigenvectors = np.linalg.eigh(information) if eigen is None else eigen
+    null = eigenvalues <= floor
+    if not np.any(null):
+        return (eigenvectors / eigenvalues) @ eigenvectors.T
+    free = ~_along(eigenvectors[:, null])
+    size = information.shape[0]
+    covariance = np.full((size, size), np.nan)
+    covariance[np.diag_indices(size)] = np.inf
+    if np.any(free):
+        # (the null eigenvectors are unit vectors: some coordinate has a
+        # share of at least 1/sqrt(size), so this is a smaller problem)
+        inner = _covariance(information[np.ix_(free, free)], floor)
+        covariance[np.ix_(free, free)] = inner
+    return covariance
+
+
+def _along(null_vectors: np.ndarray) -> np.ndarray:
+    """Whether each coordinate has a share of at least `NULL_SPACE_SHARE`
+    in the null space spanned by `null_vectors` (columns)."""
+    return np.linalg.norm(null_vectors, axis=1) >= NULL_SPACE_SHARE
+
+
+def null_space_coordinates(information: np.ndarray) -> np.ndarray:
+    """Whether each coordinate lies along the null space of the information
+    `information` (its eigenvalues within 1e-14 of the largest), by more
+    than rounding (`NULL_SPACE_SHARE`): the parameters it leaves
+    undetermined."""
+    information = np.asarray(information, dtype=float)
+    information = 0.5 * (information + information.T)
+    eigenvalues, eigenvectors = np.linalg.eigh(information)
+    floor = max(float(np.max(np.abs(eigenvalues))), 1e-300) * 1e-14
+    return _along(eigenvectors[:, eigenvalues <= floor])
 
 
 def newton_decrement(gradient: np.ndarray, hessian: np.ndarray) -> float:

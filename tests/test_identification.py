@@ -34,6 +34,7 @@ from identification import (
 )
 from identification.evaluate import loss, normal_equations
 from identification.pipeline import fit_experiments
+from identification.uncertainty import null_space_coordinates
 
 TRUTH = {"sigma0": 1.4e5, "sigma1": 250.0, "Fs": 1.3, "Vs": 0.014}
 FITTED = ("sigma0", "sigma1", "Fs", "Vs")
@@ -301,6 +302,31 @@ def test_uncertainty_of_a_known_information_matrix():
     assert u.correlation["a"]["b"] == pytest.approx(-0.5)
     worst = np.array([u.worst_direction["a"], u.worst_direction["b"]])
     np.testing.assert_allclose(np.abs(worst), [2**-0.5, 2**-0.5])
+
+
+def test_a_null_direction_leaves_the_parameters_outside_it_determined():
+    # c carries no information (its coupling to a is rounding): a and b are
+    # determined as if c were known, c is not.
+    information = np.array([[4.0, 1.0, 1e-12], [1.0, 3.0, 0.0], [1e-12, 0.0, 1e-18]])
+    u = gauss_newton_uncertainty(tuple("abc"), dict.fromkeys("abc", 1.0), information)
+    covariance = np.linalg.inv(information[:2, :2])
+    assert u.stderr["a"] == pytest.approx(np.sqrt(covariance[0, 0]), rel=1e-12)
+    assert u.stderr["b"] == pytest.approx(np.sqrt(covariance[1, 1]), rel=1e-12)
+    assert u.stderr["c"] == float("inf")
+    assert u.correlation["a"]["b"] == pytest.approx(-1 / 12**0.5, rel=1e-12)
+    assert np.isnan(u.correlation["a"]["c"])
+    assert u.condition_number == float("inf")
+    np.testing.assert_array_equal(
+        null_space_coordinates(information), [False, False, True]
+    )
+    # a true trade-off: a and b determined only in their sum, c alone
+    information = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 4.0]])
+    u = gauss_newton_uncertainty(tuple("abc"), dict.fromkeys("abc", 2.0), information)
+    assert u.stderr["a"] == u.stderr["b"] == float("inf")
+    assert u.stderr["c"] == pytest.approx(2.0 * 0.5)
+    np.testing.assert_array_equal(
+        null_space_coordinates(information), [True, True, False]
+    )
 
 
 def test_trial_step_with_non_finite_jacobian_is_rejected(synthetic, monkeypatch):

@@ -15,29 +15,11 @@ from frictionjax.cli.main import main
 
 CASES = [(regime, release) for regime in REGIMES for release in (False, True)]
 
-#: Open in issue 30: on the presliding drags alone the Gauss-Newton matrix
-#: is singular at the result (Vs along its null space), so every standard
-#: error is infinite; Vs is named unidentifiable, while sigma1 sits at
-#: 1.2e5 N s/m (truth 200) with its profile undecided within the time
-#: budget. (The presliding-plus-sliding drags alone, listed here before,
-#: converge since the convergence test also accepts a Gauss-Newton minimum
-#: within 0.01 standard errors: 540 s in the slow run, against 49 s for the
-#: stick-slip regime, far over the fit-time target.)
-STALLS = {("presliding", False)}
-
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "regime, release",
-    [
-        pytest.param(
-            *case,
-            marks=[pytest.mark.xfail(reason="issue 30, open: see STALLS")]
-            if case in STALLS
-            else [],
-        )
-        for case in CASES
-    ],
+    CASES,
     ids=[f"{r}{'+release' if s else ''}" for r, s in CASES],
 )
 def test_every_regime_converges_and_names_what_it_cannot_determine(
@@ -59,8 +41,10 @@ def test_every_regime_converges_and_names_what_it_cannot_determine(
         off = (content["params"][name] - truth[name]) / content["stderr"][name]
         assert abs(off) < 3, f"{name}: {off:+.2f} standard errors from the truth"
     if regime == "presliding" and not release:
-        # the velocity never approaches Vs: the Stribeck curve is not seen
+        # the velocity never approaches Vs: the Stribeck curve is not seen;
+        # the bristles' stiffness and the break-away force are
         assert "Vs" in unidentifiable
+        assert not unidentifiable & {"sigma0", "Fs"}
     if release or regime in ("stick-slip", "sliding"):
         # a record that slips determines the slip parameters
         assert not unidentifiable & {"sigma0", "Fs"}
