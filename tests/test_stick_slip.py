@@ -19,6 +19,7 @@ from helpers import (
     write_records,
 )
 
+import frictionjax as fj
 from identification import (
     DataError,
     Record,
@@ -32,9 +33,11 @@ from identification import (
 from identification.pipeline import fit_experiments, solver_from
 from identification.problems import ResidualLayout
 from identification.problems.shooting import (
+    MIN_WINDOW_STEPS,
     ShootingProblem,
     shooting_batch,
     shooting_normal_equations,
+    window_solver,
 )
 
 TRUTH = {"sigma0": 1.4e5, "sigma1": 250.0, "Fs": 1.3, "Vs": 0.014}
@@ -232,3 +235,17 @@ def test_unknown_strategy_is_a_data_error(tmp_path):
     path.write_text(stick_slip_toml("[fit]\nwindow_samples = 1"))
     with pytest.raises(DataError, match=r"\[fit\]: window_samples"):
         load_experiments(path)
+
+
+def test_a_window_gets_its_share_of_the_records_step_budget():
+    """A window may take its share of the record's `max_steps` (in
+    proportion to its length), at least `MIN_WINDOW_STEPS` and at most the
+    record's; the other settings are the record's."""
+    record = fj.SolverConfig(rtol=1e-8, atol=1e-10, max_steps=1_000_000)
+    window = window_solver(record, 100, 4001)  # 4,000 intervals
+    assert window.max_steps == 25_000
+    assert (window.rtol, window.atol, window.solver) == (1e-8, 1e-10, record.solver)
+    assert window_solver(record, 2, 4001).max_steps == MIN_WINDOW_STEPS
+    small = fj.SolverConfig(max_steps=500)
+    assert window_solver(small, 100, 4001).max_steps == 500
+    assert window_solver(record, 5000, 4001).max_steps == 1_000_000

@@ -26,6 +26,8 @@ joins the windows by refining the result by plain output error on the full
 records (`identification.fit`, `strategy="multiple-shooting"`).
 """
 
+import dataclasses
+
 import diffrax
 import equinox as eqx
 import jax
@@ -541,6 +543,33 @@ def multiple_shooting(
         window = shorter
 
 
+#: The least step budget of one window (`window_solver`).
+MIN_WINDOW_STEPS = 1_000
+
+
+def window_solver(
+    solver: SolverConfig, window_samples: int, record_samples: int
+) -> SolverConfig:
+    """`solver` with the step budget of one window: its share of the
+    record's `max_steps` in proportion to its length (at least
+    `MIN_WINDOW_STEPS`, at most the record's).
+
+    Windows are simulated together (one `vmap`), so a batch takes as long
+    as its dearest window. A trial step of Levenberg-Marquardt that sends
+    one window into a regime the solver crawls through (a bristle too stiff
+    or a Stribeck curve too steep for the step size) would otherwise run
+    the record's whole budget in every window before it fails: on drag
+    records of the presliding-plus-sliding regime such trials took 58 s
+    each, at 1e6 steps, where the whole record at the truth takes 336 to
+    2,000 steps. With the share (25,000 steps for 100-sample windows of
+    4,000-sample records) the trial fails in a fortieth of the time and is
+    rejected as any failed simulation is.
+    """
+    share = -(-solver.max_steps * int(window_samples) // max(record_samples - 1, 1))
+    budget = min(solver.max_steps, max(MIN_WINDOW_STEPS, share))
+    return dataclasses.replace(solver, max_steps=int(budget))
+
+
 def _shoot(
     problem,
     theta,
@@ -554,10 +583,11 @@ def _shoot(
 ):
     """Both phases of `multiple_shooting` at one window length; appends their
     logs to `phases` and returns the fitted coordinates."""
+    record_samples = max(int(b.ts.shape[1]) for b in problem.batches)
     shooting = ShootingProblem(
         batches=[shooting_batch(b, window) for b in problem.batches],
         parameters=problem.parameters,
-        solver=problem.solver,
+        solver=window_solver(problem.solver, window, record_samples),
     )
     p = len(problem.names)
     u = shooting.start(theta)
@@ -610,8 +640,9 @@ def _shoot(
     u = np.concatenate([held, outcome.theta])
     log("window states", outcome, u)
     # No bound on the steps here (unlike output error): a window's trial
-    # simulation is short at any parameters, and bounding the early steps
-    # (sigma1 moved by a factor 8 in one) made the joint phase crawl.
+    # simulation is short (its step budget is its share of the record's,
+    # `window_solver`), and bounding the early steps (sigma1 moved by a
+    # factor 8 in one) made the joint phase crawl.
     outcome = _phase(
         journal,
         f"shooting {window} joint",
