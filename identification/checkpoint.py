@@ -18,10 +18,13 @@ The format is NumPy's `.npz` (arrays) with one JSON entry (the rest); it is
 not meant to be read by anything else.
 """
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import os
+import signal
+import threading
 from pathlib import Path
 
 import jax
@@ -54,9 +57,45 @@ def clear_stop_request() -> None:
     _stop_requested[0] = False
 
 
+@contextlib.contextmanager
+def interrupt_at_once():
+    """Within: Ctrl-C raises `KeyboardInterrupt` at once, where the handler
+    was `stop_at_next_iterate` (for a computation that keeps no progress, so
+    there is no next kept iterate to wait for). A request made before is
+    honoured on entry."""
+    if _stop_requested[0]:
+        raise Interrupted("stopped on request")
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not stop_at_next_iterate
+    ):
+        yield
+        return
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, stop_at_next_iterate)
+
+
 class ResumeRefused(ValueError):
     """A progress file that belongs to another fit (other records, parameters
     or settings), or that cannot be read."""
+
+
+def unreadable(path: Path, what: str, error: Exception) -> ResumeRefused:
+    """The refusal of a progress file that cannot be read."""
+    return ResumeRefused(f"{path}: not a readable {what} ({error})")
+
+
+def check_owner(path: Path, meta: dict, format: str, key: str, other: str) -> None:
+    """Refuse (`ResumeRefused`) the progress file `path`, whose contents are
+    `meta`, unless it has the `format` and `key` of this run; `other` says
+    what wrote it otherwise (in the message)."""
+    if meta.get("format") != format or meta.get("key") != key:
+        raise ResumeRefused(
+            f"{path} was written by {other}; remove it, or run without --resume"
+        )
 
 
 def fingerprint(problem, fitter, **settings) -> str:
@@ -161,14 +200,14 @@ class Journal:
                 arrays = {name: data[name] for name in data.files}
             meta = json.loads(str(arrays.pop("meta")))
         except (OSError, ValueError, KeyError) as error:
-            raise ResumeRefused(
-                f"{self.path}: not a readable fit progress file ({error})"
-            ) from None
-        if meta.get("format") != FORMAT or meta.get("key") != self.key:
-            raise ResumeRefused(
-                f"{self.path} was written by a fit of other experiments, "
-                "parameters or settings; remove it, or run without --resume"
-            )
+            raise unreadable(self.path, "fit progress file", error) from None
+        check_owner(
+            self.path,
+            meta,
+            FORMAT,
+            self.key,
+            "a fit of other experiments, parameters or settings",
+        )
         self.history = list(meta["history"])
         for index, (name, scalars) in enumerate(meta["finished"]):
             self._finished[name] = _unpack(scalars, arrays)

@@ -40,6 +40,7 @@ one compiled gradient serves every stage.
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import equinox as eqx
@@ -53,6 +54,7 @@ from frictionjax import AbstractFriction, SolverConfig
 from frictionjax.friction import AsymmetricSplineLuGre, GreyBoxLuGre, SplineLuGre
 from frictionjax.friction.greybox import DEFAULT_WIDTH, zero_correction
 
+from .checkpoint import Journal, fingerprint
 from .clock import Clock
 from .fields import FieldPath, set_values
 from .fitters.gradient import init_state, strongly_typed
@@ -252,6 +254,8 @@ def fit_learned(
     check_every: int = 5,
     patience: int = 4,
     loss_rtol: float = 1e-9,
+    checkpoint: str | Path | None = None,
+    resume: bool = False,
 ) -> LearnedFit:
     """Fit `problem`'s parameters (a flexible law's fields among them) by
     `optimizer` on reverse-mode gradients, with early stopping.
@@ -274,6 +278,15 @@ def fit_learned(
             lower held-out score.
         loss_rtol: a stage also stops when a step lowers the objective by
             less than this fraction.
+        checkpoint: a file to keep the fit's progress in, written atomically
+            after every accepted step (`identification.checkpoint`: the
+            iterate, the optimizer state, the early-stopping record) and
+            removed when the fit returns; `None` keeps none.
+        resume: continue from `checkpoint` where it exists; the fit ends
+            where an uninterrupted one ends (`wall_s` and `compile_s` count
+            this run only). A file of another fit (other problem, start,
+            optimizer state layout or settings) is refused
+            (`identification.checkpoint.ResumeRefused`).
 
     Returns:
         A `LearnedFit` with the parameters of the lowest held-out score seen.
@@ -283,6 +296,23 @@ def fit_learned(
     objective, fitted_end = learned_objective(problem, holdout, regularization)
     start = jnp.asarray(problem.start(), dtype=float)
     start_scores = tuple(float(s) for s in scores(objective, strongly_typed(start)))
+    optimizer = optax.lbfgs() if optimizer is None else optimizer
+    journal = None
+    if checkpoint is not None:
+        settings = dict(
+            stages=[float(f) for f in stages],
+            max_iterations=max_iterations,
+            regularization=float(regularization),
+            holdout=float(holdout),
+            check_every=check_every,
+            patience=patience,
+            loss_rtol=loss_rtol,
+            # an optax transformation has no comparable settings: its
+            # state's layout tells L-BFGS from Adam and the like
+            optimizer_state=str(jax.tree.structure(init_state(optimizer, start))),
+        )
+        key = fingerprint(problem, optimizer, **settings)
+        journal = Journal(Path(checkpoint), key, resume)
     run = minimize_with_early_stopping(
         objective,
         start,
@@ -293,7 +323,10 @@ def fit_learned(
         check_every=check_every,
         patience=patience,
         loss_rtol=loss_rtol,
+        journal=journal,
     )
+    if journal is not None:
+        journal.discard()
     theta = np.asarray(run.u)
     return LearnedFit(
         law=objective.law_at(jnp.asarray(theta)),
@@ -370,6 +403,7 @@ def minimize_with_early_stopping(
     check_every: int = 5,
     patience: int = 4,
     loss_rtol: float = 1e-9,
+    journal: Journal | None = None,
 ) -> EarlyStoppingRun:
     """Minimize `objective.loss` from the coordinates `u` (a pytree) by
     `optimizer` as a continuation in record length, keeping the parameters of
@@ -384,66 +418,177 @@ def minimize_with_early_stopping(
             its zoom line search).
         stages, max_iterations, check_every, patience, loss_rtol: as
             `fit_learned`'s.
+        journal: where to keep the run's whole state (iterate, optimizer
+            state, early-stopping record, history) after every accepted step
+            (`identification.checkpoint.Journal`); a journal read from an
+            interrupted run continues it from its last kept step, and the
+            run then ends where an uninterrupted one ends.
     """
     optimizer = optax.lbfgs() if optimizer is None else optimizer
     u = strongly_typed(u)
     clock = Clock()
-    history, checks = [], []
-    iterations, best_iteration = 0, 0
-    best_u, best_holdout = u, np.inf
-    message = ""
-    for index, fraction in enumerate(stages):
+    run = _EarlyStopping(u)
+    saved = None if journal is None else journal.state(JOURNAL_STAGE)
+    if saved is not None:
+        run.restore(saved, optimizer)
+    while run.stage < len(stages):
+        index = run.stage
         last = index == len(stages) - 1
-        t_end = jnp.asarray(fraction * fitted_end, dtype=float)
-        state = init_state(optimizer, u)
-        value, grad = clock.timed(_value_and_grad, objective, u, t_end)
-        stale, message = 0, "maximum iterations reached"
-        for step in range(1, max_iterations + 1):
+        t_end = jnp.asarray(stages[index] * fitted_end, dtype=float)
+        if run.step == 0:
+            run.state = init_state(optimizer, run.u)
+            run.value, run.grad = clock.timed(_value_and_grad, objective, run.u, t_end)
+        ended = None
+        while ended is None and run.step < max_iterations:
             trial, trial_state, trial_value, trial_grad = clock.timed(
-                _update, objective, optimizer, u, state, value, grad, t_end
+                _update,
+                objective,
+                optimizer,
+                run.u,
+                run.state,
+                run.value,
+                run.grad,
+                t_end,
             )
             if not np.isfinite(float(trial_value)):
-                message = "a step the solver could not simulate: stopped"
+                # nothing accepted, so nothing kept: a resumed run meets the
+                # same step again
+                ended = "a step the solver could not simulate: stopped"
                 break
-            improvement = float(value) - float(trial_value)
-            u, state, value, grad = trial, trial_state, trial_value, trial_grad
-            iterations += 1
-            history.append((iterations, float(t_end), float(value)))
-            if last and (step % check_every == 0 or step == max_iterations):
-                train, held = (float(s) for s in clock.timed(scores, objective, u))
-                checks.append((iterations, train, held))
-                if held < best_holdout:
-                    best_u, best_holdout, best_iteration, stale = (
-                        u,
-                        held,
-                        iterations,
-                        0,
-                    )
-                else:
-                    stale += 1
-                if stale >= patience:
-                    message = f"early stopping: no better hold-out in {patience} checks"
-                    break
-            if 0 <= improvement <= loss_rtol * abs(float(value)):
-                message = "objective stalled"
-                break
-    train, held = (float(s) for s in clock.timed(scores, objective, u))
-    checks.append((iterations, train, held))
-    if held < best_holdout:
-        best_u, best_holdout, best_iteration = u, held, iterations
-    train, held = (float(s) for s in clock.timed(scores, objective, best_u))
+            improvement = float(run.value) - float(trial_value)
+            run.accept(trial, trial_state, trial_value, trial_grad, float(t_end))
+            if last and (run.step % check_every == 0 or run.step == max_iterations):
+                train, held = (float(s) for s in clock.timed(scores, objective, run.u))
+                run.check(train, held)
+                if run.stale >= patience:
+                    ended = f"early stopping: no better hold-out in {patience} checks"
+            if ended is None and 0 <= improvement <= loss_rtol * abs(float(run.value)):
+                ended = "objective stalled"
+            if ended is None and run.step == max_iterations:
+                ended = "maximum iterations reached"
+            if ended is not None:
+                run.end_stage(ended)
+            if journal is not None:
+                journal.save_state(
+                    JOURNAL_STAGE, run.state_to_keep(), [h[2] for h in run.history]
+                )
+        if run.stage == index:
+            run.end_stage(ended or "maximum iterations reached")
+    message = run.message
+    train, held = (float(s) for s in clock.timed(scores, objective, run.u))
+    run.checks.append((run.iterations, train, held))
+    if held < run.best_holdout:
+        run.keep_best(held)
+    train, held = (float(s) for s in clock.timed(scores, objective, run.best_u))
     return EarlyStoppingRun(
-        u=best_u,
+        u=run.best_u,
         train=train,
         held=held,
-        iterations=iterations,
-        best_iteration=best_iteration,
+        iterations=run.iterations,
+        best_iteration=run.best_iteration,
         message=message,
         wall_s=clock.run_s,
         compile_s=clock.compile_s,
-        history=history,
-        checks=checks,
+        history=run.history,
+        checks=run.checks,
     )
+
+
+#: The journal's stage name of an early-stopping run.
+JOURNAL_STAGE = "early stopping"
+
+
+class _EarlyStopping:
+    """The whole state of `minimize_with_early_stopping` between two steps:
+    what a journal keeps and a resumed run starts from."""
+
+    def __init__(self, u):
+        self.u = u
+        self.stage, self.step = 0, 0
+        self.state = self.value = self.grad = None
+        self.iterations, self.best_iteration, self.stale = 0, 0, 0
+        self.best_u, self.best_holdout = u, np.inf
+        self.history: list = []
+        self.checks: list = []
+        self.message = ""
+
+    def accept(self, u, state, value, grad, t_end: float) -> None:
+        """Take an accepted step of the running stage (window end `t_end`)."""
+        self.u, self.state, self.value, self.grad = u, state, value, grad
+        self.step += 1
+        self.iterations += 1
+        self.history.append((self.iterations, t_end, float(value)))
+
+    def check(self, train: float, held: float) -> None:
+        """Record the scores at the current iterate, keeping it where its
+        held-out score is the lowest so far."""
+        self.checks.append((self.iterations, train, held))
+        if held < self.best_holdout:
+            self.keep_best(held)
+            self.stale = 0
+        else:
+            self.stale += 1
+
+    def keep_best(self, held: float) -> None:
+        self.best_u, self.best_holdout, self.best_iteration = (
+            self.u,
+            held,
+            self.iterations,
+        )
+
+    def end_stage(self, message: str) -> None:
+        """The running stage is over (`message`: why); the next starts."""
+        self.stage, self.step, self.message = self.stage + 1, 0, message
+
+    def state_to_keep(self) -> dict:
+        """The state as `Journal.save_state` takes it (arrays and numbers)."""
+        leaves = lambda tree: [np.asarray(x) for x in jax.tree.leaves(tree)]  # noqa: E731
+        return dict(
+            stage=self.stage,
+            step=self.step,
+            u=leaves(self.u),
+            best_u=leaves(self.best_u),
+            opt_state=leaves(self.state) if self.step else [],
+            value=np.asarray(self.value),
+            grad=leaves(self.grad),
+            iterations=self.iterations,
+            best_iteration=self.best_iteration,
+            best_holdout=float(self.best_holdout),
+            stale=self.stale,
+            history=np.asarray(self.history, dtype=float).reshape(-1, 3),
+            checks=np.asarray(self.checks, dtype=float).reshape(-1, 3),
+            message=self.message,
+        )
+
+    def restore(self, kept: dict, optimizer) -> None:
+        """Take the state `state_to_keep` gave (`optimizer` rebuilds the
+        optimizer state's structure)."""
+        structure = jax.tree.structure(self.u)
+
+        def tree(leaves):
+            return jax.tree.unflatten(structure, [jnp.asarray(x) for x in leaves])
+
+        self.stage, self.step = int(kept["stage"]), int(kept["step"])
+        self.u, self.best_u = tree(kept["u"]), tree(kept["best_u"])
+        if self.step:
+            template = init_state(optimizer, self.u)
+            self.state = jax.tree.unflatten(
+                jax.tree.structure(template),
+                [jnp.asarray(x) for x in kept["opt_state"]],
+            )
+            self.value = jnp.asarray(kept["value"])
+            self.grad = tree(kept["grad"])
+        self.iterations = int(kept["iterations"])
+        self.best_iteration = int(kept["best_iteration"])
+        self.best_holdout = float(kept["best_holdout"])
+        self.stale = int(kept["stale"])
+        self.history = [
+            (int(i), float(t), float(v)) for i, t, v in np.asarray(kept["history"])
+        ]
+        self.checks = [
+            (int(i), float(a), float(b)) for i, a, b in np.asarray(kept["checks"])
+        ]
+        self.message = str(kept["message"])
 
 
 def learned_fit_json(result: LearnedFit, model: str) -> dict:

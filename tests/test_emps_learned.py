@@ -248,3 +248,79 @@ def test_without_validation_rows_the_fitted_error_chooses():
     )
     fitted, held = (float(s) for s in objective.scores(u))
     assert np.isfinite(fitted) and fitted > 0 and held == fitted
+
+
+class _Interrupt(KeyboardInterrupt):
+    pass
+
+
+def test_an_interrupted_learned_fit_resumes_where_it_stopped(tmp_path, monkeypatch):
+    """Stopped after its third kept step (as Ctrl-C or a kill would leave
+    it), the fit resumed from its progress file ends where the uninterrupted
+    fit ends, repeating no step; a progress file of other settings is
+    refused."""
+    import identification.learned as learned_module
+    from identification import checkpoint as journal_module
+    from identification.checkpoint import ResumeRefused
+
+    record = _record(FALLING, rows=80)
+    start = {**FALLING, "M": 97.0, "Fs": 24.0}
+    progress = tmp_path / "learned.progress.npz"
+    settings = dict(stages=(0.5, 1.0), max_iterations=4, check_every=2)
+
+    steps = [0]
+    update = learned_module._update
+
+    def counted(*args):
+        steps[0] += 1
+        return update(*args)
+
+    monkeypatch.setattr(learned_module, "_update", counted)
+
+    def run(**options):
+        steps[0] = 0
+        fit = fit_learned_carriage(
+            record, "spline_lugre", start, checkpoint=progress, **settings, **options
+        )
+        return fit.fit, steps[0]
+
+    whole, whole_steps = run()
+    assert whole.iterations > 4  # both stages ran
+    assert not progress.exists()  # removed when the fit returns
+
+    save_state = journal_module.Journal.save_state
+    saves = [0]
+
+    def interrupting(self, *args):
+        save_state(self, *args)
+        saves[0] += 1
+        if saves[0] == 3:
+            raise _Interrupt
+
+    monkeypatch.setattr(journal_module.Journal, "save_state", interrupting)
+    with pytest.raises(_Interrupt):
+        run()
+    monkeypatch.setattr(journal_module.Journal, "save_state", save_state)
+    assert progress.exists()
+
+    with pytest.raises(ResumeRefused, match="other experiments, parameters or"):
+        fit_learned_carriage(
+            record,
+            "spline_lugre",
+            start,
+            checkpoint=progress,
+            resume=True,
+            stages=(0.5, 1.0),
+            max_iterations=5,
+            check_every=2,
+        )
+
+    resumed, resumed_steps = run(resume=True)
+    np.testing.assert_allclose(resumed.theta, whole.theta, rtol=1e-10, atol=1e-14)
+    assert resumed.iterations == whole.iterations
+    assert resumed.best_iteration == whole.best_iteration
+    assert resumed.message == whole.message
+    assert resumed.history == pytest.approx(whole.history, rel=1e-10)
+    assert resumed.checks == pytest.approx(whole.checks, rel=1e-10)
+    assert resumed_steps == whole_steps - 3  # no step taken twice
+    assert not progress.exists()

@@ -32,19 +32,32 @@ this record), which a non-increasing spline cannot follow: it then starts
 nearly flat at `Fc`.
 
     python -m identification.emps.learned --out results/emps_learned [--data PATH]
+
+Interrupted (Ctrl-C, exit 130, or a kill), the same command with `--resume`
+continues from the progress kept in the output folder (`holdout_row`).
 """
 
+import hashlib
+import json
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
 from frictionjax import AbstractFriction, LuGre
+from frictionjax.atomic import write_text_atomic
 from frictionjax.friction import AsymmetricSplineLuGre, GreyBoxLuGre, SplineLuGre
 from frictionjax.friction.greybox import DEFAULT_WIDTH, zero_correction
 from frictionjax.friction.spline import inverse_softplus
 
+from ..checkpoint import (
+    ResumeRefused,
+    check_owner,
+    interrupt_at_once,
+    unreadable,
+)
 from ..learned import LEARNED_MODELS as LEARNED_MODELS
 from ..learned import LearnedFit, fit_learned, learned_objective, structure
 from ..learned import template_law as _template_law
@@ -241,6 +254,8 @@ def fit_learned_carriage(
     delay: int = 0,
     substeps: int = 8,
     integrator: str = "rk4",
+    checkpoint: str | Path | None = None,
+    resume: bool = False,
 ) -> CarriageLearnedFit:
     """Fit the flexible law `model` to `record` by input error, from the
     LuGre carriage fit `lugre_values` of the same rows.
@@ -261,6 +276,8 @@ def fit_learned_carriage(
         check_every, patience: early stopping (`minimize_with_early_stopping`).
         delay: controller delay, samples (the LuGre + latency row: 0).
         substeps, integrator: the loop's simulation (LuGre's RK4, 8 steps).
+        checkpoint, resume: the fit's progress file and whether to continue
+            from it (`identification.fit_learned`).
 
     Returns:
         A `CarriageLearnedFit`.
@@ -291,6 +308,8 @@ def fit_learned_carriage(
         holdout=validation,
         check_every=check_every,
         patience=patience,
+        checkpoint=checkpoint,
+        resume=resume,
     )
     loop = next(iter(fit.systems.values()))
     from .kind import carriage_values
@@ -420,7 +439,13 @@ def fit_json(fit: CarriageLearnedFit, holdout: dict | None = None) -> dict:
     }
 
 
-def holdout_row(record: EMPSRecord, models=LEARNED_MODELS, **options) -> list[dict]:
+def holdout_row(
+    record: EMPSRecord,
+    models=LEARNED_MODELS,
+    progress: str | Path | None = None,
+    resume: bool = False,
+    **options,
+) -> list[dict]:
     """The hold-out rows of the comparison table for the flexible laws.
 
     Each law is fitted on the first two thirds (`holdout_split`), from the
@@ -428,6 +453,15 @@ def holdout_row(record: EMPSRecord, models=LEARNED_MODELS, **options) -> list[di
     quarter; the whole record is simulated with the result and scored on
     the last third (as `identification.emps.compare` scores the parametric
     rows). `options` go to `fit_learned_carriage`.
+
+    With `progress` (a folder), the run keeps what it has done there: the
+    LuGre start and every finished row in `LEARNED_PROGRESS`, and the running
+    law's fit in its own progress file (`identification.checkpoint`, after
+    every accepted step). With `resume`, a run continues from them: the start
+    and the finished rows are not fitted again, the running fit goes on from
+    its last kept step, and the rows are those of an uninterrupted run (times
+    aside). The files are removed when the rows are complete; files of
+    another record or other options are refused (`ResumeRefused`).
 
     Returns:
         One dict per model (label, size, errors, holdout_errors, times,
@@ -439,13 +473,28 @@ def holdout_row(record: EMPSRecord, models=LEARNED_MODELS, **options) -> list[di
     row = holdout_split(record)
     head, tail = slice(0, row), slice(row, None)
     part = record.window(0, row)
-    started = time.perf_counter()
-    lugre = fit_variant(part, variant(LUGRE_VARIANT))
-    lugre_s = time.perf_counter() - started
+    kept = _RowProgress(progress, record, options, resume)
+    if kept.lugre is None:
+        started = time.perf_counter()
+        # a fit that keeps no progress: Ctrl-C stops it at once
+        with interrupt_at_once():
+            lugre = fit_variant(part, variant(LUGRE_VARIANT))
+        kept.keep_lugre(lugre.params, time.perf_counter() - started)
+    lugre_params, lugre_s = kept.lugre["params"], kept.lugre["wall_s"]
     rows = []
     for model in models:
+        if model in kept.rows:
+            rows.append(kept.rows[model])
+            continue
         started = time.perf_counter()
-        fit = fit_learned_carriage(part, model, lugre.params, **options)
+        fit = fit_learned_carriage(
+            part,
+            model,
+            lugre_params,
+            checkpoint=kept.fit_file(model),
+            resume=resume,
+            **options,
+        )
         total = time.perf_counter() - started
         held = closed_loop_errors(record, fit.loop, tail)
         holdout = {
@@ -453,28 +502,108 @@ def holdout_row(record: EMPSRecord, models=LEARNED_MODELS, **options) -> list[di
             "errors_percent_fit_part": closed_loop_errors(record, fit.loop, head),
             "errors_percent_held_out": held,
             "errors_percent_whole_record": closed_loop_errors(record, fit.loop),
-            "lugre_start_params": lugre.params,
+            "lugre_start_params": lugre_params,
             "lugre_start_wall_s": lugre_s,
         }
-        rows.append(
-            {
-                "label": model,
-                "model": model,
-                "size": fit.fit.size,
-                "fit_errors": holdout["errors_percent_fit_part"],
-                "holdout_errors": held,
-                "whole_errors": holdout["errors_percent_whole_record"],
-                "compile_s": fit.fit.compile_s,
-                "iterations_s": fit.fit.wall_s,
-                "total_s": total,
-                "lugre_start_s": lugre_s,
-                "iterations": fit.fit.iterations,
-                "best_iteration": fit.fit.best_iteration,
-                "message": fit.fit.message,
-                "fit_json": fit_json(fit, holdout),
-            }
-        )
+        entry = {
+            "label": model,
+            "model": model,
+            "size": fit.fit.size,
+            "fit_errors": holdout["errors_percent_fit_part"],
+            "holdout_errors": held,
+            "whole_errors": holdout["errors_percent_whole_record"],
+            "compile_s": fit.fit.compile_s,
+            "iterations_s": fit.fit.wall_s,
+            "total_s": total,
+            "lugre_start_s": lugre_s,
+            "iterations": fit.fit.iterations,
+            "best_iteration": fit.fit.best_iteration,
+            "message": fit.fit.message,
+            "fit_json": fit_json(fit, holdout),
+        }
+        rows.append(kept.keep_row(model, entry))
+    kept.discard()
     return rows
+
+
+#: The hold-out run's own progress file (`holdout_row`): the LuGre start and
+#: the finished rows.
+LEARNED_PROGRESS = "learned.progress.json"
+
+#: Its format, checked on reading.
+ROWS_FORMAT = "frictionjax learned rows 1"
+
+
+class _RowProgress:
+    """What a `holdout_row` run has finished, kept in a folder (nothing kept
+    where the folder is `None`)."""
+
+    def __init__(self, folder, record: EMPSRecord, options: dict, resume: bool):
+        self.folder = None if folder is None else Path(folder)
+        self.key = _run_key(record, options)
+        self.lugre: dict | None = None
+        self.rows: dict = {}
+        path = self._path()
+        if resume and path is not None and path.exists():
+            try:
+                meta = json.loads(path.read_text())
+            except (OSError, ValueError) as error:
+                raise unreadable(path, "progress file", error) from None
+            check_owner(
+                path,
+                meta,
+                ROWS_FORMAT,
+                self.key,
+                "a run on another record or with other options",
+            )
+            self.lugre, self.rows = meta["lugre"], meta["rows"]
+
+    def _path(self) -> Path | None:
+        return None if self.folder is None else self.folder / LEARNED_PROGRESS
+
+    def fit_file(self, model: str) -> Path | None:
+        """The progress file of `model`'s fit."""
+        if self.folder is None:
+            return None
+        return self.folder / f"learned_{model}.progress.npz"
+
+    def keep_lugre(self, params: dict, wall_s: float) -> None:
+        self.lugre = {"params": {k: float(v) for k, v in params.items()}}
+        self.lugre["wall_s"] = float(wall_s)
+        self._write()
+
+    def keep_row(self, model: str, entry: dict) -> dict:
+        """Keep `entry` (as JSON gives it back, so that a resumed run's rows
+        are the same objects) and return it."""
+        entry = json.loads(json.dumps(entry, default=float))
+        self.rows[model] = entry
+        self._write()
+        return entry
+
+    def _write(self) -> None:
+        path = self._path()
+        if path is None:
+            return
+        meta = {"format": ROWS_FORMAT, "key": self.key, "lugre": self.lugre}
+        meta["rows"] = self.rows
+        write_text_atomic(path, json.dumps(meta, default=float) + "\n")
+
+    def discard(self) -> None:
+        path = self._path()
+        if path is not None:
+            path.unlink(missing_ok=True)
+
+
+def _run_key(record: EMPSRecord, options: dict) -> str:
+    """A digest of the record's samples and the fits' options."""
+    digest = hashlib.sha256()
+    for name in ("t", "qm", "qg", "vir", "pulses"):
+        value = getattr(record, name)
+        if value is not None:
+            digest.update(np.ascontiguousarray(np.asarray(value, float)).tobytes())
+    digest.update(repr((record.dt, record.pulses_unit)).encode())
+    digest.update(json.dumps(options, sort_keys=True, default=repr).encode())
+    return digest.hexdigest()
 
 
 def markdown_rows(rows: list[dict]) -> str:
@@ -500,11 +629,10 @@ def main(argv=None) -> int:
     """`python -m identification.emps.learned`: the flexible laws' hold-out
     rows, written as learned.md, learned.json and one fit.json per law."""
     import argparse
-    import json
+    import signal
     import sys
 
-    from frictionjax.atomic import write_text_atomic
-
+    from ..checkpoint import clear_stop_request, stop_at_next_iterate
     from .data import DATA_ENV, record_and_output
     from .fit import holdout_split
 
@@ -521,6 +649,13 @@ def main(argv=None) -> int:
         "--models", nargs="+", default=list(LEARNED_MODELS), choices=LEARNED_MODELS
     )
     parser.add_argument("--max-iterations", type=int, default=60)
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted run from its progress files in OUT "
+        f"({LEARNED_PROGRESS} and the running fit's, written after every "
+        "accepted step): it ends where an uninterrupted run ends",
+    )
     args = parser.parse_args(argv)
     try:
         record, path, out = record_and_output(args.data, args.out)
@@ -534,9 +669,32 @@ def main(argv=None) -> int:
         )
         return 2
     started = time.perf_counter()
-    rows = holdout_row(
-        record, models=args.models, max_iterations=args.max_iterations, stages=(1.0,)
-    )
+    # Ctrl-C stops the running fit once its next accepted step is kept (a
+    # second Ctrl-C stops it at once).
+    previous = signal.signal(signal.SIGINT, stop_at_next_iterate)
+    try:
+        rows = holdout_row(
+            record,
+            models=args.models,
+            progress=out,
+            resume=args.resume,
+            max_iterations=args.max_iterations,
+            stages=(1.0,),
+        )
+    except KeyboardInterrupt:
+        print(
+            "\nidentification.emps.learned: interrupted; the progress is in "
+            f"{out}: the same command with --resume continues from the last "
+            "kept step",
+            file=sys.stderr,
+        )
+        return 130
+    except ResumeRefused as error:
+        print(f"identification.emps.learned: error: {error}", file=sys.stderr)
+        return 2
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        clear_stop_request()
     wall = time.perf_counter() - started
     for entry in rows:
         write_text_atomic(
