@@ -69,6 +69,17 @@ def user_source_digest(tree) -> str:
     return digest.hexdigest()
 
 
+def _signature(args) -> tuple:
+    """What a jitted function compiles anew for: the arguments' tree
+    structure (static fields included) and their leaves' shapes and types."""
+    leaves, structure = jax.tree.flatten(args)
+    shapes = tuple(
+        (getattr(leaf, "shape", None), str(getattr(leaf, "dtype", type(leaf))))
+        for leaf in leaves
+    )
+    return structure, shapes
+
+
 class Clock:
     """Compilation and run time of the jitted functions of a fit, apart, and
     how often each ran (`calls`, by function name)."""
@@ -85,7 +96,9 @@ class Clock:
         a stored `jax.export` program where the persistent cache is on, so
         a warm start skips tracing them. For any other `fn`, the first call
         traces and compiles, and a second, identical call splits compilation
-        from running (and is not counted in `calls`)."""
+        from running (and is not counted in `calls`); so does the first call
+        with arguments of other shapes or static fields (multiple shooting's
+        shorter windows), which compiles again."""
         name = getattr(fn, "__name__", type(fn).__name__)
         self.calls[name] = self.calls.get(name, 0) + 1
         if fn in STORED:
@@ -97,10 +110,15 @@ class Clock:
         start = time.perf_counter()
         out = jax.block_until_ready(fn(*args))
         first = time.perf_counter() - start
-        if fn in self.seen:
+        key = (fn, *_signature(args))
+        try:
+            hash(key)
+        except TypeError:  # a static field that cannot be hashed
+            key = (fn,)
+        if key in self.seen:
             self.run_s += first
             return out
-        self.seen.add(fn)
+        self.seen.add(key)
         start = time.perf_counter()
         jax.block_until_ready(fn(*args))
         second = time.perf_counter() - start
