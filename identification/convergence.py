@@ -131,24 +131,51 @@ def noise_scale(loss: float, samples: int, parameters: int, noise_known: bool) -
     return 2.0 * float(loss) / max(int(samples) - int(parameters), 1)
 
 
-def _pseudo_inverse(hessian: np.ndarray):
-    """`(H^-1, P)`: the inverse of `H` with the directions below 1e-14 of the
-    largest eigenvalue dropped (as `identification.uncertainty` does), and
-    the projection onto the directions kept; `None` where `H` is not
-    finite."""
+class _Eigenbasis:
+    """`H`'s pseudo-inverse in its eigenbasis: `H^+ = V diag(inverse) V^T`
+    with the directions below 1e-14 of the largest eigenvalue dropped (as
+    `identification.uncertainty` does), `kept` the directions left.
+
+    Everything the test needs is taken in this basis rather than by forming
+    `H^+` and the projection `V diag(kept) V^T`: those two n x n products
+    cost more than the eigendecomposition itself on multiple shooting's
+    matrices (a thousand unknowns)."""
+
+    def __init__(self, hessian: np.ndarray):
+        hessian = 0.5 * (hessian + hessian.T)
+        eigenvalues, self.vectors = np.linalg.eigh(hessian)
+        floor = max(float(np.max(np.abs(eigenvalues))), 1e-300) * 1e-14
+        kept = eigenvalues > floor
+        inverse = np.zeros_like(eigenvalues)
+        with np.errstate(over="ignore"):  # an H of denormal numbers: dropped
+            inverse[kept] = 1.0 / eigenvalues[kept]
+        self.kept = kept & np.isfinite(inverse)
+        self.inverse = np.where(self.kept, inverse, 0.0)
+
+    def quadratic(self, g: np.ndarray) -> float:
+        """`g^T H^+ g`."""
+        coordinates = self.vectors.T @ g
+        return float(np.sum(self.inverse * np.square(coordinates)))
+
+    def solve(self, g: np.ndarray) -> np.ndarray:
+        """`H^+ g`."""
+        return self.vectors @ (self.inverse * (self.vectors.T @ g))
+
+    def project(self, v: np.ndarray) -> np.ndarray:
+        """`v`'s part along the directions kept."""
+        return self.vectors @ (self.kept * (self.vectors.T @ v))
+
+    def diagonal(self) -> np.ndarray:
+        """`diag(H^+)`."""
+        return np.square(self.vectors) @ self.inverse
+
+
+def _eigenbasis(hessian: np.ndarray) -> _Eigenbasis | None:
+    """`_Eigenbasis` of `hessian`; `None` where it is not finite."""
     hessian = np.asarray(hessian, dtype=float)
     if not np.all(np.isfinite(hessian)):
         return None
-    hessian = 0.5 * (hessian + hessian.T)
-    eigenvalues, vectors = np.linalg.eigh(hessian)
-    floor = max(float(np.max(np.abs(eigenvalues))), 1e-300) * 1e-14
-    kept = eigenvalues > floor
-    inverse = np.zeros_like(eigenvalues)
-    with np.errstate(over="ignore"):  # an H of denormal numbers: dropped
-        inverse[kept] = 1.0 / eigenvalues[kept]
-    kept &= np.isfinite(inverse)
-    inverse = np.where(kept, inverse, 0.0)
-    return (vectors * inverse) @ vectors.T, (vectors * kept) @ vectors.T
+    return _Eigenbasis(hessian)
 
 
 def distance(
@@ -169,25 +196,24 @@ def distance(
         step_decrease: what the last step lowered the loss `0.5*sum(r^2)`
             by, the larger of actual and predicted (`inf` before any).
     """
-    inverted = _pseudo_inverse(hessian)
+    basis = _eigenbasis(hessian)
     gradient = np.asarray(gradient, dtype=float)
-    if inverted is None or not np.all(np.isfinite(gradient)):
+    if basis is None or not np.all(np.isfinite(gradient)):
         return Distance(np.inf, np.inf)
-    return _distance(step, gradient, *inverted, scale, step_decrease)
+    return _distance(step, gradient, basis, scale, step_decrease)
 
 
-def _distance(step, gradient, inverse, determined, scale, step_decrease) -> Distance:
-    """`distance` from the pseudo-inverse and the projection
-    `_pseudo_inverse` gave."""
+def _distance(step, gradient, basis: _Eigenbasis, scale, step_decrease) -> Distance:
+    """`distance` from `H`'s `_Eigenbasis`."""
     scale = max(float(scale), 1e-300)
-    decrease = max(float(gradient @ inverse @ gradient), 0.0) / scale
+    decrease = max(basis.quadratic(gradient), 0.0) / scale
     if step is None:
         return Distance(0.0, decrease)
     lowered = 2.0 * float(step_decrease) / scale
     # Only the part of the step along directions the data determine counts:
     # along the others the standard error is infinite.
-    step = np.abs(determined @ np.asarray(step, dtype=float))
-    se = np.sqrt(np.maximum(np.diag(inverse), 0.0) * scale)
+    step = np.abs(basis.project(np.asarray(step, dtype=float)))
+    se = np.sqrt(np.maximum(basis.diagonal(), 0.0) * scale)
     ratios = np.where(se > 0, step / np.maximum(se, 1e-300), 0.0)
     return Distance(float(np.max(ratios, initial=0.0)), decrease, lowered)
 
@@ -203,9 +229,8 @@ def remaining(gradient, hessian, loss: float, noise_scale=None) -> Distance:
         noise_scale: `loss -> s^2` (default 1).
     """
     scale = 1.0 if noise_scale is None else noise_scale(loss)
-    inverted = _pseudo_inverse(hessian)
+    basis = _eigenbasis(hessian)
     gradient = np.asarray(gradient, dtype=float)
-    if inverted is None or not np.all(np.isfinite(gradient)):
+    if basis is None or not np.all(np.isfinite(gradient)):
         return Distance(np.inf, np.inf)
-    step = -inverted[0] @ gradient
-    return _distance(step, gradient, *inverted, scale, np.inf)
+    return _distance(-basis.solve(gradient), gradient, basis, scale, np.inf)
