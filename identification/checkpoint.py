@@ -58,6 +58,19 @@ def clear_stop_request() -> None:
 
 
 @contextlib.contextmanager
+def stopping_at_next_iterate():
+    """Within: Ctrl-C is `stop_at_next_iterate` (a second one stops at
+    once); on leaving, the handler before is back and any request is
+    forgotten. For the commands that run fits with a journal."""
+    previous = signal.signal(signal.SIGINT, stop_at_next_iterate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        clear_stop_request()
+
+
+@contextlib.contextmanager
 def interrupt_at_once():
     """Within: Ctrl-C raises `KeyboardInterrupt` at once, where the handler
     was `stop_at_next_iterate` (for a computation that keeps no progress, so

@@ -40,6 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .uncertainty import information_eigen
+
 
 @dataclass(frozen=True)
 class Distance:
@@ -133,18 +135,16 @@ def noise_scale(loss: float, samples: int, parameters: int, noise_known: bool) -
 
 class _Eigenbasis:
     """`H`'s pseudo-inverse in its eigenbasis: `H^+ = V diag(inverse) V^T`
-    with the directions below 1e-14 of the largest eigenvalue dropped (as
-    `identification.uncertainty` does), `kept` the directions left.
+    with the directions the information leaves undetermined dropped
+    (`identification.uncertainty.information_eigen`), `kept` the others.
 
     Everything the test needs is taken in this basis rather than by forming
-    `H^+` and the projection `V diag(kept) V^T`: those two n x n products
-    cost more than the eigendecomposition itself on multiple shooting's
-    matrices (a thousand unknowns)."""
+    `H^+` and the projection `V diag(kept) V^T`: on multiple shooting's
+    matrices (a thousand unknowns) those two n x n products cost 40 % of
+    the eigendecomposition again (n = 964: 211 ms a test against 275 ms)."""
 
     def __init__(self, hessian: np.ndarray):
-        hessian = 0.5 * (hessian + hessian.T)
-        eigenvalues, self.vectors = np.linalg.eigh(hessian)
-        floor = max(float(np.max(np.abs(eigenvalues))), 1e-300) * 1e-14
+        _, eigenvalues, self.vectors, floor = information_eigen(hessian)
         kept = eigenvalues > floor
         inverse = np.zeros_like(eigenvalues)
         with np.errstate(over="ignore"):  # an H of denormal numbers: dropped

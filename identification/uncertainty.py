@@ -68,10 +68,7 @@ def gauss_newton_uncertainty(
         error; the others' come from the information with those held at
         their values (`_covariance`).
     """
-    hessian = np.asarray(hessian, dtype=float)
-    hessian = 0.5 * (hessian + hessian.T)
-    eigenvalues, eigenvectors = np.linalg.eigh(hessian)
-    floor = max(float(np.max(np.abs(eigenvalues))), 1e-300) * 1e-14
+    hessian, eigenvalues, eigenvectors, floor = information_eigen(hessian)
     covariance = _covariance(hessian, floor, (eigenvalues, eigenvectors)) * noise_scale
     variance = np.diag(covariance)
     relative = np.sqrt(np.maximum(variance, 0.0))
@@ -106,6 +103,24 @@ def gauss_newton_uncertainty(
         else float("inf"),
         noise_scale=float(noise_scale),
     )
+
+
+#: A direction of the information whose eigenvalue is at most this fraction
+#: of the largest carries none (`J^T J`'s rounding).
+NULL_EIGENVALUE_FRACTION = 1e-14
+
+
+def information_eigen(information: np.ndarray) -> tuple:
+    """`(F, eigenvalues, eigenvectors, floor)`: the symmetric part `F` of
+    the information `information`, its eigenvalues (ascending) and unit
+    eigenvectors (columns), and the `floor` at or below which an eigenvalue
+    leaves its direction undetermined (`NULL_EIGENVALUE_FRACTION` of the
+    largest in magnitude)."""
+    information = np.asarray(information, dtype=float)
+    information = 0.5 * (information + information.T)
+    eigenvalues, eigenvectors = np.linalg.eigh(information)
+    largest = max(float(np.max(np.abs(eigenvalues))), 1e-300)
+    return information, eigenvalues, eigenvectors, largest * NULL_EIGENVALUE_FRACTION
 
 
 #: A coordinate whose share of the information's null space (the norm of
@@ -150,13 +165,10 @@ def _along(null_vectors: np.ndarray) -> np.ndarray:
 
 def null_space_coordinates(information: np.ndarray) -> np.ndarray:
     """Whether each coordinate lies along the null space of the information
-    `information` (its eigenvalues within 1e-14 of the largest), by more
+    `information` (`information_eigen`'s floor), by more
     than rounding (`NULL_SPACE_SHARE`): the parameters it leaves
     undetermined."""
-    information = np.asarray(information, dtype=float)
-    information = 0.5 * (information + information.T)
-    eigenvalues, eigenvectors = np.linalg.eigh(information)
-    floor = max(float(np.max(np.abs(eigenvalues))), 1e-300) * 1e-14
+    _, eigenvalues, eigenvectors, floor = information_eigen(information)
     return _along(eigenvectors[:, eigenvalues <= floor])
 
 

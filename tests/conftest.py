@@ -45,13 +45,13 @@ if os.environ.get("FRICTIONJAX_CACHE_DIR") != "off":
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
+from frictionjax.compilation_cache import enable_compilation_cache  # noqa: E402
+
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
-if os.environ.get("FRICTIONJAX_CACHE_DIR") != "off":
-    # (where a plugin imported JAX before the environment was set)
-    jax.config.update("jax_compilation_cache_dir", str(_cache))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+# (where a plugin imported JAX before the environment was set; "off" keeps
+# it off)
+enable_compilation_cache()
 
 from hypothesis import settings  # noqa: E402
 

@@ -4,7 +4,6 @@ Registered in the `frictionjax.commands` entry-point group."""
 
 import argparse
 import json
-import signal
 import sys
 from pathlib import Path
 
@@ -111,11 +110,7 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from identification import STRATEGIES, DataError, FitFailed, load_experiments
-    from identification.checkpoint import (
-        ResumeRefused,
-        clear_stop_request,
-        stop_at_next_iterate,
-    )
+    from identification.checkpoint import ResumeRefused, stopping_at_next_iterate
     from identification.fitters import OPTIMIZER_NAMES
     from identification.pipeline import fit_experiments, solver_from
     from identification.plots import report_figure
@@ -136,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--max-iterations must be >= 1, got {args.max_iterations}")
     if args.rtol is not None and not 0 < args.rtol < 1:
         raise UserError(f"--rtol must be in (0, 1), got {args.rtol}")
-    previous = out = None
+    out = None
     try:
         spec = load_experiments(args.experiments)
         solver = solver_from(spec, args.rtol)
@@ -144,21 +139,21 @@ def run(args: argparse.Namespace) -> int:
         enable_compilation_cache()
         # Ctrl-C stops the fit once its next accepted iterate is kept (a
         # second Ctrl-C stops it at once).
-        previous = signal.signal(signal.SIGINT, stop_at_next_iterate)
-        report = fit_experiments(
-            spec,
-            params=parse_names(args.params),
-            per_experiment=parse_names(args.per_experiment),
-            solver=solver,
-            stages=stages,
-            progress=not args.no_progress,
-            max_iterations=args.max_iterations,
-            optimizer=args.optimizer,
-            strategy=args.strategy,
-            window_samples=args.window_samples,
-            checkpoint=out / PROGRESS_NAME,
-            resume=args.resume,
-        )
+        with stopping_at_next_iterate():
+            report = fit_experiments(
+                spec,
+                params=parse_names(args.params),
+                per_experiment=parse_names(args.per_experiment),
+                solver=solver,
+                stages=stages,
+                progress=not args.no_progress,
+                max_iterations=args.max_iterations,
+                optimizer=args.optimizer,
+                strategy=args.strategy,
+                window_samples=args.window_samples,
+                checkpoint=out / PROGRESS_NAME,
+                resume=args.resume,
+            )
     except KeyboardInterrupt:
         if out is None:
             raise
@@ -177,10 +172,6 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{args.experiments}: {error}")
     except ValueError as error:  # a strategy the file's kind cannot run
         raise UserError(str(error).splitlines()[0])
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
-        clear_stop_request()
     content = report.to_json()
     converged = content["converged"]
     name = "fit.json" if converged else "fit.unconverged.json"

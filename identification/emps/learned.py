@@ -37,7 +37,6 @@ Interrupted (Ctrl-C, exit 130, or a kill), the same command with `--resume`
 continues from the progress kept in the output folder (`holdout_row`).
 """
 
-import hashlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -55,6 +54,7 @@ from frictionjax.friction.spline import inverse_softplus
 from ..checkpoint import (
     ResumeRefused,
     check_owner,
+    fingerprint,
     interrupt_at_once,
     unreadable,
 )
@@ -595,15 +595,16 @@ class _RowProgress:
 
 
 def _run_key(record: EMPSRecord, options: dict) -> str:
-    """A digest of the record's samples and the fits' options."""
-    digest = hashlib.sha256()
-    for name in ("t", "qm", "qg", "vir", "pulses"):
-        value = getattr(record, name)
-        if value is not None:
-            digest.update(np.ascontiguousarray(np.asarray(value, float)).tobytes())
-    digest.update(repr((record.dt, record.pulses_unit)).encode())
-    digest.update(json.dumps(options, sort_keys=True, default=repr).encode())
-    return digest.hexdigest()
+    """A digest of the record's samples and the fits' options
+    (`identification.checkpoint.fingerprint`)."""
+    samples = {
+        name: getattr(record, name)
+        for name in ("t", "qm", "qg", "vir", "pulses")
+        if getattr(record, name) is not None
+    }
+    return fingerprint(
+        samples, None, dt=record.dt, pulses_unit=record.pulses_unit, options=options
+    )
 
 
 def markdown_rows(rows: list[dict]) -> str:
@@ -629,10 +630,9 @@ def main(argv=None) -> int:
     """`python -m identification.emps.learned`: the flexible laws' hold-out
     rows, written as learned.md, learned.json and one fit.json per law."""
     import argparse
-    import signal
     import sys
 
-    from ..checkpoint import clear_stop_request, stop_at_next_iterate
+    from ..checkpoint import stopping_at_next_iterate
     from .data import DATA_ENV, record_and_output
     from .fit import holdout_split
 
@@ -669,18 +669,18 @@ def main(argv=None) -> int:
         )
         return 2
     started = time.perf_counter()
-    # Ctrl-C stops the running fit once its next accepted step is kept (a
-    # second Ctrl-C stops it at once).
-    previous = signal.signal(signal.SIGINT, stop_at_next_iterate)
     try:
-        rows = holdout_row(
-            record,
-            models=args.models,
-            progress=out,
-            resume=args.resume,
-            max_iterations=args.max_iterations,
-            stages=(1.0,),
-        )
+        # Ctrl-C stops the running fit once its next accepted step is kept
+        # (a second Ctrl-C stops it at once).
+        with stopping_at_next_iterate():
+            rows = holdout_row(
+                record,
+                models=args.models,
+                progress=out,
+                resume=args.resume,
+                max_iterations=args.max_iterations,
+                stages=(1.0,),
+            )
     except KeyboardInterrupt:
         print(
             "\nidentification.emps.learned: interrupted; the progress is in "
@@ -692,9 +692,6 @@ def main(argv=None) -> int:
     except ResumeRefused as error:
         print(f"identification.emps.learned: error: {error}", file=sys.stderr)
         return 2
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        clear_stop_request()
     wall = time.perf_counter() - started
     for entry in rows:
         write_text_atomic(
