@@ -254,6 +254,16 @@ class _Interrupt(KeyboardInterrupt):
     pass
 
 
+def _assert_same_log(got: list, want: list) -> None:
+    """Two `(iteration, value, value)` logs: the same iterations, the values
+    the same to rounding (a loss is a difference of nearly equal terms, so
+    its relative rounding is larger than the parameters')."""
+    got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
+    assert got.shape == want.shape
+    np.testing.assert_array_equal(got[:, 0], want[:, 0])
+    np.testing.assert_allclose(got[:, 1:], want[:, 1:], rtol=1e-8, atol=0)
+
+
 def test_an_interrupted_learned_fit_resumes_where_it_stopped(tmp_path, monkeypatch):
     """Stopped after its third kept step (as Ctrl-C or a kill would leave
     it), the fit resumed from its progress file ends where the uninterrupted
@@ -320,7 +330,7 @@ def test_an_interrupted_learned_fit_resumes_where_it_stopped(tmp_path, monkeypat
     assert resumed.iterations == whole.iterations
     assert resumed.best_iteration == whole.best_iteration
     assert resumed.message == whole.message
-    assert resumed.history == pytest.approx(whole.history, rel=1e-10)
-    assert resumed.checks == pytest.approx(whole.checks, rel=1e-10)
+    _assert_same_log(resumed.history, whole.history)
+    _assert_same_log(resumed.checks, whole.checks)
     assert resumed_steps == whole_steps - 3  # no step taken twice
     assert not progress.exists()
