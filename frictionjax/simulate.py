@@ -302,6 +302,67 @@ def simulate_runs(
     )
 
 
+class SampledPositions(eqx.Module):
+    """The first position of a batch of runs and their solver counters.
+
+    Attributes:
+        ts: sample times, s, shape (n,).
+        x: first position at `ts`, m or rad, shape (runs, n); NaN where a run
+            failed.
+        steps, accepted_steps, rejected_steps, rhs_evals, result: as
+            `Trajectory`'s, shape (runs,).
+    """
+
+    ts: Float[Array, " n"]
+    x: Float[Array, "runs n"]
+    steps: Int[Array, " runs"]
+    accepted_steps: Int[Array, " runs"]
+    rejected_steps: Int[Array, " runs"]
+    rhs_evals: Int[Array, " runs"]
+    result: Int[Array, " runs"]
+
+
+def simulate_runs_position(
+    build: Callable[[PyTree, PyTree], AbstractMechanism],
+    base: PyTree,
+    values: PyTree[Array],
+    duration: float,
+    dt: float,
+    solver: SolverConfig,
+) -> SampledPositions:
+    """`simulate_runs`, keeping only the first position (what the sweep's
+    metrics read). The fused loop then evaluates and writes that state alone
+    at the samples: the other states are never sampled.
+
+    Args: as `simulate_runs` (not jitted either).
+    """
+    if not solver.fuses_batches:
+        trajectory = simulate_runs(build, base, values, duration, dt, solver)
+        return SampledPositions(
+            ts=trajectory.ts[0],
+            x=trajectory.x,
+            steps=trajectory.steps,
+            accepted_steps=trajectory.accepted_steps,
+            rejected_steps=trajectory.rejected_steps,
+            rhs_evals=trajectory.rhs_evals,
+            result=trajectory.result,
+        )
+    ts = sample_times(duration, dt)
+    solution = solve_batch(
+        build, base, values, ts, solver, lanes=solver.batch_lanes, components=(0,)
+    )
+    steps = solution.steps
+    return SampledPositions(
+        ts=ts,
+        x=solution.ys[..., 0],
+        steps=steps,
+        accepted_steps=solution.accepted_steps,
+        rejected_steps=solution.rejected_steps,
+        rhs_evals=solver.rhs_evals(steps),
+        result=solution.result,
+    )
+
+
 def _run_of(systems: AbstractMechanism, index) -> AbstractMechanism:
     """Run `index` of a batch of systems (array leaves with a leading axis)."""
     return jax.tree.map(lambda leaf: leaf[index], systems)

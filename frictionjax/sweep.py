@@ -5,8 +5,9 @@ its fields (dotted paths such as `"forcing.release_time"` or
 `"friction.sigma1"`). Each point's system is built with `eqx.tree_at`, so the
 swept values are traced arrays and one compilation serves every point. The
 points run in chunks of bounded size; each chunk is one call of a compiled
-function that simulates its runs as one batch (`simulate_runs`) and
-`vmap`s the section 4 metrics over them,
+function that simulates its runs as one batch (`simulate_runs_position`:
+only the first position is sampled) and `vmap`s the section 4 metrics over
+them,
 inside a `shard_map` that splits the chunk over every JAX device (padded to a
 multiple of the device count). Each device loops its own runs to completion:
 a slow run holds up only the runs sharing its device and chunk, so order the
@@ -41,7 +42,7 @@ from .forcing import LinearRelease
 from .metrics import METRIC_NAMES, trajectory_metrics
 from .models import FRICTION_MODELS, friction_parameters, make_friction
 from .programs import ProgramCache, compile_flat
-from .simulate import simulate_runs
+from .simulate import simulate_runs_position
 from .solver import SolverConfig
 from .systems import AbstractSystem, Linkage
 
@@ -149,8 +150,9 @@ def _replaced(system, paths, values):
 
 
 CHUNK_SAMPLE_BYTES = 2**28
-"""Bytes of output samples (4 states of float64 per sample) a default chunk
-holds per device with the fused loop: 256 runs of 8 s at 1 ms take 66 MB."""
+"""Bytes of output samples a default chunk holds per device with the fused
+loop, counted as 4 states of float64 per sample (the sweep samples one, so its
+buffer is a quarter of this): 256 runs of 8 s at 1 ms."""
 
 
 def _default_chunk(solver: SolverConfig, duration: float, dt: float) -> int:
@@ -169,13 +171,13 @@ def _runs(system, paths, values, solver, duration, dt):
     def build(system, value):
         return _replaced(system, paths, value)
 
-    trajectory = simulate_runs(build, system, values, duration, dt, solver)
-    # the metrics are of the (first) position
+    # the metrics are of the (first) position, the one state sampled
+    sampled = simulate_runs_position(build, system, values, duration, dt, solver)
     x0 = jax.vmap(lambda value: build(system, value).initial_positions()[0])(values)
-    metrics = jax.vmap(trajectory_metrics)(trajectory.ts, trajectory.x, x0)
+    metrics = jax.vmap(trajectory_metrics, (None, 0, 0))(sampled.ts, sampled.x, x0)
     return (
         {name: getattr(metrics, name) for name in METRIC_NAMES},
-        {name: getattr(trajectory, name) for name in STAT_NAMES},
+        {name: getattr(sampled, name) for name in STAT_NAMES},
     )
 
 

@@ -233,3 +233,61 @@ def test_a_tabulated_force_has_its_kinks_found_by_binary_search():
     kinks = jnp.tile(jnp.asarray(times[::-1].copy()), (t.shape[0], 1))
     expected = [np.min(times[times > tt], initial=np.inf) for tt in np.asarray(t)]
     np.testing.assert_array_equal(_next_kink(jnp.sort(kinks, axis=1), t), expected)
+
+
+def test_sampling_some_components_samples_those_of_the_whole_state():
+    # The dense output of a component does not depend on the others, so a
+    # loop that samples fewer writes the same values (to rounding of the
+    # smaller program) and takes the same steps.
+    systems = _linkages((0.1, 1.5))
+    solver = fj.SolverConfig(rtol=1e-6, atol=1e-9)
+    ts = sample_times(2.0, 1e-3)
+
+    def solve(components):
+        return jax.jit(
+            lambda s: solve_batch(
+                lambda base, run: jax.tree.map(lambda leaf: leaf[run], base),
+                s,
+                jnp.arange(2),
+                ts,
+                solver,
+                components=components,
+            )
+        )(systems)
+
+    whole = solve(None)
+    assert whole.ys.shape[-1] == 3
+    for components in [(0,), (1, 2), (2, 0)]:
+        part = solve(components)
+        np.testing.assert_array_equal(np.asarray(part.steps), np.asarray(whole.steps))
+        np.testing.assert_allclose(
+            part.ys, whole.ys[..., list(components)], rtol=1e-13, atol=1e-18
+        )
+    with pytest.raises(ValueError, match="components"):
+        solve((3,))
+
+
+def test_a_sweep_of_first_positions_matches_the_whole_trajectories():
+    # What the sweep computes its metrics from: the first position alone.
+    from frictionjax.simulate import simulate_runs, simulate_runs_position
+
+    systems = _linkages((0.2, 1.0))
+    solver = fj.SolverConfig(rtol=1e-6, atol=1e-9)
+
+    def run_of(base, run):
+        return jax.tree.map(lambda leaf: leaf[run], base)
+
+    def both(s):
+        runs = jnp.arange(2)
+        return (
+            simulate_runs_position(run_of, s, runs, 2.0, 1e-3, solver),
+            simulate_runs(run_of, s, runs, 2.0, 1e-3, solver),
+        )
+
+    sampled, whole = jax.jit(both)(systems)
+    np.testing.assert_allclose(sampled.x, whole.x, rtol=1e-13, atol=1e-18)
+    np.testing.assert_array_equal(np.asarray(sampled.ts), np.asarray(whole.ts[0]))
+    for name in ("steps", "accepted_steps", "rejected_steps", "rhs_evals", "result"):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(sampled, name)), np.asarray(getattr(whole, name))
+        )

@@ -88,6 +88,7 @@ def solve_batch(
     ts: Float[Array, " n"],
     solver: "SolverConfig",
     lanes: int | None = None,
+    components: tuple[int, ...] | None = None,
 ) -> BatchSolution:
     """Integrate the runs `build(base, values[i])` (each a
     `frictionjax.systems` system) from `ts[0] = 0` to `ts[-1]` (s) and sample
@@ -109,9 +110,14 @@ def solve_batch(
         solver: a `frictionjax.SolverConfig` with a Rosenbrock solver and an
             adaptive step (`fixed_step=None`).
         lanes: runs stepped at once, clamped to 1..runs; default every run.
+        components: the state components sampled into `ys` (indices into
+            the state), default all. A sweep that wants only metrics of a
+            position samples that one: the dense output is evaluated and
+            written for it alone.
 
     Returns:
-        A `BatchSolution`, runs in the order of `values`.
+        A `BatchSolution`, runs in the order of `values`; `ys` holds the
+        `components` in their order.
     """
     method = solver.solver
     if not isinstance(method, AbstractRosenbrock) or solver.fixed_step is not None:
@@ -156,6 +162,8 @@ def solve_batch(
     else:
         h0 = jnp.full(runs, solver.first_step, dtype=y0.dtype)
 
+    kept = _state_index(components, width)
+    width_out = len(range(width)[kept]) if isinstance(kept, slice) else len(kept)
     offsets = jnp.arange(SAMPLES_PER_PASS, dtype=jnp.int32)
     max_steps_code = _code(diffrax.RESULTS.max_steps_reached)
     run_zero = jnp.zeros(runs, dtype=jnp.int32)
@@ -184,7 +192,9 @@ def solve_batch(
         lane_values=_take((values, atol, jumps), run_of_lane),
         queued=jnp.asarray(width_lanes, dtype=jnp.int32),
         done=jnp.zeros(width_lanes, dtype=bool),
-        ys=jnp.zeros((runs, n_samples, width), dtype=y0.dtype).at[:, 0].set(y0),
+        ys=jnp.zeros((runs, n_samples, width_out), dtype=y0.dtype)
+        .at[:, 0]
+        .set(y0[:, kept]),
         accepted=run_zero,
         rejected=run_zero,
         result=run_zero,
@@ -239,7 +249,9 @@ def solve_batch(
         inv = jnp.where((inv == 0) | jnp.isinf(inv), 1.0, inv)
 
         # The samples in (t, t1] of the accepted steps.
-        interpolation = RosenbrockInterpolation(t0=t, t1=t1, y0=y, y1=y1, k=k)
+        interpolation = RosenbrockInterpolation(
+            t0=t, t1=t1, y0=y[:, kept], y1=y1[:, kept], k=k[..., kept]
+        )
 
         def pending(state):
             _, nxt = state
@@ -341,6 +353,20 @@ def _next_kink(kinks: Float[Array, "lanes k"], t: Float[Array, " lanes"]):
         kinks, jnp.minimum(index, kinks.shape[1] - 1)[:, None], axis=1
     )[:, 0]
     return jnp.where(index < kinks.shape[1], found, jnp.inf)
+
+
+def _state_index(components: tuple[int, ...] | None, width: int):
+    """`components` as an index into a state of `width`: a slice where they
+    are contiguous (a view, not a gather), else an index array."""
+    if components is None:
+        return slice(None)
+    components = tuple(int(c) for c in components)
+    if not components or any(not 0 <= c < width for c in components):
+        raise ValueError(f"components: indices in 0..{width - 1}, got {components}")
+    first = components[0]
+    if components == tuple(range(first, first + len(components))):
+        return slice(first, first + len(components))
+    return jnp.asarray(components, dtype=jnp.int32)
 
 
 def _take(tree, run):
