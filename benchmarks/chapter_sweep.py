@@ -26,7 +26,9 @@ def project_runner(
     loop: str = "fused",
     lanes: int | None = 16,
 ):
-    """Build the frictionjax sweep: `simulate_batch` of `eqx.tree_at` batches.
+    """Build the frictionjax sweep: batches of `eqx.tree_at` systems, each
+    run's position sampled as `frictionjax.sweep` samples it
+    (`simulate_runs_position`).
 
     LuGre runs are one pytree structure, Coulomb runs another, so each is its
     own compiled batch function. With `group_by_cost`, runs are sorted by
@@ -44,6 +46,7 @@ def project_runner(
     import jax.numpy as jnp
 
     import frictionjax as fj
+    from frictionjax.simulate import simulate_runs_position
 
     config = fj.SolverConfig(
         rtol=rtol, atol=rtol * 1e-3, batch_loop=loop, batch_lanes=lanes
@@ -69,9 +72,15 @@ def project_runner(
             return system
 
         def batch(release_times, sigma1s):
-            systems = jax.vmap(one)(release_times, sigma1s)
-            traj = fj.simulate_batch(systems, 8.0, solver=config)
-            return traj.x, traj.steps, traj.rejected_steps, traj.result
+            # what `frictionjax.sweep` runs: the position alone is sampled
+            def build(values, run):
+                return one(*(leaf[run] for leaf in values))
+
+            runs = jnp.arange(release_times.shape[0])
+            sampled = simulate_runs_position(
+                build, (release_times, sigma1s), runs, 8.0, 1e-3, config
+            )
+            return sampled.x, sampled.steps, sampled.rejected_steps, sampled.result
 
         return eqx.filter_jit(batch)
 

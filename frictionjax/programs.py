@@ -56,6 +56,26 @@ def _can_serialize() -> bool:
     return True
 
 
+def stores_programs() -> bool:
+    """Whether `compile_flat` stores and loads traced programs in this
+    process: the persistent cache is on, `jax.export` can serialize, and
+    equinox's runtime checks return NaN (`EQX_ON_ERROR=nan`, as every
+    `frictionjax` command sets it) instead of being host callbacks, which
+    `jax.export` cannot store (an attempt would trace the program twice)."""
+    try:
+        from equinox._config import EQX_ON_ERROR
+    except ImportError:  # another equinox layout: what it read at import
+        EQX_ON_ERROR = os.environ.get("EQX_ON_ERROR", "raise")
+    return _folder() is not None and _can_serialize() and EQX_ON_ERROR == "nan"
+
+
+def faithful_key(text: str) -> bool:
+    """Whether `text` (reprs of a program's static configuration) names it
+    across processes: a function's or a plain object's repr carries its
+    memory address, which another process may give to something else."""
+    return " at 0x" not in text
+
+
 def _folder() -> Path | None:
     base = jax.config.jax_compilation_cache_dir
     return Path(base) / "frictionjax-exported" if base else None
@@ -77,7 +97,8 @@ def compile_flat(
             the shapes, dtypes and shardings of `args`.
         args: example arguments (arrays, possibly sharded).
         key: text naming everything else the program depends on (static
-            configuration, tree structure).
+            configuration, tree structure); a key with a memory address in
+            it (`faithful_key`) compiles without storing.
         compiler_options: XLA options for this program's compilation
             (`jax.stages.Lowered.compile`); they do not change the stored
             artifact, which is the program before XLA compiles it.
@@ -86,7 +107,7 @@ def compile_flat(
         The compiled callable, taking arguments like `args`.
     """
     folder = _folder()
-    if folder is None or not _can_serialize():
+    if folder is None or not _can_serialize() or not faithful_key(key):
         return jax.jit(fn).lower(*args).compile(compiler_options)
     signature = [
         (tuple(a.shape), str(a.dtype), str(getattr(a, "sharding", None))) for a in args

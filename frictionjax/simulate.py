@@ -1,6 +1,7 @@
 """Integrate one system, or a batch of them, over time and sample it on a
 regular grid."""
 
+import dataclasses
 import functools
 from collections.abc import Callable
 
@@ -11,6 +12,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from .parameters import canonical
+from .programs import ProgramCache, compile_flat, faithful_key, stores_programs
 from .solver import SolverConfig
 from .solvers.fused import solve_batch
 from .systems import AbstractMechanism
@@ -235,9 +237,64 @@ def simulate(
 
 
 def _simulate(system, duration, dt, solver, adjoint) -> Trajectory:
-    return _simulate_program(top_level=at_top_level())(
-        system, duration, dt, solver, adjoint
+    top_level = at_top_level()
+    if top_level and stores_programs():
+        stored = _stored_simulation(system, duration, dt, solver, adjoint)
+        if stored is not None:
+            return stored
+    return _simulate_program(top_level=top_level)(system, duration, dt, solver, adjoint)
+
+
+_STORED_SIMULATIONS = ProgramCache(16)
+
+
+def _stored_simulation(system, duration, dt, solver, adjoint) -> Trajectory | None:
+    """`_solve` through a stored traced program (`frictionjax.programs`), so
+    a warm start neither traces nor compiles it; `None` where the system's
+    static parts cannot key one (a function or an object without a faithful
+    repr among them)."""
+    args = (system, duration, dt, solver, adjoint)
+    dynamic, static = eqx.partition(args, eqx.is_array)
+    leaves, treedef = jax.tree.flatten(dynamic)
+    static_leaves, static_def = jax.tree.flatten(static)
+    key = (
+        treedef,
+        static_def,
+        tuple(static_leaves),
+        tuple((leaf.shape, leaf.dtype, leaf.weak_type) for leaf in leaves),
     )
+    try:
+        hash(key)
+    except TypeError:
+        return None
+    text = "\n".join(
+        [repr(treedef), repr(static_def)] + [repr(leaf) for leaf in static_leaves]
+    )
+    if not faithful_key(text):
+        return None
+
+    def build():
+        def flat(*leaves):
+            whole = eqx.combine(jax.tree.unflatten(treedef, leaves), static)
+            trajectory = _solve(*whole)
+            # builtin containers only: jax.export stores no custom nodes
+            return {name: getattr(trajectory, name) for name in _TRAJECTORY_ARRAYS}
+
+        return compile_flat(
+            "simulate",
+            flat,
+            leaves,
+            key=text,
+            compiler_options=compile_time_options() or None,
+        )
+
+    arrays = _STORED_SIMULATIONS.get(key, build)(*leaves)
+    return Trajectory(**arrays, dofs=system.dofs)
+
+
+_TRAJECTORY_ARRAYS = tuple(
+    field.name for field in dataclasses.fields(Trajectory) if field.name != "dofs"
+)
 
 
 @functools.cache

@@ -4,6 +4,7 @@ the programs kept in memory, and their release."""
 
 import os
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -103,3 +104,50 @@ def test_clear_caches_releases_the_programs_and_their_memory_mappings():
     released = _memory_mappings()
     assert compiled - before > 50, (before, compiled)
     assert released - before < 0.5 * (compiled - before), (before, compiled, released)
+
+
+def test_a_key_with_a_memory_address_is_compiled_without_storing(cache_dir):
+    def scale(a):
+        return 2.0 * a
+
+    key = repr(scale)  # "<function ... at 0x...>": another process, another object
+    assert not _exported.faithful_key(key)
+    x = jnp.ones(3)
+    out = _exported.compile_flat("m", scale, [x], key=key)(x)
+    np.testing.assert_array_equal(np.asarray(out), [2.0, 2.0, 2.0])
+    assert not list((cache_dir / "frictionjax-exported").glob("m-*.jaxexport"))
+
+
+def test_a_simulation_is_stored_and_a_later_process_runs_it_untraced(
+    cache_dir, monkeypatch
+):
+    """Where programs are stored, `simulate` keeps its traced program; with
+    the process's programs dropped (as in a new process) and the solver made
+    untraceable, the same simulation still runs: from the stored program."""
+    import sys
+
+    simulate_module = sys.modules["frictionjax.simulate"]  # not the function
+
+    assert _exported.stores_programs()  # the suite runs with EQX_ON_ERROR=nan
+    system = fj.Linkage(forcing=fj.LinearRelease(0.4))
+    first = fj.simulate(system, duration=0.3)
+    assert list((cache_dir / "frictionjax-exported").glob("simulate-*.jaxexport"))
+    fj.clear_caches()
+
+    def untraceable(*args):
+        raise AssertionError("traced again")
+
+    monkeypatch.setattr(simulate_module, "_solve", untraceable)
+    other = eqx.tree_at(lambda s: s.forcing.release_time, system, 0.2)
+    again = fj.simulate(system, duration=0.3)
+    changed = fj.simulate(other, duration=0.3)
+    for name in ("ys", "input_force", "friction_force", "steps", "result"):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(again, name)), np.asarray(getattr(first, name))
+        )
+    assert again.dofs == first.dofs
+    # the stored program takes new values: an earlier release moves sooner
+    assert float(changed.x[100]) != float(first.x[100])
+    # and another horizon is another program, traced (here: refused)
+    with pytest.raises(AssertionError, match="traced again"):
+        fj.simulate(system, duration=0.31)
