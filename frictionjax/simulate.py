@@ -359,6 +359,9 @@ def simulate_runs(
     )
 
 
+_COUNTERS = ("steps", "accepted_steps", "rejected_steps", "rhs_evals", "result")
+
+
 class SampledPositions(eqx.Module):
     """The first position of a batch of runs and their solver counters.
 
@@ -395,15 +398,8 @@ def simulate_runs_position(
     """
     if not solver.fuses_batches:
         trajectory = simulate_runs(build, base, values, duration, dt, solver)
-        return SampledPositions(
-            ts=trajectory.ts[0],
-            x=trajectory.x,
-            steps=trajectory.steps,
-            accepted_steps=trajectory.accepted_steps,
-            rejected_steps=trajectory.rejected_steps,
-            rhs_evals=trajectory.rhs_evals,
-            result=trajectory.result,
-        )
+        counters = {name: getattr(trajectory, name) for name in _COUNTERS}
+        return SampledPositions(ts=trajectory.ts[0], x=trajectory.x, **counters)
     ts = sample_times(duration, dt)
     solution = solve_batch(
         build, base, values, ts, solver, lanes=solver.batch_lanes, components=(0,)

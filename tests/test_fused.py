@@ -267,12 +267,13 @@ def test_sampling_some_components_samples_those_of_the_whole_state():
         solve((3,))
 
 
-def test_a_sweep_of_first_positions_matches_the_whole_trajectories():
+@pytest.mark.parametrize("loop", ["fused", "vmap"])
+def test_a_sweep_of_first_positions_matches_the_whole_trajectories(loop):
     # What the sweep computes its metrics from: the first position alone.
     from frictionjax.simulate import simulate_runs, simulate_runs_position
 
     systems = _linkages((0.2, 1.0))
-    solver = fj.SolverConfig(rtol=1e-6, atol=1e-9)
+    solver = fj.SolverConfig(rtol=1e-6, atol=1e-9, batch_loop=loop)
 
     def run_of(base, run):
         return jax.tree.map(lambda leaf: leaf[run], base)
