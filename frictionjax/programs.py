@@ -60,8 +60,10 @@ def stores_programs() -> bool:
     """Whether `compile_flat` stores and loads traced programs in this
     process: the persistent cache is on, `jax.export` can serialize, and
     equinox's runtime checks return NaN (`EQX_ON_ERROR=nan`, as every
-    `frictionjax` command sets it) instead of being host callbacks, which
-    `jax.export` cannot store (an attempt would trace the program twice)."""
+    `frictionjax` command sets it). Otherwise they are host callbacks, which
+    `jax.export` cannot store (an attempt would trace the program twice),
+    and a program stored by a process with NaN checks would run without the
+    checks this process asked for."""
     try:
         from equinox._config import EQX_ON_ERROR
     except ImportError:  # another equinox layout: what it read at import
@@ -106,9 +108,9 @@ def compile_flat(
     Returns:
         The compiled callable, taking arguments like `args`.
     """
-    folder = _folder()
-    if folder is None or not _can_serialize() or not faithful_key(key):
+    if not stores_programs() or not faithful_key(key):
         return jax.jit(fn).lower(*args).compile(compiler_options)
+    folder = _folder()
     signature = [
         (tuple(a.shape), str(a.dtype), str(getattr(a, "sharding", None))) for a in args
     ]
@@ -126,8 +128,8 @@ def compile_flat(
         try:
             exported = export.export(jax.jit(fn))(*args)
         except NotImplementedError:
-            # e.g. equinox's runtime checks as host callbacks (EQX_ON_ERROR
-            # other than nan), which jax.export cannot serialize
+            # a host callback of the program's own (jax.debug.print, a
+            # pure_callback), which jax.export cannot serialize
             return jax.jit(fn).lower(*args).compile(compiler_options)
         try:
             folder.mkdir(parents=True, exist_ok=True)

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from .parameters import canonical
-from .programs import ProgramCache, compile_flat, faithful_key, stores_programs
+from .programs import ProgramCache, compile_tree, stores_programs
 from .solver import SolverConfig
 from .solvers.fused import solve_batch
 from .systems import AbstractMechanism
@@ -250,9 +250,9 @@ _STORED_SIMULATIONS = ProgramCache(16)
 
 def _stored_simulation(system, duration, dt, solver, adjoint) -> Trajectory | None:
     """`_solve` through a stored traced program (`frictionjax.programs`), so
-    a warm start neither traces nor compiles it; `None` where the system's
-    static parts cannot key one (a function or an object without a faithful
-    repr among them)."""
+    a warm start neither traces nor compiles it; kept in this process by the
+    structure, static fields and shapes of its inputs. `None` where those do
+    not hash (the jitted path then keys them its own way)."""
     args = (system, duration, dt, solver, adjoint)
     dynamic, static = eqx.partition(args, eqx.is_array)
     leaves, treedef = jax.tree.flatten(dynamic)
@@ -267,29 +267,22 @@ def _stored_simulation(system, duration, dt, solver, adjoint) -> Trajectory | No
         hash(key)
     except TypeError:
         return None
-    text = "\n".join(
-        [repr(treedef), repr(static_def)] + [repr(leaf) for leaf in static_leaves]
-    )
-    if not faithful_key(text):
-        return None
 
-    def build():
-        def flat(*leaves):
-            whole = eqx.combine(jax.tree.unflatten(treedef, leaves), static)
-            trajectory = _solve(*whole)
-            # builtin containers only: jax.export stores no custom nodes
-            return {name: getattr(trajectory, name) for name in _TRAJECTORY_ARRAYS}
+    def solved_arrays(*args):
+        trajectory = _solve(*args)
+        # builtin containers only: jax.export stores no custom nodes
+        return {name: getattr(trajectory, name) for name in _TRAJECTORY_ARRAYS}
 
-        return compile_flat(
+    program = _STORED_SIMULATIONS.get(
+        key,
+        lambda: compile_tree(
             "simulate",
-            flat,
-            leaves,
-            key=text,
+            solved_arrays,
+            args,
             compiler_options=compile_time_options() or None,
-        )
-
-    arrays = _STORED_SIMULATIONS.get(key, build)(*leaves)
-    return Trajectory(**arrays, dofs=system.dofs)
+        ),
+    )
+    return Trajectory(**program(*args), dofs=system.dofs)
 
 
 _TRAJECTORY_ARRAYS = tuple(

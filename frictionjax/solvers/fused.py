@@ -163,7 +163,6 @@ def solve_batch(
         h0 = jnp.full(runs, solver.first_step, dtype=y0.dtype)
 
     kept = _state_index(components, width)
-    width_out = len(range(width)[kept]) if isinstance(kept, slice) else len(kept)
     offsets = jnp.arange(SAMPLES_PER_PASS, dtype=jnp.int32)
     max_steps_code = _code(diffrax.RESULTS.max_steps_reached)
     run_zero = jnp.zeros(runs, dtype=jnp.int32)
@@ -192,7 +191,7 @@ def solve_batch(
         lane_values=_take((values, atol, jumps), run_of_lane),
         queued=jnp.asarray(width_lanes, dtype=jnp.int32),
         done=jnp.zeros(width_lanes, dtype=bool),
-        ys=jnp.zeros((runs, n_samples, width_out), dtype=y0.dtype)
+        ys=jnp.zeros((runs, n_samples) + y0[:, kept].shape[1:], dtype=y0.dtype)
         .at[:, 0]
         .set(y0[:, kept]),
         accepted=run_zero,
