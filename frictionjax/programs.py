@@ -19,6 +19,8 @@ import importlib.metadata
 import os
 import weakref
 from collections.abc import Callable, Hashable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import equinox as eqx
@@ -83,6 +85,59 @@ def _folder() -> Path | None:
     return Path(base) / "frictionjax-exported" if base else None
 
 
+def lower_flat(
+    name: str,
+    fn: Callable,
+    args: Sequence[jax.Array],
+    key: str,
+) -> jax.stages.Lowered:
+    """`fn(*args)` (a function of arrays only) lowered for compilation,
+    through a stored `jax.export` artifact where the persistent cache is on:
+    `compile_flat` without its last step, for callers that compile several
+    programs at once (`compile_trees`).
+
+    Args:
+        name: a label for the file name.
+        fn: the function; `key` must determine it completely together with
+            the shapes, dtypes and shardings of `args`.
+        args: example arguments (arrays, possibly sharded).
+        key: text naming everything else the program depends on (static
+            configuration, tree structure); a key with a memory address in
+            it (`faithful_key`) lowers without storing.
+    """
+    if not stores_programs() or not faithful_key(key):
+        return jax.jit(fn).lower(*args)
+    folder = _folder()
+    signature = [
+        (tuple(a.shape), str(a.dtype), str(getattr(a, "sharding", None))) for a in args
+    ]
+    text = "\n".join(
+        [name, key, repr(signature), jax.default_backend(), source_digest()]
+    )
+    path = folder / f"{name}-{hashlib.sha1(text.encode()).hexdigest()[:24]}.jaxexport"
+    exported = None
+    if path.exists():
+        try:
+            exported = export.deserialize(bytearray(path.read_bytes()))
+        except Exception:  # a stale or damaged artifact: trace again
+            exported = None
+    if exported is None:
+        try:
+            exported = export.export(jax.jit(fn))(*args)
+        except NotImplementedError:
+            # a host callback of the program's own (jax.debug.print, a
+            # pure_callback), which jax.export cannot serialize
+            return jax.jit(fn).lower(*args)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+            tmp.write_bytes(exported.serialize())
+            tmp.replace(path)
+        except OSError:
+            pass  # a read-only cache only costs the next start its tracing
+    return jax.jit(exported.call).lower(*args)
+
+
 def compile_flat(
     name: str,
     fn: Callable,
@@ -108,37 +163,94 @@ def compile_flat(
     Returns:
         The compiled callable, taking arguments like `args`.
     """
-    if not stores_programs() or not faithful_key(key):
-        return jax.jit(fn).lower(*args).compile(compiler_options)
-    folder = _folder()
-    signature = [
-        (tuple(a.shape), str(a.dtype), str(getattr(a, "sharding", None))) for a in args
-    ]
-    text = "\n".join(
-        [name, key, repr(signature), jax.default_backend(), source_digest()]
+    return lower_flat(name, fn, args, key).compile(compiler_options)
+
+
+@dataclass(frozen=True)
+class TreeProgram:
+    """One program for `compile_trees`: `fn(*args)` of PyTrees.
+
+    Attributes:
+        name: a label for the stored file's name.
+        fn: the function, called as `fn(*args)`.
+        args: example arguments; their array leaves become the program's
+            arguments, everything else (static fields, Python floats held
+            static, tree structure) is part of the program and of its key,
+            by `repr`. So only pass `args` whose non-array parts are values
+            with a faithful `repr` (numbers, strings, tuples, the static
+            fields of this package's Modules).
+        key: further text the program depends on (e.g. the function's
+            module and name).
+    """
+
+    name: str
+    fn: Callable
+    args: tuple
+    key: str = ""
+
+
+def _lowered_tree(request: TreeProgram):
+    """`request` lowered (`lower_flat`), and the wrapper that calls its
+    compiled form with PyTree arguments."""
+    dynamic, static = eqx.partition(request.args, eqx.is_array)
+    leaves, treedef = jax.tree.flatten(dynamic)
+    static_leaves, static_def = jax.tree.flatten(static)
+    fn = request.fn
+
+    def flat(*leaves):
+        return fn(*eqx.combine(jax.tree.unflatten(treedef, leaves), static))
+
+    lowered = lower_flat(
+        request.name,
+        flat,
+        leaves,
+        key="\n".join(
+            [request.key, repr(treedef), repr(static_def)]
+            + [repr(s) for s in static_leaves]
+        ),
     )
-    path = folder / f"{name}-{hashlib.sha1(text.encode()).hexdigest()[:24]}.jaxexport"
-    exported = None
-    if path.exists():
-        try:
-            exported = export.deserialize(bytearray(path.read_bytes()))
-        except Exception:  # a stale or damaged artifact: trace again
-            exported = None
-    if exported is None:
-        try:
-            exported = export.export(jax.jit(fn))(*args)
-        except NotImplementedError:
-            # a host callback of the program's own (jax.debug.print, a
-            # pure_callback), which jax.export cannot serialize
-            return jax.jit(fn).lower(*args).compile(compiler_options)
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-            tmp.write_bytes(exported.serialize())
-            tmp.replace(path)
-        except OSError:
-            pass  # a read-only cache only costs the next start its tracing
-    return jax.jit(exported.call).lower(*args).compile(compiler_options)
+
+    def wrap(program):
+        def call(*args):
+            return program(*jax.tree.leaves(eqx.filter(args, eqx.is_array)))
+
+        return call
+
+    return lowered, wrap
+
+
+def compile_trees(
+    requests: Sequence[TreeProgram], compiler_options: dict | None = None
+) -> list[Callable]:
+    """Compile several programs of PyTrees, their XLA compilations at once.
+
+    Tracing and lowering hold Python's lock and run one after another; XLA's
+    compilation releases it, so each program compiles in a thread of its
+    own as soon as it is lowered, while the next one traces (a fit's normal
+    equations, one program per batch of records). A single request compiles
+    in the calling thread.
+
+    Args:
+        requests: the programs (`TreeProgram`).
+        compiler_options: XLA options for every compilation.
+
+    Returns:
+        One callable per request, in order, taking arguments of the same
+        structure as its `args` (new array values, same shapes) and
+        returning its `fn`'s result.
+    """
+    if len(requests) == 1:
+        lowered, wrap = _lowered_tree(requests[0])
+        return [wrap(lowered.compile(compiler_options))]
+    workers = min(len(requests), os.cpu_count() or 1)
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        # each compilation starts as soon as its program is lowered, so it
+        # runs while the next one traces
+        pending = []
+        for request in requests:
+            lowered, wrap = _lowered_tree(request)
+            pending.append((pool.submit(lowered.compile, compiler_options), wrap))
+        return [wrap(future.result()) for future, wrap in pending]
 
 
 def compile_tree(
@@ -148,13 +260,8 @@ def compile_tree(
     key: str = "",
     compiler_options: dict | None = None,
 ) -> Callable:
-    """`compile_flat` for a function of PyTrees (equinox Modules among them).
-
-    The array leaves of `args` become the program's arguments; everything
-    else (static fields, Python floats held static, tree structure) is part
-    of the program and of its key, by `repr`. So only pass `args` whose
-    non-array parts are values with a faithful `repr` (numbers, strings,
-    tuples, the static fields of this package's Modules).
+    """`compile_flat` for a function of PyTrees (equinox Modules among them):
+    one `compile_trees` request (`TreeProgram` says what `args` may hold).
 
     Args:
         name: a label for the file name.
@@ -168,27 +275,7 @@ def compile_tree(
         A callable taking arguments of the same structure as `args` (new
         array values, same shapes) and returning `fn`'s result.
     """
-    dynamic, static = eqx.partition(args, eqx.is_array)
-    leaves, treedef = jax.tree.flatten(dynamic)
-    static_leaves, static_def = jax.tree.flatten(static)
-
-    def flat(*leaves):
-        return fn(*eqx.combine(jax.tree.unflatten(treedef, leaves), static))
-
-    program = compile_flat(
-        name,
-        flat,
-        leaves,
-        key="\n".join(
-            [key, repr(treedef), repr(static_def)] + [repr(s) for s in static_leaves]
-        ),
-        compiler_options=compiler_options,
-    )
-
-    def call(*args):
-        return program(*jax.tree.leaves(eqx.filter(args, eqx.is_array)))
-
-    return call
+    return compile_trees([TreeProgram(name, fn, args, key)], compiler_options)[0]
 
 
 class ProgramCache:

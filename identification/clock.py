@@ -10,7 +10,12 @@ from pathlib import Path
 import equinox as eqx
 import jax
 
-from frictionjax.programs import ProgramCache, compile_tree, source_digest
+from frictionjax.programs import (
+    ProgramCache,
+    TreeProgram,
+    compile_trees,
+    source_digest,
+)
 from frictionjax.xla_settings import compile_time_options
 
 from .evaluate import STORED
@@ -126,28 +131,65 @@ class Clock:
         self.run_s += second
         return out
 
-    def _stored_program(self, fn, name, args):
-        """The compiled `fn` for arguments shaped like `args`, made once per
-        process and kept for later fits of the same shapes (its making is
-        counted as compilation)."""
-        shapes = jax.tree.map(
-            lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype) if eqx.is_array(a) else a,
-            args,
-        )
-        key = (fn, repr(shapes))
-        kept = key in _PROGRAMS
+    def timed_parts(self, fn, parts: list) -> list:
+        """`[fn(*args) for args in parts]`, finished, for one of the fit's
+        stored evaluations (`identification.evaluate.STORED`) over a
+        problem's independent parts (`AbstractResidualProblem.parts`): the
+        programs not yet made compile side by side (`compile_trees`), and
+        every part's program is started before any is waited for, so their
+        runs may overlap too. Any other `fn` runs part by part (`timed`)."""
+        if fn not in STORED:
+            return [self.timed(fn, *args) for args in parts]
+        name = getattr(fn, "__name__", type(fn).__name__)
+        self.calls[name] = self.calls.get(name, 0) + 1
+        programs = self._stored_programs(fn, name, parts)
         start = time.perf_counter()
-        program = _PROGRAMS.get(
-            key,
-            lambda: compile_tree(
-                f"fit_{name}",
-                fn,
-                args,
-                key=f"identification.{name}\n{source_digest(_SOURCE)}\n"
-                f"{user_source_digest(args)}",
-                compiler_options=compile_time_options(),
-            ),
+        out = jax.block_until_ready(
+            [program(*args) for program, args in zip(programs, parts)]
         )
-        if not kept:
+        self.run_s += time.perf_counter() - start
+        return out
+
+    def _stored_program(self, fn, name, args):
+        """The compiled `fn` for arguments shaped like `args`
+        (`_stored_programs` of one)."""
+        return self._stored_programs(fn, name, [args])[0]
+
+    def _stored_programs(self, fn, name, parts: list) -> list:
+        """The compiled `fn` for arguments shaped like each of `parts`, made
+        once per process (those missing compiled together) and kept for
+        later fits of the same shapes (their making is counted as
+        compilation)."""
+
+        def key_of(args):
+            shapes = jax.tree.map(
+                lambda a: (
+                    jax.ShapeDtypeStruct(a.shape, a.dtype) if eqx.is_array(a) else a
+                ),
+                args,
+            )
+            return (fn, repr(shapes))
+
+        keys = [key_of(args) for args in parts]
+        found = {key: _PROGRAMS.get(key, None) for key in keys if key in _PROGRAMS}
+        missing = {}
+        for key, args in zip(keys, parts):
+            if key not in found:
+                missing.setdefault(key, args)
+        if missing:
+            start = time.perf_counter()
+            text = (
+                f"identification.{name}\n{source_digest(_SOURCE)}\n"
+                f"{user_source_digest(parts)}"
+            )
+            made = compile_trees(
+                [
+                    TreeProgram(f"fit_{name}", fn, args, text)
+                    for args in missing.values()
+                ],
+                compiler_options=compile_time_options(),
+            )
+            for key, program in zip(missing, made):
+                found[key] = _PROGRAMS.get(key, lambda program=program: program)
             self.compile_s += time.perf_counter() - start
-        return program
+        return [found[key] for key in keys]

@@ -50,24 +50,40 @@ def normal_equations(problem, theta: Float[Array, " p"], t_end=None):
 def checked_normal_equations(problem, theta, t_end, clock):
     """Loss, gradient, Gauss-Newton matrix, success and residuals at `theta`
     (NumPy), timed by `clock`; `ok` is False if the simulation failed or any
-    of them is not finite."""
-    value, gradient, hessian, ok, r = clock.timed(
-        normal_equations, problem, jnp.asarray(theta), jnp.asarray(t_end, dtype=float)
+    of them is not finite.
+
+    Each of the problem's independent parts (`parts`: an open-loop
+    problem's batches of records) is its own program, so that they compile
+    side by side; their sums make the whole problem's."""
+    theta, t_end = jnp.asarray(theta), jnp.asarray(t_end, dtype=float)
+    outs = clock.timed_parts(
+        normal_equations, [(part, theta, t_end) for part in problem.parts()]
     )
-    value = float(value)
-    gradient, hessian = np.asarray(gradient), np.asarray(hessian)
-    ok = bool(ok) and all(np.all(np.isfinite(a)) for a in (value, gradient, hessian))
-    return value, gradient, hessian, ok, np.asarray(r)
+    value = float(sum(float(out[0]) for out in outs))
+    gradient = np.sum([np.asarray(out[1]) for out in outs], axis=0)
+    hessian = np.sum([np.asarray(out[2]) for out in outs], axis=0)
+    ok = all(bool(out[3]) for out in outs)
+    ok = ok and all(np.all(np.isfinite(a)) for a in (value, gradient, hessian))
+    r = np.concatenate([np.asarray(out[4]) for out in outs])
+    return value, gradient, hessian, ok, r
 
 
 def checked_loss(problem, theta, t_end, clock) -> tuple[float, bool]:
-    """`(loss, ok)` at `theta` without tangents, timed by `clock`."""
-    value, ok = clock.timed(
-        loss, problem, jnp.asarray(theta), jnp.asarray(t_end, dtype=float)
-    )
-    return float(value), bool(ok)
+    """`(loss, ok)` at `theta` without tangents, timed by `clock` (one
+    program per part of the problem, as `checked_normal_equations`)."""
+    theta, t_end = jnp.asarray(theta), jnp.asarray(t_end, dtype=float)
+    outs = clock.timed_parts(loss, [(part, theta, t_end) for part in problem.parts()])
+    return float(sum(float(out[0]) for out in outs)), all(bool(o[1]) for o in outs)
 
 
 #: The functions `identification.clock.Clock` compiles ahead of time,
-#: through stored programs.
-STORED = (loss, normal_equations)
+#: through stored programs (`compiled_ahead` adds to them).
+STORED = {loss, normal_equations}
+
+
+def compiled_ahead(fn):
+    """Mark a jitted evaluation of a fit (multiple shooting's) to be
+    compiled ahead of its first call through a stored program, as `loss`
+    and `normal_equations` are (`identification.clock.Clock`)."""
+    STORED.add(fn)
+    return fn

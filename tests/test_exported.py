@@ -36,6 +36,24 @@ def test_program_is_stored_then_loaded_instead_of_traced(cache_dir):
     np.testing.assert_array_equal(np.asarray(third(x)), np.zeros(5))
 
 
+def test_several_programs_compile_together_each_stored(cache_dir):
+    # `compile_trees`: lowered one after another, compiled in threads; each
+    # result in its request's place, each program stored under its own key
+    x = jnp.linspace(0.0, 1.0, 4)
+    requests = [
+        _exported.TreeProgram(
+            "many", lambda a, k=k: (jnp.cos(a[0]) * k, a[1]), ((x, k),), f"k{k}"
+        )
+        for k in range(3)
+    ]
+    made = _exported.compile_trees(requests)
+    for k, program in enumerate(made):
+        value, passed = program((x + 1.0, k))
+        np.testing.assert_allclose(np.asarray(value), np.cos(np.asarray(x) + 1.0) * k)
+        assert passed == k
+    assert len(list((cache_dir / "frictionjax-exported").glob("many-*.jaxexport"))) == 3
+
+
 def test_damaged_artifact_is_ignored_and_replaced(cache_dir):
     x = jnp.arange(3.0)
     _exported.compile_flat("d", lambda a: a + 1.0, [x], key="k")

@@ -30,11 +30,14 @@ from identification import (
     synthesize,
     truth_systems,
 )
+from identification.clock import Clock
 from identification.pipeline import fit_experiments, solver_from
 from identification.problems import ResidualLayout
 from identification.problems.shooting import (
     MIN_WINDOW_STEPS,
     ShootingProblem,
+    loss_by_parts,
+    normal_equations_by_parts,
     shooting_batch,
     shooting_normal_equations,
     window_solver,
@@ -180,13 +183,15 @@ def test_decorrelation_of_white_and_of_shifted_residuals():
 
 def test_window_gauss_newton_matrix_equals_dense_jacobian(synthetic):
     # The per-window block assembly against J^T J of the dense forward-mode
-    # Jacobian of every residual, on 1.5 s of the records (3 windows each).
+    # Jacobian of every residual, on 1.5 s and 1 s of the records (3 and 2
+    # windows): two batches, assembled in one program and by parts.
     spec = synthetic
     records = []
-    for e in spec.experiments:
+    for e, n in zip(spec.experiments, (151, 101)):
         r = read_record(e.data)
-        records.append(Record(t=r.t[:151], x=r.x[:151]))
+        records.append(Record(t=r.t[:n], x=r.x[:n]))
     problem = problem_of(spec, FITTED, records)
+    assert len(problem.batches) == 2
     shooting = ShootingProblem(
         batches=[shooting_batch(b, 50) for b in problem.batches],
         parameters=problem.parameters,
@@ -205,8 +210,20 @@ def test_window_gauss_newton_matrix_equals_dense_jacobian(synthetic):
         gradient, jacobian.T @ r, atol=1e-12 * float(jnp.max(jnp.abs(jacobian.T @ r)))
     )
     assert float(value) == pytest.approx(0.5 * float(jnp.sum(r**2)), rel=1e-12)
-    # 2 records x 3 windows x 3 states after the 4 parameters.
-    assert hessian.shape == (4 + 2 * 3 * 3,) * 2
+    # (3 + 2) windows x 3 states after the 4 parameters.
+    assert hessian.shape == (4 + 5 * 3,) * 2
+    # one program per batch (`Clock.timed_parts`), the blocks placed on the
+    # host
+    clock = Clock()
+    by_parts = normal_equations_by_parts(shooting, np.asarray(u), clock)
+    assert by_parts[3] and clock.calls == {"shooting_normal_equations": 1}
+    np.testing.assert_allclose(by_parts[4], dense_r, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(by_parts[2], jacobian.T @ jacobian, atol=1e-12 * scale)
+    np.testing.assert_allclose(by_parts[1], gradient, rtol=1e-10, atol=1e-300)
+    assert by_parts[0] == pytest.approx(float(value), rel=1e-12)
+    assert loss_by_parts(shooting, np.asarray(u), clock)[0] == pytest.approx(
+        float(value), rel=1e-12
+    )
 
 
 def test_window_starts_come_from_the_record(synthetic):

@@ -176,6 +176,13 @@ class AbstractResidualProblem(eqx.Module):
         """Every experiment's system with the fitted values at `theta` set,
         by experiment name: the fitted mechanism as a Module."""
 
+    def parts(self) -> tuple["AbstractResidualProblem", ...]:
+        """The problem as independent problems over the same parameters
+        whose residuals, concatenated in order, are this one's: the fit
+        compiles and runs each as a program of its own
+        (`identification.evaluate`), side by side. Default: itself alone."""
+        return (self,)
+
     @property
     def names(self) -> tuple[str, ...]:
         """The fitted names."""

@@ -197,6 +197,12 @@ class OpenLoopProblem(AbstractResidualProblem):
     def size(self) -> int:
         return sum(b.size for b in self.batches)
 
+    def parts(self) -> tuple["OpenLoopProblem", ...]:
+        """One problem per batch of records (experiments of one shape)."""
+        if len(self.batches) == 1:
+            return (self,)
+        return tuple(eqx.tree_at(lambda p: p.batches, self, [b]) for b in self.batches)
+
     @property
     def noise_known(self) -> bool:
         return self.noise_given

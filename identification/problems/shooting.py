@@ -38,6 +38,7 @@ from jaxtyping import Array, Float
 from frictionjax import AbstractSystem, SolverConfig
 
 from ..convergence import ConvergenceTest
+from ..evaluate import compiled_ahead
 from ..fields import set_values
 from ..fitters.levenberg_marquardt import levenberg_marquardt
 from ._base import ParameterSet
@@ -410,6 +411,7 @@ def _window_jacobians(problem: ShootingProblem, batch: ShootingBatch, theta, s):
     return _over_windows(one)(*_per_window(batch, s))
 
 
+@compiled_ahead
 @eqx.filter_jit
 def shooting_loss(problem: ShootingProblem, u):
     """`0.5*sum(r^2)` of every window's residuals, and the success flag."""
@@ -417,10 +419,75 @@ def shooting_loss(problem: ShootingProblem, u):
     return 0.5 * jnp.sum(jnp.square(r)), ok
 
 
+@compiled_ahead
 @eqx.filter_jit
 def shooting_normal_equations(problem: ShootingProblem, u):
     """`ShootingProblem.normal_equations`, compiled."""
     return problem.normal_equations(u)
+
+
+def parts_of(shooting: ShootingProblem) -> list[ShootingProblem]:
+    """One `ShootingProblem` per batch: its unknowns `[theta, s of the
+    batch]`, compiled and run as a program of its own
+    (`identification.clock.Clock.timed_parts`), side by side."""
+    if len(shooting.batches) == 1:
+        return [shooting]
+    return [dataclasses.replace(shooting, batches=[b]) for b in shooting.batches]
+
+
+def _part_unknowns(shooting: ShootingProblem, u) -> list:
+    """`u` cut into the unknowns of each of `parts_of(shooting)`, with the
+    slice of `u` that each part's window states occupy."""
+    p = len(shooting.names)
+    if len(shooting.batches) == 1:
+        return [(jnp.asarray(u), slice(p, None))]
+    out, offset = [], p
+    for b in shooting.batches:
+        count = b.windows * b.state_size
+        states = slice(offset, offset + count)
+        out.append((jnp.concatenate([u[:p], u[states]]), states))
+        offset += count
+    return out
+
+
+def normal_equations_by_parts(shooting: ShootingProblem, u, clock):
+    """`ShootingProblem.normal_equations` at `u` (NumPy, `ok` False where
+    anything is not finite), one program per batch: the batches share only
+    the parameters, so their blocks are added where those meet and placed
+    apart elsewhere."""
+    u = np.asarray(u, dtype=float)
+    p = len(shooting.names)
+    pieces = _part_unknowns(shooting, u)
+    outs = clock.timed_parts(
+        shooting_normal_equations,
+        [(part, u_b) for part, (u_b, _) in zip(parts_of(shooting), pieces)],
+    )
+    if len(outs) == 1:
+        return _checked(outs[0])
+    gradient, hessian = np.zeros(u.shape[0]), np.zeros((u.shape[0], u.shape[0]))
+    for out, (_, states) in zip(outs, pieces):
+        g, h = np.asarray(out[1]), np.asarray(out[2])
+        gradient[:p] += g[:p]
+        gradient[states] = g[p:]
+        hessian[:p, :p] += h[:p, :p]
+        hessian[:p, states] = h[:p, p:]
+        hessian[states, :p] = h[p:, :p]
+        hessian[states, states] = h[p:, p:]
+    value = float(sum(float(out[0]) for out in outs))
+    ok = all(bool(out[3]) for out in outs)
+    ok = ok and all(np.all(np.isfinite(a)) for a in (value, gradient, hessian))
+    return value, gradient, hessian, ok, np.concatenate([out[4] for out in outs])
+
+
+def loss_by_parts(shooting: ShootingProblem, u, clock) -> tuple[float, bool]:
+    """`shooting_loss` at `u`, one program per batch
+    (`normal_equations_by_parts`)."""
+    pieces = _part_unknowns(shooting, np.asarray(u, dtype=float))
+    outs = clock.timed_parts(
+        shooting_loss,
+        [(part, u_b) for part, (u_b, _) in zip(parts_of(shooting), pieces)],
+    )
+    return float(sum(float(o[0]) for o in outs)), all(bool(o[1]) for o in outs)
 
 
 def _checked(out):
@@ -594,15 +661,14 @@ def _shoot(
     windows = sum(b.windows for b in shooting.batches)
 
     def linearized(u):
-        out = _checked(clock.timed(shooting_normal_equations, shooting, jnp.asarray(u)))
+        out = normal_equations_by_parts(shooting, u, clock)
         if progress is not None:
             progress.update(1)
             progress.set_postfix(loss=f"{out[0]:.6g}", windows=windows)
         return out
 
     def trial(u):
-        value, ok = clock.timed(shooting_loss, shooting, jnp.asarray(u))
-        return float(value), bool(ok)
+        return loss_by_parts(shooting, u, clock)
 
     held = u[:p]
 

@@ -1,0 +1,81 @@
+"""A problem's independent parts (`AbstractResidualProblem.parts`): an
+open-loop problem's batches of records, each compiled and run as a program
+of its own, give the whole problem's residuals, loss and normal equations."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import frictionjax as fj
+from identification import Experiment, Record, open_loop_problem
+from identification.clock import Clock
+from identification.evaluate import (
+    checked_loss,
+    checked_normal_equations,
+    normal_equations,
+)
+
+
+def _experiment(name, system, duration, samples, offset):
+    """A record of `system`'s simulated position plus a smooth offset (m),
+    so that every residual is non-zero."""
+    t = np.linspace(0.0, duration, samples)
+    solution = fj.simulate(system, duration=duration, dt=duration / (samples - 1))
+    assert np.asarray(solution.ts).shape == (samples,)
+    x = np.asarray(solution.ys[:, 0])
+    x = x + offset * np.sin(7.0 * t)
+    return Experiment(name=name, system=system, record=Record(t=t, x=x), noise_sd=1e-5)
+
+
+@pytest.fixture(scope="module")
+def two_batches():
+    experiments = [
+        _experiment(
+            "release",
+            fj.Linkage(friction=fj.LuGre(), forcing=fj.LinearRelease(0.05)),
+            0.3,
+            61,
+            2e-5,
+        ),
+        _experiment("drag", fj.DragSystem(friction=fj.LuGre()), 1.0, 51, 3e-5),
+    ]
+    problem = open_loop_problem(
+        experiments, ("sigma0", "Fs"), solver=fj.SolverConfig(rtol=1e-11, atol=1e-13)
+    )
+    return problem, jnp.asarray(problem.start()) + jnp.asarray([0.05, -0.03])
+
+
+def test_the_parts_concatenate_to_the_whole(two_batches):
+    problem, theta = two_batches
+    parts = problem.parts()
+    assert len(parts) == len(problem.batches) == 2
+    assert all(part.names == problem.names for part in parts)
+    whole, ok = problem.residuals(theta, 0.8)
+    pieces = [part.residuals(theta, 0.8)[0] for part in parts]
+    assert bool(ok)
+    np.testing.assert_array_equal(np.concatenate(pieces), np.asarray(whole))
+    assert sum(part.size for part in parts) == problem.size
+
+
+def test_normal_equations_by_parts_are_the_whole_problems(two_batches):
+    problem, theta = two_batches
+    clock = Clock()
+    value, gradient, hessian, ok, r = checked_normal_equations(
+        problem, theta, 0.8, clock
+    )
+    assert ok and clock.calls == {"normal_equations": 1}
+    # the whole problem as one program
+    one = normal_equations(problem, theta, jnp.asarray(0.8))
+    np.testing.assert_allclose(value, float(one[0]), rtol=1e-12)
+    np.testing.assert_allclose(gradient, np.asarray(one[1]), rtol=1e-10, atol=0)
+    np.testing.assert_allclose(hessian, np.asarray(one[2]), rtol=1e-10, atol=0)
+    np.testing.assert_array_equal(r, np.asarray(one[4]))
+    # the gradient against central differences of the loss by parts
+    loss_value, loss_ok = checked_loss(problem, theta, 0.8, clock)
+    assert loss_ok and loss_value == pytest.approx(value, rel=1e-12)
+    step = 1e-4
+    for i in range(theta.size):
+        e = jnp.zeros_like(theta).at[i].set(step)
+        up = checked_loss(problem, theta + e, 0.8, clock)[0]
+        down = checked_loss(problem, theta - e, 0.8, clock)[0]
+        assert (up - down) / (2 * step) == pytest.approx(gradient[i], rel=1e-3)
