@@ -29,6 +29,7 @@ import numpy as np
 import optax
 
 from ..convergence import FINAL, LOOSE, ConvergenceTest, distance
+from ..evaluate import compiled_ahead
 from ._base import AbstractFitter, StageContext, StageOutcome, StartFailed
 
 
@@ -88,22 +89,50 @@ class _Preconditioned(eqx.Module):
         # A failed simulation is an infinite loss: a line search backs off.
         return jnp.where(ok & jnp.isfinite(value), value, jnp.inf)
 
+    def parts(self) -> list["_Preconditioned"]:
+        """The loss of each of the problem's parts (`parts()`: an open-loop
+        problem's batches of records), in the same coordinates."""
+        return [eqx.tree_at(lambda o: o.problem, self, p) for p in self.problem.parts()]
 
+
+@compiled_ahead
 @eqx.filter_jit
 def _value_and_grad(objective: _Preconditioned, u):
     return jax.value_and_grad(objective.loss)(u)
+
+
+def _value_and_grad_by_parts(objective: _Preconditioned, u, clock):
+    """The loss and its gradient in `u`, one reverse-mode program per part of
+    the problem (compiled side by side, `identification.clock.Clock.timed_parts`),
+    summed."""
+    outs = clock.timed_parts(_value_and_grad, [(o, u) for o in objective.parts()])
+    if len(outs) == 1:
+        return outs[0]
+    return sum(o[0] for o in outs), sum(o[1] for o in outs)
+
+
+def _apply(objective: _Preconditioned, optimizer, u, opt_state, loss, grad):
+    """One optax update: the trial point and the new state."""
+    # optax mixes int32 and int64 counters, which strict promotion refuses.
+    with jax.numpy_dtype_promotion("standard"):
+        updates, opt_state = optimizer.update(
+            grad, opt_state, u, value=loss, grad=grad, value_fn=objective.loss
+        )
+    return optax.apply_updates(u, updates), opt_state
+
+
+@eqx.filter_jit
+def _step(objective: _Preconditioned, optimizer, u, opt_state, loss, grad):
+    """`_apply` alone, for a transformation that keeps no loss in its state:
+    the loss and gradient at the trial point come after, by parts."""
+    return _apply(objective, optimizer, u, opt_state, loss, grad)
 
 
 @eqx.filter_jit
 def _update(objective: _Preconditioned, optimizer, u, opt_state, loss, grad):
     """One optax update: the trial point, the new state, and the loss and
     gradient there (from a line search's state where it left them)."""
-    # optax mixes int32 and int64 counters, which strict promotion refuses.
-    with jax.numpy_dtype_promotion("standard"):
-        updates, opt_state = optimizer.update(
-            grad, opt_state, u, value=loss, grad=grad, value_fn=objective.loss
-        )
-    trial = optax.apply_updates(u, updates)
+    trial, opt_state = _apply(objective, optimizer, u, opt_state, loss, grad)
     cached_value = optax.tree_utils.tree_get(opt_state, "value")
     cached_grad = optax.tree_utils.tree_get(opt_state, "grad")
     if cached_value is None or cached_grad is None:
@@ -234,6 +263,11 @@ def optax_stage(
     )
     u = jnp.zeros(objective.theta0.shape, dtype=float)
     opt_state = init_state(optimizer, u)
+    # A transformation that keeps the loss in its state (optax's line
+    # searches) evaluates it inside its update (`_update`); any other's
+    # update is apart from the loss and gradient at its trial point, which
+    # then run one program per part of the problem.
+    searches = optax.tree_utils.tree_get(opt_state, "value") is not None
     # The stage's start: the loss and the gradient in u (g_u = P^T g_theta)
     # from the linearisation already taken, so no reverse pass is compiled
     # for it.
@@ -265,9 +299,15 @@ def optax_stage(
         if iterations >= max_iterations:
             message = f"{message}; {where.text()}"
             break
-        trial, trial_state, trial_value, trial_grad = clock.timed(
-            _update, objective, optimizer, u, opt_state, value, grad
-        )
+        if searches:
+            trial, trial_state, trial_value, trial_grad = clock.timed(
+                _update, objective, optimizer, u, opt_state, value, grad
+            )
+        else:
+            trial, trial_state = clock.timed(
+                _step, objective, optimizer, u, opt_state, value, grad
+            )
+            trial_value, trial_grad = _value_and_grad_by_parts(objective, trial, clock)
         evaluations += 1
         searched = optax.tree_utils.tree_get(trial_state, "num_linesearch_steps")
         if searched is not None:
@@ -276,7 +316,7 @@ def optax_stage(
             ) + int(searched)
         if scale != 1.0:
             trial = u + scale * (trial - u)
-            trial_value, trial_grad = clock.timed(_value_and_grad, objective, trial)
+            trial_value, trial_grad = _value_and_grad_by_parts(objective, trial, clock)
         finite = np.isfinite(float(trial_value)) and bool(
             jnp.all(jnp.isfinite(trial_grad))
         )
