@@ -219,6 +219,21 @@ def _lowered_tree(request: TreeProgram):
     return lowered, wrap
 
 
+#: At most this many XLA compilations at once (`compile_trees`): XLA's CPU
+#: backend already spreads one compilation over more than one core, and each
+#: forward-mode Jacobian of a solve can take a gigabyte or more to compile.
+MAX_COMPILE_THREADS = 4
+
+
+def _usable_cores() -> int:
+    """The cores this process may run on (its affinity where the system
+    says, else every core)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def compile_trees(
     requests: Sequence[TreeProgram], compiler_options: dict | None = None
 ) -> list[Callable]:
@@ -228,10 +243,12 @@ def compile_trees(
     compilation releases it, so each program compiles in a thread of its
     own as soon as it is lowered, while the next one traces (a fit's normal
     equations, one program per batch of records). A single request compiles
-    in the calling thread.
+    in the calling thread. JAX settings made with a context manager
+    (`with jax.default_device(...)`) do not reach the compiling threads;
+    those of `jax.config.update` do.
 
     Args:
-        requests: the programs (`TreeProgram`).
+        requests: the programs (`TreeProgram`), at least one.
         compiler_options: XLA options for every compilation.
 
     Returns:
@@ -242,7 +259,7 @@ def compile_trees(
     if len(requests) == 1:
         lowered, wrap = _lowered_tree(requests[0])
         return [wrap(lowered.compile(compiler_options))]
-    workers = min(len(requests), os.cpu_count() or 1)
+    workers = min(len(requests), MAX_COMPILE_THREADS, _usable_cores())
     with ThreadPoolExecutor(max_workers=workers) as pool:
         # each compilation starts as soon as its program is lowered, so it
         # runs while the next one traces
@@ -280,7 +297,8 @@ def compile_tree(
 
 class ProgramCache:
     """Compiled programs kept in this process, by key: at most `size`, the
-    oldest dropped first. Every instance is emptied by `clear_caches`."""
+    least recently used dropped first. Every instance is emptied by
+    `clear_caches`."""
 
     def __init__(self, size: int):
         self.size = size
@@ -288,8 +306,11 @@ class ProgramCache:
         _CACHES.add(self)
 
     def get(self, key: Hashable, build: Callable[[], Callable]) -> Callable:
-        """The program under `key`, made by `build()` if it is not kept."""
-        if key not in self._programs:
+        """The program under `key`, made by `build()` if it is not kept (the
+        least recently used one dropped where the cache is full)."""
+        if key in self._programs:
+            self._programs[key] = self._programs.pop(key)
+        else:
             if len(self._programs) >= self.size:
                 self._programs.pop(next(iter(self._programs)))
             self._programs[key] = build()

@@ -20,11 +20,14 @@ from frictionjax.xla_settings import compile_time_options
 
 from .evaluate import STORED
 
-#: Compiled `loss` and `normal_equations` programs of this process, by
-#: function and argument shapes (static fields included): a second fit of
-#: the same problem shapes compiles nothing, as the jitted functions' own
-#: caches did (`frictionjax.clear_caches` empties it).
-_PROGRAMS = ProgramCache(16)
+#: Compiled programs of the fit's stored evaluations (`STORED`) in this
+#: process, by function and argument shapes (static fields included), one
+#: per part of a problem: a second fit of the same problem shapes compiles
+#: nothing, as the jitted functions' own caches did
+#: (`frictionjax.clear_caches` empties it). Room for the loss and the
+#: Gauss-Newton evaluation of 16 batches at four multiple-shooting window
+#: lengths.
+_PROGRAMS = ProgramCache(128)
 
 #: Where this package's source lies: its digest keys the stored programs.
 _SOURCE = Path(__file__).resolve().parent
@@ -96,8 +99,9 @@ class Clock:
         self.calls: dict = {}
 
     def timed(self, fn, *args):
-        """`fn(*args)`, finished. The fit's evaluations (`loss`,
-        `normal_equations`) are compiled ahead of their first call, through
+        """`fn(*args)`, finished. The fit's evaluations (`STORED`: `loss`,
+        `normal_equations`, multiple shooting's and the optax fitters'
+        gradient) are compiled ahead of their first call, through
         a stored `jax.export` program where the persistent cache is on, so
         a warm start skips tracing them. For any other `fn`, the first call
         traces and compiles, and a second, identical call splits compilation

@@ -1,9 +1,10 @@
 """The compiled evaluations every fit runs: the loss, and the linearisation
 (residuals and their forward-mode Jacobian) with its normal equations.
 
-Each is `eqx.filter_jit`-ed over any `AbstractResidualProblem`, so one
-compilation serves every stage of a continuation (the window end `t_end` is
-a traced value) and every parameter value.
+Each is `eqx.filter_jit`-ed over any `AbstractResidualProblem` and compiled
+once per part of the problem (`parts`: an open-loop problem's batches of
+records); that compilation serves every stage of a continuation (the window
+end `t_end` is a traced value) and every parameter value.
 """
 
 import diffrax
@@ -82,7 +83,8 @@ STORED = {loss, normal_equations}
 
 
 def compiled_ahead(fn):
-    """Mark a jitted evaluation of a fit (multiple shooting's) to be
+    """Mark a jitted evaluation of a fit (multiple shooting's, the optax
+    fitters' gradient) to be
     compiled ahead of its first call through a stored program, as `loss`
     and `normal_equations` are (`identification.clock.Clock`)."""
     STORED.add(fn)

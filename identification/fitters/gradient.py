@@ -229,7 +229,7 @@ def optax_stage(
             chi-square units) pass it (`identification.convergence`).
         linearized: `theta -> (loss, gradient, J^T J, ok, residuals)` by
             forward mode (the fit's own, timed).
-        clock: the fit's compile/run timer (`timed(fn, *args)`).
+        clock: the fit's compile/run timer (`identification.clock.Clock`).
         progress: a tqdm bar, ticked once per iteration.
         history: accepted losses are appended here.
         refresh: iterations between Gauss-Newton matrix refreshes.
@@ -307,6 +307,8 @@ def optax_stage(
             trial, trial_state = clock.timed(
                 _step, objective, optimizer, u, opt_state, value, grad
             )
+            # shortened before its one evaluation
+            trial = u + scale * (trial - u) if scale != 1.0 else trial
             trial_value, trial_grad = _value_and_grad_by_parts(objective, trial, clock)
         evaluations += 1
         searched = optax.tree_utils.tree_get(trial_state, "num_linesearch_steps")
@@ -314,7 +316,7 @@ def optax_stage(
             clock.calls["linesearch_steps"] = clock.calls.get(
                 "linesearch_steps", 0
             ) + int(searched)
-        if scale != 1.0:
+        if searches and scale != 1.0:
             trial = u + scale * (trial - u)
             trial_value, trial_grad = _value_and_grad_by_parts(objective, trial, clock)
         finite = np.isfinite(float(trial_value)) and bool(

@@ -180,7 +180,9 @@ class AbstractResidualProblem(eqx.Module):
         """The problem as independent problems over the same parameters
         whose residuals, concatenated in order, are this one's: the fit
         compiles and runs each as a program of its own
-        (`identification.evaluate`), side by side. Default: itself alone."""
+        (`identification.evaluate`), side by side. Default: itself alone.
+        A subclass that changes `residuals` (adds rows of its own) changes
+        this too."""
         return (self,)
 
     @property

@@ -569,7 +569,7 @@ def multiple_shooting(
     Args:
         problem: the open-loop problem.
         theta: start coordinates.
-        clock: the fit's compile/run timer (`timed(fn, *args)`).
+        clock: the fit's compile/run timer (`identification.clock.Clock`).
         progress: a tqdm bar, ticked once per linearisation.
         history: accepted losses of the joint phase are appended here.
         window_samples: samples per window (to start with).
