@@ -146,16 +146,11 @@ def compile_flat(
     compiler_options: dict | None = None,
 ) -> Callable:
     """Compile `fn(*args)` (a function of arrays only), through a stored
-    `jax.export` artifact where the persistent cache is on.
+    `jax.export` artifact where the persistent cache is on (`lower_flat`,
+    compiled).
 
     Args:
-        name: a label for the file name.
-        fn: the function; `key` must determine it completely together with
-            the shapes, dtypes and shardings of `args`.
-        args: example arguments (arrays, possibly sharded).
-        key: text naming everything else the program depends on (static
-            configuration, tree structure); a key with a memory address in
-            it (`faithful_key`) compiles without storing.
+        name, fn, args, key: as `lower_flat` takes them.
         compiler_options: XLA options for this program's compilation
             (`jax.stages.Lowered.compile`); they do not change the stored
             artifact, which is the program before XLA compiles it.
