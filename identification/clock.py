@@ -108,14 +108,10 @@ class Clock:
         from running (and is not counted in `calls`); so does the first call
         with arguments of other shapes or static fields (multiple shooting's
         shorter windows), which compiles again."""
+        if fn in STORED:
+            return self.timed_parts(fn, [args])[0]
         name = getattr(fn, "__name__", type(fn).__name__)
         self.calls[name] = self.calls.get(name, 0) + 1
-        if fn in STORED:
-            program = self._stored_program(fn, name, args)
-            start = time.perf_counter()
-            out = jax.block_until_ready(program(*args))
-            self.run_s += time.perf_counter() - start
-            return out
         start = time.perf_counter()
         out = jax.block_until_ready(fn(*args))
         first = time.perf_counter() - start
@@ -153,11 +149,6 @@ class Clock:
         )
         self.run_s += time.perf_counter() - start
         return out
-
-    def _stored_program(self, fn, name, args):
-        """The compiled `fn` for arguments shaped like `args`
-        (`_stored_programs` of one)."""
-        return self._stored_programs(fn, name, [args])[0]
 
     def _stored_programs(self, fn, name, parts: list) -> list:
         """The compiled `fn` for arguments shaped like each of `parts`, made

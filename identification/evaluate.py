@@ -48,10 +48,23 @@ def normal_equations(problem, theta: Float[Array, " p"], t_end=None):
     return _loss_of(r), jacobian.T @ r, jacobian.T @ jacobian, ok, r
 
 
+def checked(value, gradient, hessian, ok, r):
+    """NumPy copies of a Gauss-Newton evaluation `(loss, gradient, hessian,
+    ok, residuals)`, `ok` False where the loss, gradient or matrix is not
+    finite."""
+    value, gradient, hessian = float(value), np.asarray(gradient), np.asarray(hessian)
+    ok = bool(ok) and all(np.all(np.isfinite(a)) for a in (value, gradient, hessian))
+    return value, gradient, hessian, ok, np.asarray(r)
+
+
+def summed_loss(outs) -> tuple[float, bool]:
+    """`(loss, ok)` of a problem from its parts' `(loss, ok)`."""
+    return float(sum(float(o[0]) for o in outs)), all(bool(o[1]) for o in outs)
+
+
 def checked_normal_equations(problem, theta, t_end, clock):
     """Loss, gradient, Gauss-Newton matrix, success and residuals at `theta`
-    (NumPy), timed by `clock`; `ok` is False if the simulation failed or any
-    of them is not finite.
+    (NumPy, `checked`), timed by `clock`.
 
     Each of the problem's independent parts (`parts`: an open-loop
     problem's batches of records) is its own program, so that they compile
@@ -60,21 +73,22 @@ def checked_normal_equations(problem, theta, t_end, clock):
     outs = clock.timed_parts(
         normal_equations, [(part, theta, t_end) for part in problem.parts()]
     )
-    value = float(sum(float(out[0]) for out in outs))
-    gradient = np.sum([np.asarray(out[1]) for out in outs], axis=0)
-    hessian = np.sum([np.asarray(out[2]) for out in outs], axis=0)
-    ok = all(bool(out[3]) for out in outs)
-    ok = ok and all(np.all(np.isfinite(a)) for a in (value, gradient, hessian))
-    r = np.concatenate([np.asarray(out[4]) for out in outs])
-    return value, gradient, hessian, ok, r
+    value, ok = summed_loss([(o[0], o[3]) for o in outs])
+    return checked(
+        value,
+        np.sum([np.asarray(o[1]) for o in outs], axis=0),
+        np.sum([np.asarray(o[2]) for o in outs], axis=0),
+        ok,
+        np.concatenate([np.asarray(o[4]) for o in outs]),
+    )
 
 
 def checked_loss(problem, theta, t_end, clock) -> tuple[float, bool]:
     """`(loss, ok)` at `theta` without tangents, timed by `clock` (one
     program per part of the problem, as `checked_normal_equations`)."""
     theta, t_end = jnp.asarray(theta), jnp.asarray(t_end, dtype=float)
-    outs = clock.timed_parts(loss, [(part, theta, t_end) for part in problem.parts()])
-    return float(sum(float(out[0]) for out in outs)), all(bool(o[1]) for o in outs)
+    parts = [(part, theta, t_end) for part in problem.parts()]
+    return summed_loss(clock.timed_parts(loss, parts))
 
 
 #: The functions `identification.clock.Clock` compiles ahead of time,
@@ -84,8 +98,8 @@ STORED = {loss, normal_equations}
 
 def compiled_ahead(fn):
     """Mark a jitted evaluation of a fit (multiple shooting's, the optax
-    fitters' gradient) to be
-    compiled ahead of its first call through a stored program, as `loss`
-    and `normal_equations` are (`identification.clock.Clock`)."""
+    fitters' gradient) to be compiled ahead of its first call through a
+    stored program, as `loss` and `normal_equations` are
+    (`identification.clock.Clock`)."""
     STORED.add(fn)
     return fn

@@ -38,7 +38,7 @@ from jaxtyping import Array, Float
 from frictionjax import AbstractSystem, SolverConfig
 
 from ..convergence import ConvergenceTest
-from ..evaluate import compiled_ahead
+from ..evaluate import checked, compiled_ahead, summed_loss
 from ..fields import set_values
 from ..fitters.levenberg_marquardt import levenberg_marquardt
 from ._base import ParameterSet
@@ -430,31 +430,25 @@ def parts_of(shooting: ShootingProblem) -> list[ShootingProblem]:
     """One `ShootingProblem` per batch: its unknowns `[theta, s of the
     batch]`, compiled and run as a program of its own
     (`identification.clock.Clock.timed_parts`), side by side."""
-    if len(shooting.batches) == 1:
-        return [shooting]
     return [dataclasses.replace(shooting, batches=[b]) for b in shooting.batches]
 
 
-def _part_unknowns(shooting: ShootingProblem, u) -> list:
+def _part_unknowns(shooting: ShootingProblem, u: np.ndarray) -> list:
     """`u` cut into the unknowns of each of `parts_of(shooting)`, with the
     slice of `u` that each part's window states occupy."""
     p = len(shooting.names)
-    if len(shooting.batches) == 1:
-        return [(jnp.asarray(u), slice(p, None))]
     out, offset = [], p
     for b in shooting.batches:
-        count = b.windows * b.state_size
-        states = slice(offset, offset + count)
-        out.append((jnp.concatenate([u[:p], u[states]]), states))
-        offset += count
+        states = slice(offset, offset + b.windows * b.state_size)
+        out.append((jnp.asarray(np.concatenate([u[:p], u[states]])), states))
+        offset = states.stop
     return out
 
 
 def normal_equations_by_parts(shooting: ShootingProblem, u, clock):
-    """`ShootingProblem.normal_equations` at `u` (NumPy, `ok` False where
-    anything is not finite), one program per batch: the batches share only
-    the parameters, so their blocks are added where those meet and placed
-    apart elsewhere."""
+    """`ShootingProblem.normal_equations` at `u` (NumPy, `checked`), one
+    program per batch: the batches share only the parameters, so their
+    blocks are added where those meet and placed apart elsewhere."""
     u = np.asarray(u, dtype=float)
     p = len(shooting.names)
     pieces = _part_unknowns(shooting, u)
@@ -462,8 +456,6 @@ def normal_equations_by_parts(shooting: ShootingProblem, u, clock):
         shooting_normal_equations,
         [(part, u_b) for part, (u_b, _) in zip(parts_of(shooting), pieces)],
     )
-    if len(outs) == 1:
-        return _checked(outs[0])
     gradient, hessian = np.zeros(u.shape[0]), np.zeros((u.shape[0], u.shape[0]))
     for out, (_, states) in zip(outs, pieces):
         g, h = np.asarray(out[1]), np.asarray(out[2])
@@ -473,10 +465,9 @@ def normal_equations_by_parts(shooting: ShootingProblem, u, clock):
         hessian[:p, states] = h[:p, p:]
         hessian[states, :p] = h[p:, :p]
         hessian[states, states] = h[p:, p:]
-    value = float(sum(float(out[0]) for out in outs))
-    ok = all(bool(out[3]) for out in outs)
-    ok = ok and all(np.all(np.isfinite(a)) for a in (value, gradient, hessian))
-    return value, gradient, hessian, ok, np.concatenate([out[4] for out in outs])
+    value, ok = summed_loss([(o[0], o[3]) for o in outs])
+    r = np.concatenate([np.asarray(o[4]) for o in outs])
+    return checked(value, gradient, hessian, ok, r)
 
 
 def loss_by_parts(shooting: ShootingProblem, u, clock) -> tuple[float, bool]:
@@ -487,16 +478,7 @@ def loss_by_parts(shooting: ShootingProblem, u, clock) -> tuple[float, bool]:
         shooting_loss,
         [(part, u_b) for part, (u_b, _) in zip(parts_of(shooting), pieces)],
     )
-    return float(sum(float(o[0]) for o in outs)), all(bool(o[1]) for o in outs)
-
-
-def _checked(out):
-    """NumPy copies of `(loss, gradient, hessian, ok, r)`, `ok` False where
-    anything is not finite."""
-    value, gradient, hessian, ok, r = out
-    value, gradient, hessian = float(value), np.asarray(gradient), np.asarray(hessian)
-    ok = bool(ok) and all(np.all(np.isfinite(a)) for a in (value, gradient, hessian))
-    return value, gradient, hessian, ok, np.asarray(r)
+    return summed_loss(outs)
 
 
 def data_chi2(shooting: ShootingProblem, residuals: np.ndarray) -> float:
