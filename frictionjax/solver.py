@@ -9,9 +9,12 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .diffrax_fixes import roll_t1_clip_floor
 from .solvers import AbstractRosenbrock, Rodas5P
 from .solvers.fixed_step import FixedStep
 from .solvers.resumable import ProposalRecorder
+
+roll_t1_clip_floor()
 
 
 class SolverConfig(eqx.Module):

@@ -183,22 +183,28 @@ def test_reverse_mode_matches_finite_differences_at_fixed_steps(kind):
 
     leaves, treedef = jax.tree.flatten(start)
     values = jax.jit(loss)
-    # In log space. The loss carries rounding noise that stiff stick-slip
-    # amplifies: the differences' error grew like 1/h below this (4e-5 off at
-    # h = 1e-4, 3e-4 at 1e-5) and like h^2 above it (h = 1e-3 fails).
-    h = 3e-4
-    central = []
-    for i in range(len(leaves)):
-        up = [leaf + (h if j == i else 0.0) for j, leaf in enumerate(leaves)]
-        down = [leaf - (h if j == i else 0.0) for j, leaf in enumerate(leaves)]
-        central.append(
-            (
-                float(values(jax.tree.unflatten(treedef, up)))
-                - float(values(jax.tree.unflatten(treedef, down)))
-            )
-            / (2 * h)
+
+    def shifted(i, step):
+        moved = [leaf + (step if j == i else 0.0) for j, leaf in enumerate(leaves)]
+        return float(values(jax.tree.unflatten(treedef, moved)))
+
+    # In log space, five-point central differences (truncation O(h^4)). The
+    # loss carries rounding noise that stiff stick-slip amplifies by 1/h:
+    # three points were 1e-5 off at their best step, h = 3e-4 (two ways of
+    # summing the same stages moved them by 5e-6); five points at h = 1e-3
+    # are within 6e-6 on the drag and 1.2e-7 on the linkage (2e-5 at 2e-3,
+    # truncation).
+    h = 1e-3
+    central = [
+        (
+            -shifted(i, 2 * h)
+            + 8 * shifted(i, h)
+            - 8 * shifted(i, -h)
+            + shifted(i, -2 * h)
         )
-    # Central differences carry O(h^2) truncation and loss*eps/h rounding; the
-    # latter is about 1e-9 of the largest derivative here, so derivatives
-    # smaller than 1e-6 of it are compared at that level.
+        / (12 * h)
+        for i in range(len(leaves))
+    ]
+    # The differences' rounding error is about 1e-9 of the largest derivative
+    # here, so derivatives smaller than 1e-6 of it are compared at that level.
     _assert_close(reverse, np.asarray(central), rtol=1e-5, floor=1e-6)

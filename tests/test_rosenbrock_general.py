@@ -392,3 +392,51 @@ def test_zero_length_step_is_exact_and_finite():
 def test_non_ode_terms_are_refused_at_trace_time(terms):
     with pytest.raises(ValueError, match="ODETerm"):
         diffrax.diffeqsolve(terms, Rodas5P(), 0.0, 1.0, 0.1, jnp.asarray(1.0))
+
+
+# --- stages written as a loop or unrolled -------------------------------------
+
+STAGE_CASES = {
+    **{name: (field, y0) for name, (field, y0, _) in DETEST_CASES.items()},
+    "complex dict": (
+        _complex_field,
+        {
+            "riccati": jnp.asarray(0.5 + 0.5j),
+            "linear": jnp.asarray([1.0 + 0.0j, -0.5j, 0.3 + 0.2j]),
+        },
+    ),
+}
+
+
+@pytest.mark.filterwarnings("ignore:Complex dtype support")
+@pytest.mark.parametrize("case", STAGE_CASES)
+def test_stage_loop_takes_the_unrolled_step(case):
+    """One step (solution, error estimate, dense-output coefficients) with
+    the stages as a `fori_loop` and written out: the same numbers but for
+    the order of the sums."""
+    vector_field, y0 = STAGE_CASES[case]
+    term = diffrax.ODETerm(vector_field)
+
+    def step(stages):
+        solver = Rodas5P(stages=stages)
+        y1, error, dense, _, result = solver.step(term, 0.0, 0.3, y0, None, None, False)
+        assert result == diffrax.RESULTS.successful
+        return y1, error, dense["k"]
+
+    loop = jax.jit(lambda: step("loop"))()
+    unrolled = jax.jit(lambda: step("unrolled"))()
+    # The error estimate and dense coefficients are sums of stages of the
+    # size of the state, with weights up to tens, that cancel: rounding is
+    # relative to the state (a wrong weight would be off by 1e-3 of it).
+    scale = np.max(np.abs(jfu.ravel_pytree(y0)[0]))
+    for got, want in zip(jax.tree.leaves(loop), jax.tree.leaves(unrolled), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12 * scale)
+    _assert_same_tree(loop[0], y0)
+
+
+def test_stages_by_name():
+    assert Rodas5P().stages == "auto"
+    assert Rodas5P().with_stages_for_batched_loop().stages == "unrolled"
+    assert Rodas5P(stages="loop").with_stages_for_batched_loop().stages == "loop"
+    with pytest.raises(ValueError, match="stages must be"):
+        Rodas5P(stages="scan")

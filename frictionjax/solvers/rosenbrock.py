@@ -22,6 +22,7 @@ vmapped solve take such steps, and nothing infinite may reach the discarded
 branch that reverse mode differentiates too.
 """
 
+import dataclasses
 from collections.abc import Callable
 from typing import ClassVar, Literal
 
@@ -44,6 +45,7 @@ inverse steps faster than the LU up to about 16 states (by 4x at 2-4 states),
 but its compile time grows with n (1.7x the LU's at 8 states)."""
 
 LinearSolverName = Literal["auto", "inverse", "lu"]
+StagesName = Literal["auto", "loop", "unrolled"]
 
 
 class RosenbrockInterpolation(diffrax.AbstractLocalInterpolation):
@@ -119,6 +121,19 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
             states); `"lu"`, a LAPACK LU factorisation; `"auto"` (default),
             the inverse for a flattened state of at most `INVERSE_MAX_SIZE`
             entries and the LU above.
+        stages: how a step's stages are written into the program:
+            `"loop"`, one `jax.lax.fori_loop` over the tableau's rows, so the
+            vector field (and, in a fit, its tangents) is traced and
+            compiled once a step rather than once a stage; `"unrolled"`,
+            every stage written out, which XLA fuses across stages;
+            `"auto"` (default), the loop inside `diffrax.diffeqsolve` and
+            unrolled in the batched sweep's loop
+            (`frictionjax.solvers.fused`). Measured on a 2-core CPU (pinned,
+            benchmarks/README.md, "Stages as a loop"): the loop cuts tracing
+            and XLA compilation of a fit's Gauss-Newton program by about 40%
+            and runs it as fast or faster; one `simulate` of the linkage
+            compiles a third faster and runs about a fifth slower; the
+            batched sweep runs a fifth slower, hence unrolled there.
     """
 
     term_structure: ClassVar = diffrax.ODETerm
@@ -127,6 +142,7 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
     )
     tableau: eqx.AbstractClassVar[RosenbrockTableau]
     linear_solver: LinearSolverName = eqx.field(static=True, default="auto")
+    stages: StagesName = eqx.field(static=True, default="auto")
 
     def __check_init__(self):
         if self.linear_solver not in ("auto", "inverse", "lu"):
@@ -136,6 +152,19 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
                 "Gauss-Jordan, for small states) or 'lu' (LAPACK), got "
                 f"{self.linear_solver!r}"
             )
+        if self.stages not in ("auto", "loop", "unrolled"):
+            raise ValueError(
+                "stages must be 'auto' (a loop in diffeqsolve, unrolled in "
+                "the batched sweep), 'loop' or 'unrolled', got "
+                f"{self.stages!r}"
+            )
+
+    def with_stages_for_batched_loop(self) -> "AbstractRosenbrock":
+        """This solver with `stages="auto"` resolved as the batched sweep's
+        loop wants it (`"unrolled"`); an explicit choice is kept."""
+        if self.stages != "auto":
+            return self
+        return dataclasses.replace(self, stages="unrolled")
 
     @property
     def evals_per_step(self) -> int:
@@ -199,23 +228,44 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
                 return jsl.lu_solve(lu_and_piv, b)
 
         h_state = jnp.asarray(h).astype(dtype)
-        stages = []
-        for i in range(tab.num_stages):
-            if i == 0:
-                rhs = g0
-            else:
-                y_stage = y0_flat + _combine(tab.a[i, :i], stages)
-                rhs = increment(t0 + float(tab.alpha[i]) * h, y_stage)
-                rhs = rhs + _combine(tab.c[i, :i], stages)
-            if tab.d[i] != 0:
-                rhs = rhs + (float(tab.d[i]) * h_state) * dgdt
-            stages.append(solve(rhs))
+        if self.stages == "unrolled":
+            stages = []
+            for i in range(tab.num_stages):
+                if i == 0:
+                    rhs = g0
+                else:
+                    y_stage = y0_flat + _combine(tab.a[i, :i], stages)
+                    rhs = increment(t0 + float(tab.alpha[i]) * h, y_stage)
+                    rhs = rhs + _combine(tab.c[i, :i], stages)
+                if tab.d[i] != 0:
+                    rhs = rhs + (float(tab.d[i]) * h_state) * dgdt
+                stages.append(solve(rhs))
+            y1_flat = y0_flat + _combine(tab.m, stages)
+            error = _combine(tab.e, stages)
+            k_flat = jnp.stack([_combine(row, stages) for row in tab.dense])
+        else:
+            a, c, d = (jnp.asarray(x, dtype) for x in (tab.a, tab.c, tab.d))
+            alpha = jnp.asarray(tab.alpha, jnp.result_type(t0))
+            first = solve(g0 + (d[0] * h_state) * dgdt)
+            u = jnp.zeros((tab.num_stages, n), dtype).at[0].set(first)
 
-        y1 = unravel(y0_flat + _combine(tab.m, stages))
-        y_error = unravel(_combine(tab.e, stages))
-        k = jax.vmap(unravel)(jnp.stack([_combine(row, stages) for row in tab.dense]))
-        dense_info = dict(y0=y0, y1=y1, k=k)
-        return y1, y_error, dense_info, None, diffrax.RESULTS.successful
+            def stage(i, u):
+                # rows of a and c are zero from column i on: the stages not
+                # yet computed count for nothing
+                rhs = increment(t0 + alpha[i] * h, y0_flat + _weighted(a[i], u))
+                rhs = rhs + _weighted(c[i], u) + (d[i] * h_state) * dgdt
+                return u.at[i].set(solve(rhs))
+
+            u = jax.lax.fori_loop(1, tab.num_stages, stage, u)
+            y1_flat = y0_flat + _weighted(jnp.asarray(tab.m, dtype), u)
+            error = _weighted(jnp.asarray(tab.e, dtype), u)
+            k_flat = jax.vmap(_weighted, in_axes=(0, None))(
+                jnp.asarray(tab.dense, dtype), u
+            )
+
+        y1 = unravel(y1_flat)
+        dense_info = dict(y0=y0, y1=y1, k=jax.vmap(unravel)(k_flat))
+        return y1, unravel(error), dense_info, None, diffrax.RESULTS.successful
 
 
 def small_inverse(w: Inexact[Array, "n n"]) -> Inexact[Array, "n n"]:
@@ -239,6 +289,13 @@ def small_inverse(w: Inexact[Array, "n n"]) -> Inexact[Array, "n n"]:
         aug = aug - aug[:, col : col + 1] * pivot_row[None, :]
         aug = aug.at[col].set(pivot_row)
     return aug[:, n:]
+
+
+def _weighted(weights: Array, stages: Array) -> Array:
+    """`sum_j weights[j] * stages[j]` over the rows of `stages`, as an
+    elementwise product and a sum: XLA fuses it into the loop, where a
+    `dot` of 8 x n would be a library call for a few flops."""
+    return jnp.sum(weights[:, None] * stages, axis=0)
 
 
 def _combine(coeffs: np.ndarray, vectors: list[Array]) -> Array:
