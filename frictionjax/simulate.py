@@ -330,6 +330,7 @@ def simulate_runs(
         A `Trajectory` whose fields carry the leading run axis.
     """
     if not solver.fuses_batches:
+        solver = solver.for_wide_batches()
         adjoint = diffrax.RecursiveCheckpointAdjoint()
 
         def one(value):

@@ -4,6 +4,8 @@ Every entry point (simulate, sweep, fit, the command line) takes one
 `SolverConfig`, so the integrator can be swapped or tuned in one place.
 """
 
+import dataclasses
+
 import diffrax
 import equinox as eqx
 import jax.numpy as jnp
@@ -110,6 +112,18 @@ class SolverConfig(eqx.Module):
             self.batch_loop == "fused"
             and isinstance(self.solver, AbstractRosenbrock)
             and self.fixed_step is None
+        )
+
+    def for_wide_batches(self) -> "SolverConfig":
+        """This configuration as a solve of many runs at once wants it (the
+        sweeps, `simulate_batch`, multiple shooting's windows): a
+        Rosenbrock solver's `stages="auto"` written out, since its stage
+        loop runs up to twice as slow once a `vmap` holds about a hundred
+        runs and tangents (`frictionjax.solvers.AbstractRosenbrock`)."""
+        if not isinstance(self.solver, AbstractRosenbrock):
+            return self
+        return dataclasses.replace(
+            self, solver=self.solver.with_stages_for_batched_loop()
         )
 
     def rhs_evals(self, num_steps):

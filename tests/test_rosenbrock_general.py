@@ -440,3 +440,18 @@ def test_stages_by_name():
     assert Rodas5P(stages="loop").with_stages_for_batched_loop().stages == "loop"
     with pytest.raises(ValueError, match="stages must be"):
         Rodas5P(stages="scan")
+
+
+def test_wide_batches_unroll_the_stages():
+    """The sweeps' `vmap` path and multiple shooting's windows solve many
+    runs at once: `stages="auto"` is written out there, an explicit choice
+    and a non-Rosenbrock solver are kept."""
+    from frictionjax import SolverConfig
+    from identification.problems.shooting import window_solver
+
+    assert SolverConfig().for_wide_batches().solver.stages == "unrolled"
+    assert window_solver(SolverConfig(), 100, 4000).solver.stages == "unrolled"
+    looped = SolverConfig(solver=Rodas5P(stages="loop"))
+    assert looped.for_wide_batches().solver.stages == "loop"
+    kvaerno = SolverConfig(solver=diffrax.Kvaerno5())
+    assert kvaerno.for_wide_batches() is kvaerno

@@ -160,8 +160,8 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
             )
 
     def with_stages_for_batched_loop(self) -> "AbstractRosenbrock":
-        """This solver with `stages="auto"` resolved as the batched sweep's
-        loop wants it (`"unrolled"`); an explicit choice is kept."""
+        """This solver with `stages="auto"` resolved as a solve of many runs
+        at once wants it (`"unrolled"`); an explicit choice is kept."""
         if self.stages != "auto":
             return self
         return dataclasses.replace(self, stages="unrolled")

@@ -601,7 +601,9 @@ def window_solver(
 ) -> SolverConfig:
     """`solver` with the step budget of one window: its share of the
     record's `max_steps` in proportion to its length (at least
-    `MIN_WINDOW_STEPS`, at most the record's).
+    `MIN_WINDOW_STEPS`, at most the record's); as every window of a batch
+    is one `vmap`, its stages are those of a wide batch
+    (`SolverConfig.for_wide_batches`).
 
     Windows are simulated together (one `vmap`), so a batch takes as long
     as its dearest window. A trial step of Levenberg-Marquardt that sends
@@ -616,7 +618,7 @@ def window_solver(
     """
     share = -(-solver.max_steps * int(window_samples) // max(record_samples - 1, 1))
     budget = min(solver.max_steps, max(MIN_WINDOW_STEPS, share))
-    return dataclasses.replace(solver, max_steps=int(budget))
+    return dataclasses.replace(solver.for_wide_batches(), max_steps=int(budget))
 
 
 def _shoot(
