@@ -56,7 +56,7 @@ def main() -> None:
     batch = jax.vmap(_linkage)(release_times)
     x0 = float(fj.Linkage().x0)
 
-    solver = fj.SolverConfig(rtol=1e-10, atol=1e-12)
+    solver = fj.SolverConfig(rtol=1e-10, atol=1e-12).for_wide_batches()
     started = time.perf_counter()
     smooth = jax.jit(jax.vmap(lambda s: fj.simulate(s, solver=solver)))(batch)
     smooth_x = np.asarray(smooth.x)

@@ -143,7 +143,9 @@ def draw_system(
 def simulate_batch(systems: fj.AbstractSystem, duration: float) -> fj.Trajectory:
     """Every system of the batch in one vmapped solve."""
     return eqx.filter_vmap(
-        lambda s: fj.simulate(s, duration=duration, dt=DT, solver=SOLVER),
+        lambda s: fj.simulate(
+            s, duration=duration, dt=DT, solver=SOLVER.for_wide_batches()
+        ),
         in_axes=(batch_axis,),
     )(systems)
 

@@ -105,7 +105,8 @@ def main() -> int:
     ap.add_argument("--rtol", type=float, default=1e-6)
     ap.add_argument("--calls", type=int, default=2000)
     args = ap.parse_args()
-    solver = fj.SolverConfig(rtol=args.rtol, atol=args.rtol * 1e-3)
+    # as the sweep compiles it: a batch of runs, the stages written out
+    solver = fj.SolverConfig(rtol=args.rtol, atol=args.rtol * 1e-3).for_wide_batches()
     base, release = systems(args.batch)
 
     def one(tr):

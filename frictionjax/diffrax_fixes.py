@@ -14,7 +14,9 @@ end), and XLA's CPU backend compiles at about a millisecond an instruction.
 
 `roll_t1_clip_floor` rewrites those lines as one `jax.lax.fori_loop` of the
 same 100 `prevbefore` calls: the same value bit for bit, for every `t1`
-(`tests/test_diffrax_fixes.py`), forward and reverse differentiable. It
+(`tests/test_diffrax_fixes.py`), differentiable in both modes, and no
+slower to run (one `simulate` of the linkage, pinned: 11.4-11.7 ms against
+11.6-16.5 ms with diffrax's loop, best of 30 calls in three rounds). It
 rewrites `loop`'s own source, only where that source holds the three lines
 exactly as diffrax 0.7.2 writes them, and leaves diffrax untouched
 otherwise (a later diffrax that changed them, or fixed them). Set
@@ -23,9 +25,8 @@ otherwise (a later diffrax that changed them, or fixed them). Set
 The text for diffrax's issue tracker: "`loop` unrolls 100
 `eqxi.prevbefore` calls to compute `t1_clip_floor`, ~1,600 HLO ops per
 `diffeqsolve` (16 per `nextafter` expansion); a `lax.fori_loop` over the
-same call (or `t1` less 100 ULPs by one bitcast) gives the identical
-value in ~20 ops and cut XLA's CPU compile time of a small stiff solve by
-about a quarter."
+same call gives the identical value in ~20 ops and cut XLA's CPU compile
+time of a small stiff solve by about a quarter."
 """
 
 import inspect
@@ -47,6 +48,7 @@ ROLLED = """\
     )
 """
 
+
 #: diffrax's own `loop`, kept where `roll_t1_clip_floor` replaced it.
 _ORIGINAL_LOOP = None
 
@@ -60,18 +62,23 @@ def roll_t1_clip_floor() -> bool:
     global _ORIGINAL_LOOP
     from diffrax import _integrate
 
-    if os.environ.get(OPT_OUT_ENV, "").strip().lower() == "off":
-        return False
     if _ORIGINAL_LOOP is not None:
         return _integrate.loop is not _ORIGINAL_LOOP
+    if opted_out():
+        return False
     try:
         source = inspect.getsource(_integrate.loop)
     except (OSError, TypeError):
         return False
     if source.count(UNROLLED) != 1 or not source.startswith("def loop("):
         return False
+    # Blank lines in front keep the line numbers of diffrax's file (ROLLED
+    # has as many lines as UNROLLED), for tracebacks and HLO metadata.
+    padding = "\n" * (_integrate.loop.__code__.co_firstlineno - 1)
     code = compile(
-        textwrap.dedent(source.replace(UNROLLED, ROLLED)), _integrate.__file__, "exec"
+        padding + textwrap.dedent(source.replace(UNROLLED, ROLLED)),
+        _integrate.__file__,
+        "exec",
     )
     # Defined with diffrax's module globals, as the original is.
     defined: dict = {}
@@ -81,6 +88,22 @@ def roll_t1_clip_floor() -> bool:
     _ORIGINAL_LOOP = _integrate.loop
     _integrate.loop = rolled
     return True
+
+
+def opted_out() -> bool:
+    """Whether `FRICTIONJAX_DIFFRAX_FIXES=off` asks to keep diffrax as
+    installed."""
+    return os.environ.get(OPT_OUT_ENV, "").strip().lower() == "off"
+
+
+def state() -> str:
+    """`"rolled"` where diffrax's `loop` is the rolled one, else `"as
+    installed"`: part of a stored program's key
+    (`frictionjax.programs.source_digest`)."""
+    from diffrax import _integrate
+
+    rolled = _ORIGINAL_LOOP is not None and _integrate.loop is not _ORIGINAL_LOOP
+    return "rolled" if rolled else "as installed"
 
 
 def restore_diffrax() -> None:

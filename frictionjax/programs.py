@@ -27,13 +27,16 @@ import equinox as eqx
 import jax
 from jax import export
 
+from . import diffrax_fixes
+
 _PACKAGES = ("jax", "jaxlib", "diffrax", "equinox", "lineax", "optimistix")
 
 
 @functools.lru_cache(maxsize=4)
 def source_digest(root: Path | None = None) -> str:
-    """SHA-1 of the Python source under `root` (default: this package) and
-    the key dependencies' versions. A package that stores programs of its
+    """SHA-1 of the Python source under `root` (default: this package), the
+    key dependencies' versions and whether diffrax's loop is rolled
+    (`frictionjax.diffrax_fixes`). A package that stores programs of its
     own functions (`compile_tree`) puts its digest into their key."""
     digest = hashlib.sha1()
     root = Path(__file__).resolve().parent if root is None else Path(root)
@@ -45,6 +48,7 @@ def source_digest(root: Path | None = None) -> str:
             digest.update(f"{name}={importlib.metadata.version(name)}".encode())
         except importlib.metadata.PackageNotFoundError:
             digest.update(f"{name}=none".encode())
+    digest.update(f"diffrax_fixes={diffrax_fixes.state()}".encode())
     return digest.hexdigest()
 
 

@@ -436,7 +436,8 @@ def simulate_batch(
     Returns:
         A `Trajectory` whose fields carry the leading batch axis, as
         `jax.vmap(simulate)` returns it. Forward only: for gradients through
-        a batch, `jax.vmap` `simulate` (its loop is checkpointed).
+        a batch, `jax.vmap` `simulate` (its loop is checkpointed), with
+        `solver.for_wide_batches()` for more than a few runs.
     """
     if duration is None:
         duration = systems.default_duration

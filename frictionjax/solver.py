@@ -11,12 +11,9 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .diffrax_fixes import roll_t1_clip_floor
 from .solvers import AbstractRosenbrock, Rodas5P
 from .solvers.fixed_step import FixedStep
 from .solvers.resumable import ProposalRecorder
-
-roll_t1_clip_floor()
 
 
 class SolverConfig(eqx.Module):
@@ -117,9 +114,10 @@ class SolverConfig(eqx.Module):
     def for_wide_batches(self) -> "SolverConfig":
         """This configuration as a solve of many runs at once wants it (the
         sweeps, `simulate_batch`, multiple shooting's windows): a
-        Rosenbrock solver's `stages="auto"` written out, since its stage
-        loop runs up to twice as slow once a `vmap` holds about a hundred
-        runs and tangents (`frictionjax.solvers.AbstractRosenbrock`)."""
+        Rosenbrock solver's `stages="auto"` written out: its stage loop ran
+        twice as slow on a `vmap` of 64 runs with three tangents, and
+        multiple shooting's Jacobian four times slower
+        (`frictionjax.solvers.AbstractRosenbrock`)."""
         if not isinstance(self.solver, AbstractRosenbrock):
             return self
         return dataclasses.replace(

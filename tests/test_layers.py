@@ -72,10 +72,17 @@ def test_library_modules_never_import_the_command_line():
     assert offenders == {}
 
 
+#: The one module whose job is to patch a dependency's private function
+#: (diffrax's `loop`), guarded by an exact match of its source.
+PATCHES_A_DEPENDENCY = {("frictionjax/diffrax_fixes.py", "diffrax")}
+
+
 def test_no_module_imports_a_private_name_of_another():
     offenders = []
     for package, path in _library_modules():
         for module, names in _imports(path):
+            if (str(path.relative_to(ROOT)), module) in PATCHES_A_DEPENDENCY:
+                continue
             private = [n for n in names if n.startswith("_") and not n.startswith("__")]
             if private:
                 offenders.append((str(path.relative_to(ROOT)), module, private))

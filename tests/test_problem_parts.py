@@ -69,7 +69,9 @@ def test_normal_equations_by_parts_are_the_whole_problems(two_batches):
     np.testing.assert_allclose(value, float(one[0]), rtol=1e-12)
     np.testing.assert_allclose(gradient, np.asarray(one[1]), rtol=1e-10, atol=0)
     np.testing.assert_allclose(hessian, np.asarray(one[2]), rtol=1e-10, atol=0)
-    np.testing.assert_array_equal(r, np.asarray(one[4]))
+    # (two programs of the same arithmetic, compiled apart: XLA may round
+    # a residual differently in the last bit)
+    np.testing.assert_allclose(r, np.asarray(one[4]), rtol=1e-14, atol=1e-15)
     # the gradient against central differences of the loss by parts
     loss_value, loss_ok = checked_loss(problem, theta, 0.8, clock)
     assert loss_ok and loss_value == pytest.approx(value, rel=1e-12)

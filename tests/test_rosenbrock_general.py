@@ -396,8 +396,16 @@ def test_non_ode_terms_are_refused_at_trace_time(terms):
 
 # --- stages written as a loop or unrolled -------------------------------------
 
+
+def _relaxation(t, y, args):
+    """A stiff scalar relaxation towards `cos t`: a time-dependent field,
+    so the stages' times and the `df/dt` terms count."""
+    return -50.0 * (y - jnp.cos(t))
+
+
 STAGE_CASES = {
     **{name: (field, y0) for name, (field, y0, _) in DETEST_CASES.items()},
+    "time-dependent": (_relaxation, _float(0.2)),
     "complex dict": (
         _complex_field,
         {
@@ -419,7 +427,7 @@ def test_stage_loop_takes_the_unrolled_step(case):
 
     def step(stages):
         solver = Rodas5P(stages=stages)
-        y1, error, dense, _, result = solver.step(term, 0.0, 0.3, y0, None, None, False)
+        y1, error, dense, _, result = solver.step(term, 0.4, 0.7, y0, None, None, False)
         assert result == diffrax.RESULTS.successful
         return y1, error, dense["k"]
 

@@ -126,14 +126,19 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
             vector field (and, in a fit, its tangents) is traced and
             compiled once a step rather than once a stage; `"unrolled"`,
             every stage written out, which XLA fuses across stages;
-            `"auto"` (default), the loop inside `diffrax.diffeqsolve` and
-            unrolled in the batched sweep's loop
-            (`frictionjax.solvers.fused`). Measured on a 2-core CPU (pinned,
-            benchmarks/README.md, "Stages as a loop"): the loop cuts tracing
-            and XLA compilation of a fit's Gauss-Newton program by about 40%
-            and runs it as fast or faster; one `simulate` of the linkage
-            compiles a third faster and runs about a fifth slower; the
-            batched sweep runs a fifth slower, hence unrolled there.
+            `"auto"` (default), the loop inside `diffrax.diffeqsolve`,
+            written out where the package solves many runs at once (the
+            fused sweep, `SolverConfig.for_wide_batches`: the sweeps' `vmap`
+            path, multiple shooting's windows, the linkage design's batches;
+            for a `vmap` of your own over many runs, pass
+            `solver.for_wide_batches()`). Measured on a 2-core CPU
+            (benchmarks/README.md, "Stages as a loop"): the loop cuts
+            tracing and XLA compilation of a fit's Gauss-Newton program of
+            four records by 40-60% and runs it as fast or faster; one
+            `simulate` of the linkage compiles about 40% faster and runs
+            about a fifth slower; a `vmap` of 64 runs with three tangents
+            runs twice as slow, the fused sweep a fifth slower and multiple
+            shooting's Jacobian four times slower.
     """
 
     term_structure: ClassVar = diffrax.ODETerm
@@ -250,8 +255,8 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
             u = jnp.zeros((tab.num_stages, n), dtype).at[0].set(first)
 
             def stage(i, u):
-                # rows of a and c are zero from column i on: the stages not
-                # yet computed count for nothing
+                # u's rows from i on are still zero, so whole rows of a and
+                # c weigh only the stages computed so far
                 rhs = increment(t0 + alpha[i] * h, y0_flat + _weighted(a[i], u))
                 rhs = rhs + _weighted(c[i], u) + (d[i] * h_state) * dgdt
                 return u.at[i].set(solve(rhs))

@@ -140,6 +140,7 @@ def settling_times(
     `friction` with a leading axis on some fields pairs run i with friction
     i. NaN where a solve failed."""
     batched = jax.tree.map(lambda leaf: eqx.is_array(leaf) and leaf.ndim > 0, friction)
+    solver = solver.for_wide_batches()  # every design in one vmap
 
     @eqx.filter_jit
     def run(designs, friction):
@@ -197,6 +198,8 @@ def optimise_linkage(
     drawn = batched_friction(friction, draws)
     axes = jax.tree.map(lambda leaf: eqx.is_array(leaf) and leaf.ndim > 0, drawn)
     axes = jax.tree.map(lambda b: 0 if b else None, axes)
+
+    solver = solver.for_wide_batches()  # every draw in one vmap
 
     def surrogate(unit):
         design = lower + (upper - lower) * unit
