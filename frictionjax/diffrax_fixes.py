@@ -63,7 +63,7 @@ def roll_t1_clip_floor() -> bool:
     from diffrax import _integrate
 
     if _ORIGINAL_LOOP is not None:
-        return _integrate.loop is not _ORIGINAL_LOOP
+        return _is_rolled()
     if opted_out():
         return False
     try:
@@ -99,11 +99,14 @@ def opted_out() -> bool:
 def state() -> str:
     """`"rolled"` where diffrax's `loop` is the rolled one, else `"as
     installed"`: part of a stored program's key
-    (`frictionjax.programs.source_digest`)."""
+    (`frictionjax.programs.lower_flat`)."""
+    return "rolled" if _is_rolled() else "as installed"
+
+
+def _is_rolled() -> bool:
     from diffrax import _integrate
 
-    rolled = _ORIGINAL_LOOP is not None and _integrate.loop is not _ORIGINAL_LOOP
-    return "rolled" if rolled else "as installed"
+    return _ORIGINAL_LOOP is not None and _integrate.loop is not _ORIGINAL_LOOP
 
 
 def restore_diffrax() -> None:

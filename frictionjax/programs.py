@@ -34,9 +34,8 @@ _PACKAGES = ("jax", "jaxlib", "diffrax", "equinox", "lineax", "optimistix")
 
 @functools.lru_cache(maxsize=4)
 def source_digest(root: Path | None = None) -> str:
-    """SHA-1 of the Python source under `root` (default: this package), the
-    key dependencies' versions and whether diffrax's loop is rolled
-    (`frictionjax.diffrax_fixes`). A package that stores programs of its
+    """SHA-1 of the Python source under `root` (default: this package) and
+    the key dependencies' versions. A package that stores programs of its
     own functions (`compile_tree`) puts its digest into their key."""
     digest = hashlib.sha1()
     root = Path(__file__).resolve().parent if root is None else Path(root)
@@ -48,7 +47,6 @@ def source_digest(root: Path | None = None) -> str:
             digest.update(f"{name}={importlib.metadata.version(name)}".encode())
         except importlib.metadata.PackageNotFoundError:
             digest.update(f"{name}=none".encode())
-    digest.update(f"diffrax_fixes={diffrax_fixes.state()}".encode())
     return digest.hexdigest()
 
 
@@ -115,8 +113,17 @@ def lower_flat(
     signature = [
         (tuple(a.shape), str(a.dtype), str(getattr(a, "sharding", None))) for a in args
     ]
+    # (whether diffrax's loop is rolled: the digest is kept per process,
+    # the fix may be applied after it was taken)
     text = "\n".join(
-        [name, key, repr(signature), jax.default_backend(), source_digest()]
+        [
+            name,
+            key,
+            repr(signature),
+            jax.default_backend(),
+            source_digest(),
+            diffrax_fixes.state(),
+        ]
     )
     path = folder / f"{name}-{hashlib.sha1(text.encode()).hexdigest()[:24]}.jaxexport"
     exported = None

@@ -120,9 +120,7 @@ class SolverConfig(eqx.Module):
         (`frictionjax.solvers.AbstractRosenbrock`)."""
         if not isinstance(self.solver, AbstractRosenbrock):
             return self
-        return dataclasses.replace(
-            self, solver=self.solver.with_stages_for_batched_loop()
-        )
+        return dataclasses.replace(self, solver=self.solver.for_wide_batches())
 
     def rhs_evals(self, num_steps):
         """Vector-field evaluations for `num_steps` steps, or -1 where the

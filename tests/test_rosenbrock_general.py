@@ -444,8 +444,8 @@ def test_stage_loop_takes_the_unrolled_step(case):
 
 def test_stages_by_name():
     assert Rodas5P().stages == "auto"
-    assert Rodas5P().with_stages_for_batched_loop().stages == "unrolled"
-    assert Rodas5P(stages="loop").with_stages_for_batched_loop().stages == "loop"
+    assert Rodas5P().for_wide_batches().stages == "unrolled"
+    assert Rodas5P(stages="loop").for_wide_batches().stages == "loop"
     with pytest.raises(ValueError, match="stages must be"):
         Rodas5P(stages="scan")
 

@@ -263,7 +263,7 @@ def test_a_window_gets_its_share_of_the_records_step_budget():
     assert window.max_steps == 25_000
     assert (window.rtol, window.atol) == (1e-8, 1e-10)
     # every window of a batch is one vmap: the stages written out
-    assert window.solver == record.solver.with_stages_for_batched_loop()
+    assert window.solver == record.solver.for_wide_batches()
     assert window.solver.stages == "unrolled"
     assert window_solver(record, 2, 4001).max_steps == MIN_WINDOW_STEPS
     small = fj.SolverConfig(max_steps=500)

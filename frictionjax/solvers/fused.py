@@ -125,7 +125,7 @@ def solve_batch(
             "solver: the batched loop needs a Rosenbrock solver with an adaptive "
             f"step, got {type(method).__name__} with fixed_step={solver.fixed_step}"
         )
-    method = method.with_stages_for_batched_loop()
+    method = method.for_wide_batches()
     n_samples = ts.shape[0]
     t_end = ts[-1]
 

@@ -24,7 +24,7 @@ branch that reverse mode differentiates too.
 
 import dataclasses
 from collections.abc import Callable
-from typing import ClassVar, Literal
+from typing import ClassVar, Literal, get_args
 
 import diffrax
 import equinox as eqx
@@ -150,21 +150,21 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
     stages: StagesName = eqx.field(static=True, default="auto")
 
     def __check_init__(self):
-        if self.linear_solver not in ("auto", "inverse", "lu"):
+        if self.linear_solver not in get_args(LinearSolverName):
             raise ValueError(
                 "linear_solver must be 'auto' (the inverse up to "
                 f"{INVERSE_MAX_SIZE} states, LU above), 'inverse' (unrolled "
                 "Gauss-Jordan, for small states) or 'lu' (LAPACK), got "
                 f"{self.linear_solver!r}"
             )
-        if self.stages not in ("auto", "loop", "unrolled"):
+        if self.stages not in get_args(StagesName):
             raise ValueError(
                 "stages must be 'auto' (a loop in diffeqsolve, unrolled in "
                 "the batched sweep), 'loop' or 'unrolled', got "
                 f"{self.stages!r}"
             )
 
-    def with_stages_for_batched_loop(self) -> "AbstractRosenbrock":
+    def for_wide_batches(self) -> "AbstractRosenbrock":
         """This solver with `stages="auto"` resolved as a solve of many runs
         at once wants it (`"unrolled"`); an explicit choice is kept."""
         if self.stages != "auto":

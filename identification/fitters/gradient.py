@@ -307,8 +307,9 @@ def optax_stage(
             trial, trial_state = clock.timed(
                 _step, objective, optimizer, u, opt_state, value, grad
             )
-            # shortened before its one evaluation
-            trial = u + scale * (trial - u) if scale != 1.0 else trial
+        if scale != 1.0:  # after a non-finite trial
+            trial = u + scale * (trial - u)
+        if scale != 1.0 or not searches:  # evaluated once, where it ends
             trial_value, trial_grad = _value_and_grad_by_parts(objective, trial, clock)
         evaluations += 1
         searched = optax.tree_utils.tree_get(trial_state, "num_linesearch_steps")
@@ -316,9 +317,6 @@ def optax_stage(
             clock.calls["linesearch_steps"] = clock.calls.get(
                 "linesearch_steps", 0
             ) + int(searched)
-        if searches and scale != 1.0:
-            trial = u + scale * (trial - u)
-            trial_value, trial_grad = _value_and_grad_by_parts(objective, trial, clock)
         finite = np.isfinite(float(trial_value)) and bool(
             jnp.all(jnp.isfinite(trial_grad))
         )
