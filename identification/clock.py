@@ -5,6 +5,7 @@ import dataclasses
 import hashlib
 import inspect
 import time
+from collections.abc import Hashable
 from pathlib import Path
 
 import equinox as eqx
@@ -88,6 +89,38 @@ def _signature(args) -> tuple:
     return structure, shapes
 
 
+def _value_key(value) -> tuple:
+    """A non-array leaf as a key: its type and value, and for a float its
+    `repr` too (0.0 and -0.0 are equal, and compile differently)."""
+    if isinstance(value, float):
+        return (float, value, repr(value))
+    return (type(value), value)
+
+
+def program_key(args) -> Hashable:
+    """What a stored evaluation compiles anew for: the arguments' tree
+    structure (static fields included), their array leaves' shapes and
+    dtypes and their other leaves' types and values. Made at every call of
+    the fit's evaluations, so hashed rather than printed: the `repr` of a
+    problem's Modules took 17 ms a call, a seventh of a two-law comparison.
+    Where a static field does not hash, its `repr` keys it instead."""
+    leaves, structure = jax.tree.flatten(args)
+    signature = tuple(
+        (tuple(leaf.shape), leaf.dtype) if eqx.is_array(leaf) else _value_key(leaf)
+        for leaf in leaves
+    )
+    key = (structure, signature)
+    try:
+        hash(key)
+    except TypeError:
+        shapes = jax.tree.map(
+            lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype) if eqx.is_array(a) else a,
+            args,
+        )
+        return repr(shapes)
+    return key
+
+
 class Clock:
     """Compilation and run time of the jitted functions of a fit, apart, and
     how often each ran (`calls`, by function name)."""
@@ -156,16 +189,7 @@ class Clock:
         later fits of the same shapes (their making is counted as
         compilation)."""
 
-        def key_of(args):
-            shapes = jax.tree.map(
-                lambda a: (
-                    jax.ShapeDtypeStruct(a.shape, a.dtype) if eqx.is_array(a) else a
-                ),
-                args,
-            )
-            return (fn, repr(shapes))
-
-        keys = [key_of(args) for args in parts]
+        keys = [(fn, program_key(args)) for args in parts]
         found = {key: _PROGRAMS.get(key, None) for key in keys if key in _PROGRAMS}
         missing = {}
         for key, args in zip(keys, parts):

@@ -50,7 +50,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 from .convergence import ConvergenceTest
 from .fitters.levenberg_marquardt import levenberg_marquardt
@@ -111,6 +110,8 @@ def profile_threshold(parameters: int) -> float:
     """The rise of chi-square a determined parameter's profile must reach:
     the `PROFILE_LEVEL` point of chi-square with `parameters` degrees of
     freedom (the joint confidence region's boundary)."""
+    from scipy.stats import chi2  # (a second to import: only where profiled)
+
     return float(chi2.ppf(PROFILE_LEVEL, max(int(parameters), 1)))
 
 

@@ -103,7 +103,7 @@ def test_every_command_module_is_short():
     assert max(lengths.values()) < 250, lengths
 
 
-def test_python_m_frictionjax_lists_every_command_and_sets_checks_to_nan():
+def test_python_m_frictionjax_lists_every_command_sets_checks_to_nan_and_is_light():
     # equinox's runtime checks must return NaN under the command line (host
     # callbacks would keep programs out of the persistent cache); equinox reads
     # EQX_ON_ERROR at its import, which the command line must precede.
@@ -115,6 +115,9 @@ def test_python_m_frictionjax_lists_every_command_and_sets_checks_to_nan():
         "    runpy.run_module('frictionjax', run_name='__main__')\n"
         "except SystemExit as exit:\n"
         "    assert exit.code == 0, exit.code\n"
+        "from identification.formats.toml import INITIAL_VALUES\n"
+        "print('built at start:', INITIAL_VALUES._items is not None,"
+        " 'scipy' in sys.modules)\n"
         "import equinox as eqx, jax, jax.numpy as jnp\n"
         "checked = jax.jit(lambda x: eqx.error_if(x, x > 0, 'fired'))(jnp.ones(()))\n"
         "print('check returns', float(checked))\n"
@@ -128,3 +131,7 @@ def test_python_m_frictionjax_lists_every_command_and_sets_checks_to_nan():
     for command in commands:
         assert f"    {command}" in done.stdout
     assert "check returns nan" in done.stdout
+    # Building every law's defaults (JAX builds the grey-box law's network)
+    # and importing SciPy took seconds of each command's start; neither is
+    # needed to parse a command line.
+    assert "built at start: False False" in done.stdout

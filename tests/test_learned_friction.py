@@ -68,6 +68,23 @@ def test_greybox_is_lugre_exactly_at_its_initial_parameters():
     assert np.any(np.asarray(grads.correction.layers[-1].weight) != 0)
 
 
+def test_zero_correction_is_equinoxs_network_with_a_zero_output_layer():
+    # Built in one compiled program: the same numbers as equinox's own
+    # initialisation op by op, its output layer replaced by zeros.
+    from frictionjax.friction.greybox import zero_correction
+
+    built = zero_correction(width=5, depth=2, seed=3)
+    reference = eqx.nn.MLP(
+        2, "scalar", 5, 2, activation=jnp.tanh, key=jax.random.PRNGKey(3)
+    )
+    for mine, theirs in zip(built.layers[:-1], reference.layers[:-1], strict=True):
+        np.testing.assert_array_equal(mine.weight, theirs.weight)
+        np.testing.assert_array_equal(mine.bias, theirs.bias)
+    assert not np.any(built.layers[-1].weight) and not np.any(built.layers[-1].bias)
+    assert built.layers[-1].weight.shape == reference.layers[-1].weight.shape
+    assert built(jnp.array([0.3, -0.2])) == 0.0
+
+
 @pytest.mark.parametrize(
     "name", ["spline_lugre", "spline_lugre_asymmetric", "greybox_lugre"]
 )

@@ -8,7 +8,7 @@ import pytest
 
 import frictionjax as fj
 from identification import Experiment, Record, open_loop_problem
-from identification.clock import Clock
+from identification.clock import Clock, program_key
 from identification.evaluate import (
     checked_loss,
     checked_normal_equations,
@@ -81,3 +81,24 @@ def test_normal_equations_by_parts_are_the_whole_problems(two_batches):
         up = checked_loss(problem, theta + e, 0.8, clock)[0]
         down = checked_loss(problem, theta - e, 0.8, clock)[0]
         assert (up - down) / (2 * step) == pytest.approx(gradient[i], rel=1e-3)
+
+
+def test_program_keys_tell_apart_what_compiles_differently():
+    drag = fj.DragSystem(friction=fj.LuGre(), speed=0.1)
+    x = jnp.zeros(4)
+    key = program_key((drag, x))
+    # New values of the same shapes: the same program.
+    other = fj.DragSystem(friction=fj.LuGre(Fs=1.7), speed=0.3)
+    assert program_key((other, jnp.ones(4))) == key
+    # Another shape, dtype, structure or law: another program.
+    assert program_key((drag, jnp.zeros(5))) != key
+    assert program_key((drag, jnp.zeros(4, jnp.int32))) != key
+    assert program_key((drag, (x,))) != key
+    assert program_key((fj.DragSystem(friction=fj.Dahl(), speed=0.1), x)) != key
+    # Python numbers are part of the program: their values, types and signs.
+    assert program_key((drag, 1.0)) != program_key((drag, 2.0))
+    assert program_key((drag, 1)) != program_key((drag, 1.0))
+    assert program_key((drag, -0.0)) != program_key((drag, 0.0))
+    hash(key)
+    # A leaf that cannot be hashed is keyed by its repr.
+    assert program_key(([1, 2], x)) == program_key(([1, 2], x))

@@ -30,7 +30,14 @@ def zero_correction(
     """An `eqx.nn.MLP` from the 2 inputs `(v, z)` (scaled) to one force
     (scaled), tanh hidden units, whose output layer is zero: its output is 0
     for every input, while its hidden layers start at equinox's random
-    initialisation (key `seed`), so the output layer's gradient is not 0."""
+    initialisation (key `seed`), so the output layer's gradient is not 0.
+    Built in one compiled program: op by op, its thirty-odd small
+    compilations took a second of every process that made a grey-box law."""
+    return _zero_correction(width, depth, seed)
+
+
+@eqx.filter_jit
+def _zero_correction(width: int, depth: int, seed: int) -> eqx.nn.MLP:
     network = eqx.nn.MLP(
         in_size=2,
         out_size="scalar",

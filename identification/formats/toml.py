@@ -9,6 +9,7 @@ exit with status 2, having written nothing.
 import difflib
 import math
 import tomllib
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -33,6 +34,32 @@ IDENTIFIABLE_MODELS = tuple(
     name for name, law in FRICTION_MODELS.items() if law.continuous
 )
 
+
+class LazyMapping(Mapping):
+    """A read-only mapping whose items `make()` returns at its first use."""
+
+    def __init__(self, make: Callable[[], dict]):
+        self._make = make
+        self._items: dict | None = None
+
+    def _data(self) -> dict:
+        if self._items is None:
+            self._items = self._make()
+        return self._items
+
+    def __getitem__(self, key):
+        return self._data()[key]
+
+    def __iter__(self) -> Iterator:
+        return iter(self._data())
+
+    def __len__(self) -> int:
+        return len(self._data())
+
+    def __repr__(self) -> str:
+        return repr(self._data())
+
+
 #: Table 26.2 values (docs/systems.md): the default starting guess.
 TABLE_26_2 = {
     "sigma0": 1e5,
@@ -48,12 +75,18 @@ TABLE_26_2 = {
 #: table may set: Table 26.2's, then the class defaults of the other
 #: identifiable laws' parameters (`frictionjax.models.default_parameters`).
 #: One namespace for all laws: a name two laws share (`Fc`, `sigma0`, ...)
-#: has one value.
-INITIAL_VALUES = {
-    name: value
-    for model in IDENTIFIABLE_MODELS
-    for name, value in default_parameters(model).items()
-} | TABLE_26_2
+#: has one value. Made at its first use: some laws' defaults are built by
+#: JAX (the grey-box law's network), a second of every command's start.
+INITIAL_VALUES: Mapping[str, float] = LazyMapping(
+    lambda: (
+        {
+            name: value
+            for model in IDENTIFIABLE_MODELS
+            for name, value in default_parameters(model).items()
+        }
+        | TABLE_26_2
+    )
+)
 
 #: The keys every experiment table may have; each kind adds its own.
 COMMON_KEYS = {
