@@ -6,6 +6,14 @@ before equinox (which reads `EQX_ON_ERROR` when it is imported)."""
 import os
 from pathlib import Path
 
+#: Programs that compile in at least this long are kept (JAX's default is
+#: 1 s). Every one is: a command's warm start still compiled some thirty
+#: small programs (eager array operations, short solves) at 10-300 ms each,
+#: and loading them measured faster than compiling them (five test files run
+#: twice against a warm cache: 54.3 s at 0 against 58.2 s at 0.5, the cold
+#: run no slower).
+MIN_COMPILE_TIME_S = 0.0
+
 
 def enable_compilation_cache() -> Path | None:
     """Turn on JAX's persistent compilation cache.
@@ -35,6 +43,6 @@ def enable_compilation_cache() -> Path | None:
     except OSError:
         return None
     jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_TIME_S)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
