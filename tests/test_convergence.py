@@ -16,7 +16,10 @@ from identification.convergence import (
     noise_scale,
     remaining,
 )
-from identification.fitters.levenberg_marquardt import levenberg_marquardt
+from identification.fitters.levenberg_marquardt import (
+    levenberg_marquardt,
+    linearising_trials,
+)
 
 
 def linear_problem(seed=0, n=200, p=3):
@@ -194,3 +197,35 @@ def test_a_jittering_step_at_the_models_minimum_is_converged():
     assert FINAL.met(Distance(0.028, 5.2e-6, 3.1e-3))
     assert not FINAL.met(Distance(0.028, 9e-4, 3.1e-3))
     assert not FINAL.met(Distance(0.028, 2e-3, 5e-4))
+
+
+def test_trials_after_an_accepted_step_are_linearised_once_and_taken_up():
+    # The same iterates and result as the plain loop, with each accepted
+    # trial's linearisation reused: fewer linearisations plus loss-only
+    # trials in all, and loss-only trials only after a rejection.
+    linearize, trial, _, _ = decay_fit()
+    start = np.log([1.0, 1.5])
+    plain = levenberg_marquardt(linearize, trial, start, 50, FINAL, [])
+    calls, ticks = [], []
+
+    def counted_linearize(theta):
+        calls.append("J")
+        return linearize(theta)
+
+    def counted_trial(theta):
+        calls.append("loss")
+        return trial(theta)
+
+    wrapped = linearising_trials(counted_linearize, counted_trial, ticks.append)
+    reused = levenberg_marquardt(*wrapped, start, 50, FINAL, [])
+    np.testing.assert_array_equal(reused.theta, plain.theta)
+    assert reused.iterations == plain.iterations
+    assert reused.evaluations == plain.evaluations
+    # every linearisation the loop used was reported once
+    assert len(ticks) == plain.iterations
+    assert calls.count("J") + calls.count("loss") < plain.iterations + plain.evaluations
+    # a loss-only trial comes only after a trial's linearisation was dropped
+    assert "loss" in calls
+    for k, call in enumerate(calls):
+        if call == "loss":
+            assert "J" in calls[:k]

@@ -53,41 +53,18 @@ class LevenbergMarquardt(AbstractFitter):
 
     def run_stage(self, theta: np.ndarray, context: StageContext) -> StageOutcome:
         test = self.test if context.final else self.loose
-        # A trial that follows an accepted one is linearised at once: where
-        # it is accepted too (every trial of the joint example is), the loop
-        # asks for that linearisation next and gets it without simulating the
-        # trial a second time. After a rejection, trials are simulated
-        # without tangents until one is accepted, so a run of rejections
-        # costs at most one Jacobian; the loss-only program is compiled only
-        # once a trial is rejected.
-        pending: dict = {}
-        accepting = [True]
         progress = context.progress
 
-        def linearized(th):
-            key = np.asarray(th).tobytes()
-            out = pending.pop(key, None)
-            pending.clear()
-            if out is None:
-                out = context.linearized(th)
-            accepting[0] = True
+        def linearized_here(out):
             if progress is not None:
                 progress.update(1)
                 progress.set_postfix(
                     loss=f"{out[0]:.6g}", t_end=f"{context.t_end:.3g}s"
                 )
-            return out
 
-        def trial_loss(th):
-            pending.clear()
-            if accepting[0]:
-                out = context.linearized(th)
-                pending[np.asarray(th).tobytes()] = out
-                # rejected unless linearized() takes it up next
-                accepting[0] = False
-                return out[0], out[3]
-            return context.trial_loss(th)
-
+        linearized, trial_loss = linearising_trials(
+            context.linearized, context.trial_loss, linearized_here
+        )
         return levenberg_marquardt(
             linearized,
             trial_loss,
@@ -101,6 +78,52 @@ class LevenbergMarquardt(AbstractFitter):
             context.saved,
             context.save,
         )
+
+
+def linearising_trials(
+    linearize: Callable,
+    trial_loss: Callable,
+    on_linearized: Callable | None = None,
+) -> tuple[Callable, Callable]:
+    """`(linearize, trial_loss)` for `levenberg_marquardt` that linearise a
+    trial which follows an accepted one at once: where it is accepted too
+    (every trial of the joint example is), the loop asks for that
+    linearisation next and gets it without simulating the trial a second
+    time. After a rejection, trials are simulated without tangents until
+    one is accepted, so a run of rejections costs at most one Jacobian, and
+    the loss-only program is compiled only once a trial is rejected.
+
+    Args:
+        linearize: `theta -> (loss, gradient, J^T J, ok, residuals)`.
+        trial_loss: `theta -> (loss, ok)`.
+        on_linearized: called with every linearisation the loop takes up
+            (a progress bar's tick).
+    """
+    pending: dict = {}
+    accepting = [True]
+
+    def linearized(theta):
+        key = np.asarray(theta).tobytes()
+        out = pending.pop(key, None)
+        pending.clear()
+        if out is None:
+            out = linearize(theta)
+        accepting[0] = True
+        if on_linearized is not None:
+            on_linearized(out)
+        return out
+
+    def trial(theta):
+        pending.clear()
+        if accepting[0]:
+            out = linearize(theta)
+            pending[np.asarray(theta).tobytes()] = out
+            # rejected unless linearized() takes it up next
+            accepting[0] = False
+            return out[0], out[3]
+        return trial_loss(theta)
+
+    return linearized, trial
 
 
 #: Where no step lowers the loss (the loss is flat to the solver's

@@ -40,7 +40,7 @@ from frictionjax import AbstractSystem, SolverConfig
 from ..convergence import ConvergenceTest
 from ..evaluate import checked, compiled_ahead, summed_loss
 from ..fields import set_values
-from ..fitters.levenberg_marquardt import levenberg_marquardt
+from ..fitters.levenberg_marquardt import levenberg_marquardt, linearising_trials
 from ._base import ParameterSet
 from .open_loop import OpenLoopProblem, batch_axis, solve_states
 
@@ -645,14 +645,15 @@ def _shoot(
     windows = sum(b.windows for b in shooting.batches)
 
     def linearized(u):
-        out = normal_equations_by_parts(shooting, u, clock)
-        if progress is not None:
-            progress.update(1)
-            progress.set_postfix(loss=f"{out[0]:.6g}", windows=windows)
-        return out
+        return normal_equations_by_parts(shooting, u, clock)
 
     def trial(u):
         return loss_by_parts(shooting, u, clock)
+
+    def tick(out):
+        if progress is not None:
+            progress.update(1)
+            progress.set_postfix(loss=f"{out[0]:.6g}", windows=windows)
 
     held = u[:p]
 
@@ -680,8 +681,9 @@ def _shoot(
         journal,
         f"shooting {window} window states",
         history,
-        states_only,
-        lambda s: trial(np.concatenate([held, s])),
+        *linearising_trials(
+            states_only, lambda s: trial(np.concatenate([held, s])), tick
+        ),
         u[p:],
         max_iterations,
         ConvergenceTest(step_se=np.inf, decrease_chi2=1.0, loss_rtol=1e-4),
@@ -697,8 +699,7 @@ def _shoot(
         journal,
         f"shooting {window} joint",
         history,
-        linearized,
-        trial,
+        *linearising_trials(linearized, trial, tick),
         u,
         JOINT_ITERATIONS_FACTOR * max_iterations,
         ConvergenceTest(step_se=np.inf, decrease_chi2=1.0, loss_rtol=1e-3),
