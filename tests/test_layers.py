@@ -116,7 +116,7 @@ def test_python_m_frictionjax_lists_every_command_sets_checks_to_nan_and_is_ligh
         "except SystemExit as exit:\n"
         "    assert exit.code == 0, exit.code\n"
         "from identification.formats.toml import INITIAL_VALUES\n"
-        "print('built at start:', INITIAL_VALUES._items is not None,"
+        "print('built at start:', bool(INITIAL_VALUES._defaults),"
         " 'scipy' in sys.modules)\n"
         "import equinox as eqx, jax, jax.numpy as jnp\n"
         "checked = jax.jit(lambda x: eqx.error_if(x, x > 0, 'fired'))(jnp.ones(()))\n"

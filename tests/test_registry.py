@@ -97,3 +97,29 @@ def test_carriage_models_are_registry_laws_with_the_registry_parameters(model):
         return float(np.ravel(value)[int(index) - 1])
 
     assert {n: held(n) for n in values} == pytest.approx(values, rel=1e-15)
+
+
+def test_the_defaults_table_is_the_merged_defaults_built_law_by_law():
+    from identification.formats.toml import (
+        IDENTIFIABLE_MODELS,
+        TABLE_26_2,
+        DefaultsTable,
+    )
+
+    merged = {
+        name: value
+        for model in IDENTIFIABLE_MODELS
+        for name, value in default_parameters(model).items()
+    } | TABLE_26_2
+    looked_up = DefaultsTable(IDENTIFIABLE_MODELS, TABLE_26_2)
+    # Table 26.2's names, and names of laws listed before and after the
+    # grey-box law (an entry of an array field among them): it is not built
+    assert looked_up["sigma0"] == TABLE_26_2["sigma0"]
+    for name in ("Fv", "z_ba_ratio", "k_1", "stick_ratio"):
+        assert looked_up[name] == merged[name]
+    assert "greybox_lugre" not in looked_up._defaults
+    assert "no_such_name" not in looked_up and "k_99" not in looked_up
+    # every name gives the merged value, a later law's where two share one
+    assert {name: looked_up[name] for name in merged} == merged
+    assert dict(DefaultsTable(IDENTIFIABLE_MODELS, TABLE_26_2)) == merged
+    assert list(looked_up) == list(merged) and len(looked_up) == len(merged)

@@ -9,8 +9,9 @@ exit with status 2, having written nothing.
 import difflib
 import math
 import tomllib
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
+from dataclasses import fields as fields_of
 from pathlib import Path
 
 from frictionjax.models import FRICTION_MODELS, default_parameters
@@ -35,29 +36,64 @@ IDENTIFIABLE_MODELS = tuple(
 )
 
 
-class LazyMapping(Mapping):
-    """A read-only mapping whose items `make()` returns at its first use."""
+class DefaultsTable(Mapping):
+    """Read-only: `overrides`, then the class defaults of the laws `models`
+    (`frictionjax.models.default_parameters`; where two laws share a name,
+    the later law's), each law's defaults made only when a name it may have
+    is looked up. Some laws' defaults are built by JAX (the grey-box law's
+    network: half a second), so a command that reads a LuGre experiment
+    should not build them; iterating over the table builds them all."""
 
-    def __init__(self, make: Callable[[], dict]):
-        self._make = make
-        self._items: dict | None = None
+    def __init__(self, models: tuple[str, ...], overrides: dict[str, float]):
+        self._models = tuple(models)
+        self._overrides = dict(overrides)
+        self._defaults: dict[str, dict[str, float]] = {}
+        self._all: dict[str, float] | None = None
 
-    def _data(self) -> dict:
-        if self._items is None:
-            self._items = self._make()
-        return self._items
+    def _of(self, model: str) -> dict[str, float]:
+        if model not in self._defaults:
+            self._defaults[model] = default_parameters(model)
+        return self._defaults[model]
 
-    def __getitem__(self, key):
-        return self._data()[key]
+    @staticmethod
+    def _may_have(model: str, name: str) -> bool:
+        """Whether a parameter `name` can be one of `model`'s: a field of
+        its own, or an entry `field_k` of an array or network field."""
+        fields = {f.name for f in fields_of(FRICTION_MODELS[model])}
+        head, _, tail = name.rpartition("_")
+        return name in fields or (tail.isdigit() and head in fields)
 
-    def __iter__(self) -> Iterator:
-        return iter(self._data())
+    def __getitem__(self, name: str) -> float:
+        if name in self._overrides:
+            return self._overrides[name]
+        for model in reversed(self._models):
+            if self._may_have(model, name) and name in self._of(model):
+                return self._of(model)[name]
+        raise KeyError(name)
+
+    def __contains__(self, name) -> bool:
+        try:
+            self[name]
+        except KeyError:
+            return False
+        return True
+
+    def _items(self) -> dict[str, float]:
+        if self._all is None:
+            merged = {}
+            for model in self._models:
+                merged.update(self._of(model))
+            self._all = merged | self._overrides
+        return self._all
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._items())
 
     def __len__(self) -> int:
-        return len(self._data())
+        return len(self._items())
 
     def __repr__(self) -> str:
-        return repr(self._data())
+        return repr(self._items())
 
 
 #: Table 26.2 values (docs/systems.md): the default starting guess.
@@ -75,18 +111,9 @@ TABLE_26_2 = {
 #: table may set: Table 26.2's, then the class defaults of the other
 #: identifiable laws' parameters (`frictionjax.models.default_parameters`).
 #: One namespace for all laws: a name two laws share (`Fc`, `sigma0`, ...)
-#: has one value. Made at its first use: some laws' defaults are built by
-#: JAX (the grey-box law's network), a second of every command's start.
-INITIAL_VALUES: Mapping[str, float] = LazyMapping(
-    lambda: (
-        {
-            name: value
-            for model in IDENTIFIABLE_MODELS
-            for name, value in default_parameters(model).items()
-        }
-        | TABLE_26_2
-    )
-)
+#: has one value. Each law's defaults are made where a name of that law is
+#: first looked up (`DefaultsTable`).
+INITIAL_VALUES: Mapping[str, float] = DefaultsTable(IDENTIFIABLE_MODELS, TABLE_26_2)
 
 #: The keys every experiment table may have; each kind adds its own.
 COMMON_KEYS = {
