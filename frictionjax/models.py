@@ -125,6 +125,22 @@ def _element_name(field: str, index: int) -> str:
     return f"{field}_{index + 1}"
 
 
+def _split_element(name: str) -> tuple[str, int] | None:
+    """`(field, k)` where `name` is written `field_k` (`_element_name`),
+    else `None`."""
+    field, _, index = name.rpartition("_")
+    return (field, int(index)) if field and index.isdigit() else None
+
+
+def may_be_parameter(model: str, name: str) -> bool:
+    """Whether `name` can be a parameter of the law called `model` (one of
+    its fields, or an entry `field_k` of one), from its fields alone: no
+    default is built (the grey-box law's is a network)."""
+    fields = {field.name for field in dataclasses.fields(FRICTION_MODELS[model])}
+    element = _split_element(name)
+    return name in fields or (element is not None and element[0] in fields)
+
+
 def friction_parameters(name: str, shape: bool = True) -> tuple[str, ...]:
     """The parameters of the friction law called `name`, in field order.
 
@@ -222,13 +238,14 @@ def replace_parameters(friction: AbstractFriction, names, values) -> AbstractFri
             if jnp.ndim(value) == 0:
                 scalars[name] = jnp.asarray(values[i], dtype=float)
                 continue
-        field, _, index = name.rpartition("_")
-        if field not in known or not index.isdigit():
+        element = _split_element(name)
+        if element is None or element[0] not in known:
             raise ValueError(f"{name}: not a parameter of {type(friction).__name__}")
+        field, index = element
         current = flats.get(field)
         if current is None:
             current = _entries(getattr(friction, field))[0]
-        flats[field] = current.at[int(index) - 1].set(values[i])
+        flats[field] = current.at[index - 1].set(values[i])
     updates = dict(scalars)
     for field, flat in flats.items():
         updates[field] = _entries(getattr(friction, field))[1](flat)

@@ -172,6 +172,39 @@ def compile_flat(
     return lower_flat(name, fn, args, key).compile(compiler_options)
 
 
+def _value_key(value) -> tuple:
+    """A non-array leaf as a key: its type and value, and for a float its
+    `repr` too (0.0 and -0.0 are equal, and compile differently)."""
+    if isinstance(value, float):
+        return (float, value, repr(value))
+    return (type(value), value)
+
+
+def tree_key(args) -> Hashable | None:
+    """What a program of the PyTree `args` compiles anew for, as
+    `compile_trees` makes it: the tree structure (static fields included),
+    the array leaves' shapes, dtypes and weak types, and the other leaves'
+    types and values (they are part of the program). Hashed, not printed:
+    it is made at every call of a kept program (printing a fit problem's
+    Modules took 6-17 ms). `None` where a leaf or static field does not
+    hash."""
+    leaves, structure = jax.tree.flatten(args)
+    key = (
+        structure,
+        tuple(
+            (tuple(leaf.shape), leaf.dtype, getattr(leaf, "weak_type", False))
+            if eqx.is_array(leaf)
+            else _value_key(leaf)
+            for leaf in leaves
+        ),
+    )
+    try:
+        hash(key)
+    except TypeError:
+        return None
+    return key
+
+
 @dataclass(frozen=True)
 class TreeProgram:
     """One program for `compile_trees`: `fn(*args)` of PyTrees.

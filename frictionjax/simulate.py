@@ -12,7 +12,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from .parameters import canonical
-from .programs import ProgramCache, compile_tree, stores_programs
+from .programs import ProgramCache, compile_tree, stores_programs, tree_key
 from .solver import SolverConfig
 from .solvers.fused import solve_batch
 from .systems import AbstractMechanism
@@ -254,18 +254,8 @@ def _stored_simulation(system, duration, dt, solver, adjoint) -> Trajectory | No
     structure, static fields and shapes of its inputs. `None` where those do
     not hash (the jitted path then keys them its own way)."""
     args = (system, duration, dt, solver, adjoint)
-    dynamic, static = eqx.partition(args, eqx.is_array)
-    leaves, treedef = jax.tree.flatten(dynamic)
-    static_leaves, static_def = jax.tree.flatten(static)
-    key = (
-        treedef,
-        static_def,
-        tuple(static_leaves),
-        tuple((leaf.shape, leaf.dtype, leaf.weak_type) for leaf in leaves),
-    )
-    try:
-        hash(key)
-    except TypeError:
+    key = tree_key(args)
+    if key is None:
         return None
 
     def solved_arrays(*args):

@@ -16,6 +16,7 @@ from frictionjax.programs import (
     TreeProgram,
     compile_trees,
     source_digest,
+    tree_key,
 )
 from frictionjax.xla_settings import compile_time_options
 
@@ -89,36 +90,18 @@ def _signature(args) -> tuple:
     return structure, shapes
 
 
-def _value_key(value) -> tuple:
-    """A non-array leaf as a key: its type and value, and for a float its
-    `repr` too (0.0 and -0.0 are equal, and compile differently)."""
-    if isinstance(value, float):
-        return (float, value, repr(value))
-    return (type(value), value)
-
-
 def program_key(args) -> Hashable:
-    """What a stored evaluation compiles anew for: the arguments' tree
-    structure (static fields included), their array leaves' shapes and
-    dtypes and their other leaves' types and values. Made at every call of
-    the fit's evaluations, so hashed rather than printed: the `repr` of a
-    problem's Modules took 17 ms a call, a seventh of a two-law comparison.
-    Where a static field does not hash, its `repr` keys it instead."""
-    leaves, structure = jax.tree.flatten(args)
-    signature = tuple(
-        (tuple(leaf.shape), leaf.dtype) if eqx.is_array(leaf) else _value_key(leaf)
-        for leaf in leaves
+    """What a stored evaluation compiles anew for
+    (`frictionjax.programs.tree_key`); where a static field does not hash,
+    its `repr` keys it instead."""
+    key = tree_key(args)
+    if key is not None:
+        return key
+    shapes = jax.tree.map(
+        lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype) if eqx.is_array(a) else a,
+        args,
     )
-    key = (structure, signature)
-    try:
-        hash(key)
-    except TypeError:
-        shapes = jax.tree.map(
-            lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype) if eqx.is_array(a) else a,
-            args,
-        )
-        return repr(shapes)
-    return key
+    return repr(shapes)
 
 
 class Clock:

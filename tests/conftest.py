@@ -39,6 +39,8 @@ if os.environ.get("FRICTIONJAX_CACHE_DIR") != "off":
     _cache = _session_cache()
     os.environ.setdefault("EQX_ON_ERROR", "nan")
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_cache))
+    # (frictionjax.compilation_cache.MIN_COMPILE_TIME_S, for the kernels
+    # and subprocesses, which read it at JAX's import)
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 

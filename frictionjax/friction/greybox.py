@@ -24,6 +24,7 @@ from .stribeck import stribeck_curve, stribeck_exponent
 DEFAULT_WIDTH = 8
 
 
+@eqx.filter_jit
 def zero_correction(
     width: int = DEFAULT_WIDTH, depth: int = 1, seed: int = 0
 ) -> eqx.nn.MLP:
@@ -33,11 +34,6 @@ def zero_correction(
     initialisation (key `seed`), so the output layer's gradient is not 0.
     Built in one compiled program: op by op, its thirty-odd small
     compilations took a second of every process that made a grey-box law."""
-    return _zero_correction(width, depth, seed)
-
-
-@eqx.filter_jit
-def _zero_correction(width: int, depth: int, seed: int) -> eqx.nn.MLP:
     network = eqx.nn.MLP(
         in_size=2,
         out_size="scalar",

@@ -11,10 +11,9 @@ import math
 import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
-from dataclasses import fields as fields_of
 from pathlib import Path
 
-from frictionjax.models import FRICTION_MODELS, default_parameters
+from frictionjax.models import FRICTION_MODELS, default_parameters, may_be_parameter
 
 from ..errors import DataError
 from ..experiment import Experiment
@@ -55,19 +54,11 @@ class DefaultsTable(Mapping):
             self._defaults[model] = default_parameters(model)
         return self._defaults[model]
 
-    @staticmethod
-    def _may_have(model: str, name: str) -> bool:
-        """Whether a parameter `name` can be one of `model`'s: a field of
-        its own, or an entry `field_k` of an array or network field."""
-        fields = {f.name for f in fields_of(FRICTION_MODELS[model])}
-        head, _, tail = name.rpartition("_")
-        return name in fields or (tail.isdigit() and head in fields)
-
     def __getitem__(self, name: str) -> float:
         if name in self._overrides:
             return self._overrides[name]
         for model in reversed(self._models):
-            if self._may_have(model, name) and name in self._of(model):
+            if may_be_parameter(model, name) and name in self._of(model):
                 return self._of(model)[name]
         raise KeyError(name)
 
