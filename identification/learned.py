@@ -57,7 +57,8 @@ from frictionjax.friction.greybox import DEFAULT_WIDTH, zero_correction
 from .checkpoint import Journal, fingerprint
 from .clock import Clock
 from .fields import FieldPath, set_values
-from .fitters.gradient import init_state, strongly_typed
+from .fitters.gradient import compiled_step, init_state, strongly_typed, update_step
+from .fitters.host_loss import HostLoss
 from .kinds import friction_field, replace_friction
 from .problems import AbstractResidualProblem, open_loop_problem
 
@@ -141,26 +142,6 @@ class LearnedObjective(eqx.Module):
 @eqx.filter_jit
 def _value_and_grad(objective: "EarlyStoppingObjective", u, t_end):
     return jax.value_and_grad(objective.loss)(u, t_end)
-
-
-@eqx.filter_jit
-def _update(
-    objective: "EarlyStoppingObjective", optimizer, u, state, value, grad, t_end
-):
-    def value_fn(params):
-        return objective.loss(params, t_end)
-
-    # optax mixes int32 and int64 counters, which strict promotion refuses.
-    with jax.numpy_dtype_promotion("standard"):
-        updates, state = optimizer.update(
-            grad, state, u, value=value, grad=grad, value_fn=value_fn
-        )
-    trial = optax.apply_updates(u, updates)
-    cached_value = optax.tree_utils.tree_get(state, "value")
-    cached_grad = optax.tree_utils.tree_get(state, "grad")
-    if cached_value is None or cached_grad is None:
-        cached_value, cached_grad = jax.value_and_grad(value_fn)(trial)
-    return trial, state, cached_value, cached_grad
 
 
 @eqx.filter_jit
@@ -438,18 +419,19 @@ def minimize_with_early_stopping(
         if run.step == 0:
             run.state = init_state(optimizer, run.u)
             run.value, run.grad = clock.timed(_value_and_grad, objective, run.u, t_end)
+        value_fn = HostLoss(
+            lambda at, t_end=t_end: clock.timed(
+                _value_and_grad, objective, jax.tree.map(jnp.asarray, at), t_end
+            ),
+            run.u,
+        )
+        update = None
         ended = None
         while ended is None and run.step < max_iterations:
-            trial, trial_state, trial_value, trial_grad = clock.timed(
-                _update,
-                objective,
-                optimizer,
-                run.u,
-                run.state,
-                run.value,
-                run.grad,
-                t_end,
-            )
+            args = (value_fn, optimizer, run.u, run.state, run.value, run.grad)
+            if update is None:
+                update = compiled_step(clock, update_step, *args)
+            trial, trial_state, trial_value, trial_grad = update(*args)
             if not np.isfinite(float(trial_value)):
                 # nothing accepted, so nothing kept: a resumed run meets the
                 # same step again

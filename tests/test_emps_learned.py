@@ -279,13 +279,18 @@ def test_an_interrupted_learned_fit_resumes_where_it_stopped(tmp_path, monkeypat
     settings = dict(stages=(0.5, 1.0), max_iterations=4, check_every=2)
 
     steps = [0]
-    update = learned_module._update
+    compiled_step = learned_module.compiled_step
 
-    def counted(*args):
-        steps[0] += 1
-        return update(*args)
+    def counted_step(*args):
+        update = compiled_step(*args)
 
-    monkeypatch.setattr(learned_module, "_update", counted)
+        def counted(*args):
+            steps[0] += 1
+            return update(*args)
+
+        return counted
+
+    monkeypatch.setattr(learned_module, "compiled_step", counted_step)
 
     def run(**options):
         steps[0] = 0

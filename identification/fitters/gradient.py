@@ -5,7 +5,8 @@ one reverse-mode pass through the solver (`jax.value_and_grad` with diffrax's
 checkpointed adjoint; exact since step sizes are rounded to a lattice, see
 `frictionjax.solvers.resumable`). Any `optax.GradientTransformation` drives the
 update: `optax.lbfgs()` (whose zoom line search calls the loss again through
-`value_fn`), `optax.adam(...)`, or a user's chain.
+`value_fn`: on the host, by the same compiled programs, `host_loss`),
+`optax.adam(...)`, or a user's chain.
 
 Each stage runs in preconditioned coordinates `u`, `theta = theta0 + P u`
 with `P^T H P = I` for the Gauss-Newton matrix `H` at the stage's start, so
@@ -19,6 +20,7 @@ refreshed every `refresh` iterations and at the end, where the standard errors
 need it anyway.
 """
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -31,6 +33,7 @@ import optax
 from ..convergence import FINAL, LOOSE, ConvergenceTest, distance
 from ..evaluate import compiled_ahead
 from ._base import AbstractFitter, StageContext, StageOutcome, StartFailed
+from .host_loss import HostLoss
 
 
 def adam_in_coordinates() -> optax.GradientTransformation:
@@ -111,33 +114,46 @@ def _value_and_grad_by_parts(objective: _Preconditioned, u, clock):
     return sum(o[0] for o in outs), sum(o[1] for o in outs)
 
 
-def _apply(objective: _Preconditioned, optimizer, u, opt_state, loss, grad):
+def _apply(value_fn: HostLoss, optimizer, u, opt_state, loss, grad):
     """One optax update: the trial point and the new state."""
     # optax mixes int32 and int64 counters, which strict promotion refuses.
     with jax.numpy_dtype_promotion("standard"):
         updates, opt_state = optimizer.update(
-            grad, opt_state, u, value=loss, grad=grad, value_fn=objective.loss
+            grad, opt_state, u, value=loss, grad=grad, value_fn=value_fn
         )
     return optax.apply_updates(u, updates), opt_state
 
 
 @eqx.filter_jit
-def _step(objective: _Preconditioned, optimizer, u, opt_state, loss, grad):
+def _step(value_fn: HostLoss, optimizer, u, opt_state, loss, grad):
     """`_apply` alone, for a transformation that keeps no loss in its state:
     the loss and gradient at the trial point come after, by parts."""
-    return _apply(objective, optimizer, u, opt_state, loss, grad)
+    return _apply(value_fn, optimizer, u, opt_state, loss, grad)
 
 
 @eqx.filter_jit
-def _update(objective: _Preconditioned, optimizer, u, opt_state, loss, grad):
-    """One optax update: the trial point, the new state, and the loss and
-    gradient there (from a line search's state where it left them)."""
-    trial, opt_state = _apply(objective, optimizer, u, opt_state, loss, grad)
+def update_step(value_fn: HostLoss, optimizer, u, opt_state, loss, grad):
+    """One optax update of `optimizer` from `u` (a PyTree): the trial point,
+    the new state, and the loss and gradient there (from a line search's
+    state where it left them, else from `value_fn`). `loss` and `grad` are
+    those at `u`. The search's evaluations run on the host (`HostLoss`), so
+    this program holds optax's arithmetic alone."""
+    trial, opt_state = _apply(value_fn, optimizer, u, opt_state, loss, grad)
     cached_value = optax.tree_utils.tree_get(opt_state, "value")
     cached_grad = optax.tree_utils.tree_get(opt_state, "grad")
     if cached_value is None or cached_grad is None:
-        cached_value, cached_grad = jax.value_and_grad(objective.loss)(trial)
+        cached_value, cached_grad = jax.value_and_grad(value_fn)(trial)
     return trial, opt_state, cached_value, cached_grad
+
+
+def compiled_step(clock, fn, *args) -> Callable:
+    """`fn` (an `eqx.filter_jit` optax step) compiled for `args`, its
+    compilation counted by `clock`. Compiled ahead rather than timed by a
+    second call (`Clock.timed`), which would run a line search twice."""
+    start = time.perf_counter()
+    compiled = fn.lower(*args).compile()
+    clock.compile_s += time.perf_counter() - start
+    return compiled
 
 
 def _transform(hessian: np.ndarray) -> np.ndarray:
@@ -264,10 +280,15 @@ def optax_stage(
     u = jnp.zeros(objective.theta0.shape, dtype=float)
     opt_state = init_state(optimizer, u)
     # A transformation that keeps the loss in its state (optax's line
-    # searches) evaluates it inside its update (`_update`); any other's
-    # update is apart from the loss and gradient at its trial point, which
-    # then run one program per part of the problem.
+    # searches) evaluates it inside its update (`update_step`); any other's
+    # update is apart from the loss and gradient at its trial point. Either
+    # way the loss and gradient come from one program per part of the
+    # problem, run on the host (`HostLoss`).
     searches = optax.tree_utils.tree_get(opt_state, "value") is not None
+    value_fn = HostLoss(
+        lambda at: _value_and_grad_by_parts(objective, jnp.asarray(at), clock), u
+    )
+    update = None
     # The stage's start: the loss and the gradient in u (g_u = P^T g_theta)
     # from the linearisation already taken, so no reverse pass is compiled
     # for it.
@@ -299,14 +320,13 @@ def optax_stage(
         if iterations >= max_iterations:
             message = f"{message}; {where.text()}"
             break
+        args = (value_fn, optimizer, u, opt_state, value, grad)
+        if update is None:
+            update = compiled_step(clock, update_step if searches else _step, *args)
         if searches:
-            trial, trial_state, trial_value, trial_grad = clock.timed(
-                _update, objective, optimizer, u, opt_state, value, grad
-            )
+            trial, trial_state, trial_value, trial_grad = update(*args)
         else:
-            trial, trial_state = clock.timed(
-                _step, objective, optimizer, u, opt_state, value, grad
-            )
+            trial, trial_state = update(*args)
         if scale != 1.0:  # after a non-finite trial
             trial = u + scale * (trial - u)
         if scale != 1.0 or not searches:  # evaluated once, where it ends
