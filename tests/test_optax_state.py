@@ -61,8 +61,13 @@ def test_a_host_loss_drives_the_line_search_to_the_traced_search_iterates():
     evaluation, and the update program holds none of the loss."""
     optimizer = optax.lbfgs()
     start = {"x": jnp.asarray([-1.2, 0.5]), "y": jnp.asarray([1.0, 0.2])}
-    evaluations = []
-    value_and_grad = jax.jit(jax.value_and_grad(_rosenbrock))
+    evaluations, traces = [], []
+
+    def counted(u):
+        traces.append(u)
+        return _rosenbrock(u)
+
+    value_and_grad = jax.jit(jax.value_and_grad(counted))
 
     def evaluate(u):
         evaluations.append(u)
@@ -97,6 +102,8 @@ def test_a_host_loss_drives_the_line_search_to_the_traced_search_iterates():
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(float(ours[2]), float(mine[2]), rtol=1e-10)
     assert float(ours[2]) < 0.1 * float(want[0])  # down the valley
+    # The callbacks ran the program compiled before them, not a new trace.
+    assert len(traces) == 1
     # optax's arithmetic alone: the loss's constant 100 is in the traced
     # search's program, not in the host search's.
     hundred = "dense<1.000000e+02>"

@@ -61,7 +61,11 @@ class HostLoss:
         self._loss = loss
 
     def _on_host(self, u):
-        value, gradient = self.evaluate(jax.tree.map(np.asarray, u))
+        # JAX runs a callback with its device as the default device, a
+        # setting that is part of a jitted function's cache key: without
+        # this the evaluation's programs would be traced again for it.
+        with jax.default_device(None):
+            value, gradient = self.evaluate(jax.tree.map(np.asarray, u))
         value_shape, gradient_shapes = self._shapes
         return (
             np.asarray(value, dtype=value_shape.dtype),
