@@ -425,13 +425,12 @@ def minimize_with_early_stopping(
             ),
             run.u,
         )
-        update = None
+        update = compiled_step(clock, update_step)
         ended = None
         while ended is None and run.step < max_iterations:
-            args = (value_fn, optimizer, run.u, run.state, run.value, run.grad)
-            if update is None:
-                update = compiled_step(clock, update_step, *args)
-            trial, trial_state, trial_value, trial_grad = update(*args)
+            trial, trial_state, trial_value, trial_grad = update(
+                value_fn, optimizer, run.u, run.state, run.value, run.grad
+            )
             if not np.isfinite(float(trial_value)):
                 # nothing accepted, so nothing kept: a resumed run meets the
                 # same step again

@@ -281,8 +281,8 @@ def test_an_interrupted_learned_fit_resumes_where_it_stopped(tmp_path, monkeypat
     steps = [0]
     compiled_step = learned_module.compiled_step
 
-    def counted_step(*args):
-        update = compiled_step(*args)
+    def counted_step(clock, fn):
+        update = compiled_step(clock, fn)
 
         def counted(*args):
             steps[0] += 1

@@ -146,14 +146,23 @@ def update_step(value_fn: HostLoss, optimizer, u, opt_state, loss, grad):
     return trial, opt_state, cached_value, cached_grad
 
 
-def compiled_step(clock, fn, *args) -> Callable:
-    """`fn` (an `eqx.filter_jit` optax step) compiled for `args`, its
-    compilation counted by `clock`. Compiled ahead rather than timed by a
-    second call (`Clock.timed`), which would run a line search twice."""
-    start = time.perf_counter()
-    compiled = fn.lower(*args).compile()
-    clock.compile_s += time.perf_counter() - start
-    return compiled
+def compiled_step(clock, fn) -> Callable:
+    """`fn` (an `eqx.filter_jit` optax step), compiled ahead at its first
+    call for that call's arguments, the compilation counted by `clock`;
+    later calls take arguments of the same types. Compiled ahead rather
+    than timed by a second call (`Clock.timed`), which would run a line
+    search twice."""
+    compiled = None
+
+    def step(*args):
+        nonlocal compiled
+        if compiled is None:
+            start = time.perf_counter()
+            compiled = fn.lower(*args).compile()
+            clock.compile_s += time.perf_counter() - start
+        return compiled(*args)
+
+    return step
 
 
 def _transform(hessian: np.ndarray) -> np.ndarray:
@@ -288,7 +297,7 @@ def optax_stage(
     value_fn = HostLoss(
         lambda at: _value_and_grad_by_parts(objective, jnp.asarray(at), clock), u
     )
-    update = None
+    update = compiled_step(clock, update_step if searches else _step)
     # The stage's start: the loss and the gradient in u (g_u = P^T g_theta)
     # from the linearisation already taken, so no reverse pass is compiled
     # for it.
@@ -321,8 +330,6 @@ def optax_stage(
             message = f"{message}; {where.text()}"
             break
         args = (value_fn, optimizer, u, opt_state, value, grad)
-        if update is None:
-            update = compiled_step(clock, update_step if searches else _step, *args)
         if searches:
             trial, trial_state, trial_value, trial_grad = update(*args)
         else:
